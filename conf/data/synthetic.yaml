@@ -1,0 +1,12 @@
+# The embedded default: a synthetic dataset written in the exact Cornell file format.
+source: synthetic
+path: null
+urls: []
+synthetic:
+  seed: 0
+  n_objects: 60            # the real set: 282 objects, 1035 images (data=synthetic_full)
+  images_per_object: 4.0
+  depth_format: tiff       # tiff (Kaggle re-release), pcd (original point clouds) or both
+  rectangles_per_image: 8.0
+  positive_fraction: 0.64
+  label_noise: 0.03

@@ -1,0 +1,6 @@
+# Gripper-aligned 24x24 patches (paper section 5.1; Lenz et al. 2015 depth normalisation).
+size: 24
+depth_source: auto        # auto (tiff if present, else point cloud), tiff or pcd
+on_missing_depth: skip    # skip (warn and leave the image out) or error
+depth_outlier_sigma: 4.0  # per-rectangle depth values beyond this many stds are dropped
+depth_std_floor: 0.005    # metres; flat patches are not blown up to unit variance

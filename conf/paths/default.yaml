@@ -1,0 +1,11 @@
+# Every artifact location derives from here, so a run can be pointed elsewhere (paths.data=/scratch/x).
+data: data
+raw: ${paths.data}/raw
+download_cache: ${paths.data}/download-cache
+patches: ${paths.data}/patches.npz
+splits: ${paths.data}/splits.npz
+reports: reports
+figures: ${paths.reports}/figures
+metrics: metrics
+# the few real Cornell files used by the contact sheet (optional; skipped with a warning if absent)
+cornell_real: ../shared/cornell-real

@@ -1,0 +1,36 @@
+paths:
+  data: data
+  raw: data/raw
+  download_cache: data/download-cache
+  patches: data/patches.npz
+  splits: data/splits.npz
+  reports: reports
+  figures: reports/figures
+  metrics: metrics
+  cornell_real: ../shared/cornell-real
+data:
+  source: synthetic
+  path: null
+  urls: []
+  synthetic:
+    seed: 0
+    n_objects: 60
+    images_per_object: 4.0
+    depth_format: tiff
+    rectangles_per_image: 8.0
+    positive_fraction: 0.64
+    label_noise: 0.03
+patches:
+  size: 24
+  depth_source: auto
+  on_missing_depth: skip
+  depth_outlier_sigma: 4.0
+  depth_std_floor: 0.005
+splits:
+  n_folds: 5
+  seed: 0
+contact_sheet:
+  n_synthetic: 6
+  real_ids:
+  - 100
+  - 312

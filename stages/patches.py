@@ -1,0 +1,36 @@
+"""Stage: cut every labelled rectangle of data/raw into gripper-aligned 24x24 patches."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+from mmdelm.features.dataset import extract_patches
+from mmdelm.features.patches import PatchSettings
+from mmdelm.io import write_json
+from stages._app import hydra_app, to_dict
+
+log = logging.getLogger(__name__)
+
+
+def run(cfg: DictConfig) -> None:
+    p = cfg.patches
+    settings = PatchSettings(
+        size=p.size, depth_outlier_sigma=p.depth_outlier_sigma, depth_std_floor=p.depth_std_floor
+    )
+    patches, summary = extract_patches(
+        cfg.paths.raw, settings, depth_source=p.depth_source, on_missing_depth=p.on_missing_depth
+    )
+    patches.save(cfg.paths.patches)
+    summary["config"] = to_dict(p)
+    write_json(Path(cfg.paths.metrics) / "patches.json", summary)
+    log.info("%d rectangles (%d positive) from %d images -> %s", summary["rectangles"],
+             summary["positives"], summary["images"], cfg.paths.patches)
+
+
+main = hydra_app(run)
+
+if __name__ == "__main__":
+    main()
