@@ -1,0 +1,131 @@
+"""Gripper-aligned patches: geometry, invariances, normalisation and the real pcd0100 files."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from mmdelm.features.patches import (
+    PatchSettings,
+    crop_affine,
+    extract_patch,
+    fit_to_square,
+    normalise_depth,
+    rectangle_geometry,
+    rgb_to_yuv,
+)
+
+
+def axis_rectangle(x0: float, y0: float, w: float, h: float) -> np.ndarray:
+    """p0 top-left, p1 top-right (closing edge horizontal), p2 bottom-right, p3 bottom-left."""
+    return np.array([[x0, y0], [x0 + w, y0], [x0 + w, y0 + h], [x0, y0 + h]], dtype=np.float64)
+
+
+def test_geometry_of_an_axis_aligned_rectangle():
+    g = rectangle_geometry(axis_rectangle(10, 20, 60, 30))
+    assert g.centre == (40.0, 35.0)
+    assert g.angle == 0.0 and g.opening == 60.0 and g.plate_length == 30.0
+
+
+@pytest.mark.parametrize("order", [[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1]])
+def test_crop_affine_puts_p0_top_left_and_p1_top_right(order):
+    corners = np.array([[253, 319.7], [309, 324], [307, 350], [251, 345.7]])[order]
+    affine, w, h = crop_affine(rectangle_geometry(corners))
+    mapped = corners @ affine[:, :2].T + affine[:, 2] + 0.5  # continuous crop coordinates
+    np.testing.assert_allclose(mapped, [[0, 0], [w, 0], [w, h], [0, h]], atol=0.6)
+
+
+def test_degenerate_rectangle_is_refused():
+    with pytest.raises(ValueError, match="degenerate"):
+        rectangle_geometry(np.zeros((4, 2)))
+
+
+def test_fit_to_square_keeps_aspect_ratio_and_masks_padding():
+    canvas, mask = fit_to_square(np.ones((30, 60), dtype=np.float32), 24)
+    assert canvas.shape == (24, 24) and mask.sum() == 24 * 12
+    rows = np.flatnonzero(mask.any(axis=1))
+    assert rows.tolist() == list(range(6, 18))  # centred vertically
+    assert np.all(canvas[~mask] == 0) and np.all(canvas[mask] == 1)
+
+
+def test_yuv_of_white_and_grey():
+    yuv = rgb_to_yuv(np.array([[[255, 255, 255], [128, 128, 128]]], dtype=np.uint8))
+    np.testing.assert_allclose(yuv[0, 0], [1.0, 128 / 255, 128 / 255], atol=1 / 255)
+    np.testing.assert_allclose(yuv[0, 1, 1:], [128 / 255, 128 / 255], atol=1 / 255)
+
+
+def test_depth_normalisation_zero_mean_unit_std_and_outliers_dropped():
+    rng = np.random.default_rng(0)
+    depth = 0.7 + 0.02 * rng.standard_normal((24, 24))
+    depth[3, 3] = 5.0  # a far outlier
+    mask = np.ones((24, 24), dtype=bool)
+    mask[:, :4] = False
+    out = normalise_depth(depth, mask, outlier_sigma=4.0, std_floor=0.005)
+    assert out[3, 3] == 0.0 and np.all(out[~mask] == 0)
+    kept = mask.copy()
+    kept[3, 3] = False
+    assert abs(out[kept].mean()) < 1e-5 and abs(out[kept].std() - 1) < 1e-4
+
+
+def test_flat_depth_is_not_blown_up_by_the_floor():
+    depth = np.full((24, 24), 0.7) + 1e-4 * np.arange(576).reshape(24, 24) / 576
+    out = normalise_depth(depth, np.ones((24, 24), bool), std_floor=0.005)
+    assert np.abs(out).max() < 0.02  # std ~3e-5 m, divided by the 5 mm floor
+
+
+def test_patch_sizes_and_content_of_a_half_black_half_white_step():
+    rgb = np.zeros((480, 640, 3), dtype=np.uint8)
+    rgb[:, 320:] = 255
+    depth = np.full((480, 640), 0.7, dtype=np.float32)
+    depth[:, 320:] = 0.65  # the bright side is nearer
+    colour, d, mask = extract_patch(rgb_to_yuv(rgb), depth, axis_rectangle(290, 225, 60, 30))
+    assert colour.shape == (1728,) and d.shape == (576,) and mask.shape == (576,)
+    y = colour[:576].reshape(24, 24)
+    m = mask.reshape(24, 24)
+    assert m.sum() == 24 * 12
+    assert np.all(y[m.any(axis=1)][:, :10] < 0.05) and np.all(y[m.any(axis=1)][:, 14:] > 0.95)
+    dd = d.reshape(24, 24)
+    assert dd[12, 2] > 0 > dd[12, 21]  # far side positive after mean subtraction
+
+
+def test_patch_is_invariant_to_rotating_image_and_rectangle_together():
+    rng = np.random.default_rng(1)
+    rgb = (rng.random((480, 640, 3)) * 255).astype(np.uint8)
+    rgb = np.repeat(np.repeat(rgb[::8, ::8], 8, axis=0), 8, axis=1)  # smooth-ish blocks
+    depth = (0.6 + 0.1 * rng.random((480, 640))).astype(np.float32)
+    corners = axis_rectangle(300, 200, 48, 24)
+    a_col, a_dep, a_mask = extract_patch(rgb_to_yuv(rgb), depth, corners)
+    # Rotate the scene 90 degrees clockwise: pixel (x, y) -> (H - 1 - y, x).
+    rot_rgb = np.ascontiguousarray(np.rot90(rgb, k=-1))
+    rot_depth = np.ascontiguousarray(np.rot90(depth, k=-1))
+    rot_corners = np.stack([479 - corners[:, 1], corners[:, 0]], axis=1)
+    b_col, b_dep, b_mask = extract_patch(rgb_to_yuv(rot_rgb), rot_depth, rot_corners)
+    assert np.array_equal(a_mask, b_mask)
+    np.testing.assert_allclose(a_col, b_col, atol=1e-4)
+    np.testing.assert_allclose(a_dep, b_dep, atol=1e-3)
+
+
+def test_real_pcd0100_patches(real_dir, tmp_path):
+    from mmdelm.data.cornell import MissingDepthError
+    from mmdelm.features.dataset import PatchSet, extract_patches
+
+    for name in ("pcd0100r.png", "pcd0100d.tiff", "pcd0100cpos.txt", "pcd0312r.png",
+                 "pcd0312cpos.txt", "pcd0312cneg.txt", "z.txt"):
+        dest = tmp_path / ("z.txt" if name == "z.txt" else f"{name[3:5]}/{name}")
+        dest.parent.mkdir(exist_ok=True)
+        shutil.copy(real_dir / name, dest)
+    patches, summary = extract_patches(tmp_path, PatchSettings(), progress=False)
+    # pcd0312 has no depth: skipped; pcd0100 has 4 positives, no cneg file.
+    assert summary["skipped_images_without_depth"] == [312]
+    assert len(patches) == 4 and patches.label.tolist() == [1, 1, 1, 1]
+    assert patches.object_id.tolist() == [26] * 4 and patches.image_id.tolist() == [100] * 4
+    assert patches.x_rgb.shape == (4, 1728) and patches.x_depth.shape == (4, 576)
+    assert np.all(np.isfinite(patches.x_rgb)) and np.all(np.isfinite(patches.x_depth))
+    np.testing.assert_allclose(patches.corners[0, 0], [253, 319.7], atol=1e-4)
+    patches.save(tmp_path / "p.npz")
+    again = PatchSet.load(tmp_path / "p.npz")
+    assert np.array_equal(again.x_depth, patches.x_depth)
+    with pytest.raises(MissingDepthError, match="pcd0312"):
+        extract_patches(tmp_path, on_missing_depth="error", progress=False)
