@@ -5,20 +5,35 @@ Conventions (checked on the real files in shared/cornell-real, see its SOURCES.m
 - a rectangle is 4 corners ``p0..p3``; the edge p0->p1 runs along the gripper's closing
   direction, the plates sit on p1->p2 and p3->p0;
 - depth is float32 metres in ``pcdXXXXd.tiff``; point clouds ``pcdXXXX.txt`` are PCD v.7 ASCII
-  with ``FIELDS x y z rgb index`` in millimetres, pixel row = index // 640, col = index % 640.
+  with ``FIELDS x y z rgb index`` in millimetres, pixel row = index // 640, col = index % 640;
+- the depth of a pixel is the Euclidean distance of its point from the sensor,
+  ``sqrt(x^2 + y^2 + z^2) / 1000`` m: that is what the Kaggle tiffs hold (ggcnn's conversion;
+  checked to float32 precision on pcd0100 against published rows of the real pcd0100.txt).
+  The real clouds use a frame with ``x`` forward, ``y`` left, ``z`` up, so ``z`` alone is not
+  a depth (it is about -0.12 m at the top right of pcd0100).
+
+Readers raise :class:`CornellFormatError` (a ValueError) whose message begins with the
+offending file's path; a missing file is a FileNotFoundError naming it.
 """
 
 from __future__ import annotations
 
+import logging
 import os
+import re
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import cv2
 import numpy as np
+import pandas as pd
 import tifffile
 
 from mmdelm.io import atomic_path, write_text
+
+log = logging.getLogger(__name__)
 
 IMAGE_HEIGHT = 480
 IMAGE_WIDTH = 640
@@ -67,17 +82,26 @@ def write_point_cloud(
 ) -> None:
     """Write a PCD v.7 ASCII point cloud (mm) with one point per finite, positive depth pixel.
 
-    ``depth_m``: (H, W) metres, NaN or <= 0 where the sensor saw nothing (those pixels get no
-    point, as in the real release). ``rgb``: (H, W, 3) uint8, packed into the ``rgb`` float the
-    way PCL does (0x00RRGGBB reinterpreted as float32). x, y come from the pinhole model.
+    ``depth_m``: (H, W) metres, the quantity :func:`read_depth_tiff` and :func:`read_point_cloud`
+    return (the point's distance from the sensor), NaN or <= 0 where the sensor saw nothing
+    (those pixels get no point, as in the real release). ``rgb``: (H, W, 3) uint8, packed into
+    the ``rgb`` float the way PCL does (0x00RRGGBB reinterpreted as float32).
+
+    Each point lies on its pixel's pinhole ray (fx, fy, cx, cy in pixels) at distance
+    ``depth_m``, written in the real files' frame (x forward, y left, z up), so that
+    ``read_point_cloud`` returns ``depth_m`` and a reader that took ``z`` as depth fails here
+    as it would on the real files.
     """
     h, w = depth_m.shape
     valid = np.isfinite(depth_m) & (depth_m > 0)
     index = np.flatnonzero(valid.ravel())
     rows, cols = np.divmod(index, w)
-    z_mm = depth_m.ravel()[index].astype(np.float64) * 1000.0
-    x_mm = (cols - cx) * z_mm / fx
-    y_mm = (rows - cy) * z_mm / fy
+    range_mm = depth_m.ravel()[index].astype(np.float64) * 1000.0
+    # Unit ray in the camera frame (right, down, forward), scaled to the measured distance.
+    ray = np.column_stack([(cols - cx) / fx, (rows - cy) / fy, np.ones(index.size)])
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    right, down, forward = (ray * range_mm[:, None]).T
+    x_mm, y_mm, z_mm = forward, -right, -down
     rgb_flat = rgb.reshape(-1, 3)[index].astype(np.uint32)
     packed = (rgb_flat[:, 0] << 16) | (rgb_flat[:, 1] << 8) | rgb_flat[:, 2]
     rgb_float = packed.view(np.float32).astype(np.float64)
@@ -116,8 +140,10 @@ def write_z_txt(path: PathLike, rows: Iterable[tuple[int, int, str, str]]) -> No
     labelled rectangle (``rows`` gives one tuple per rectangle, in rectangle order)."""
     lines = []
     for image_id, object_id, description, background in rows:
-        if any(c.isspace() for c in description):
-            raise ValueError(f"{path}: description {description!r} must not contain spaces")
+        # z.txt is split on whitespace: an empty or spaced field would shift the columns.
+        for name, value in (("description", description), ("background", background)):
+            if not value or any(c.isspace() for c in value):
+                raise ValueError(f"{path}: {name} {value!r} must be non-empty without spaces")
         lines.append(f"{image_id:04d} {object_id} {description} {background}\n")
     write_text(path, "".join(lines))
 
@@ -125,3 +151,574 @@ def write_z_txt(path: PathLike, rows: Iterable[tuple[int, int, str, str]]) -> No
 def write_background_mapping(path: PathLike, mapping: Sequence[tuple[int, str]]) -> None:
     """Write ``backgroundMapping.txt``: ``pcdXXXXr.png <background>r.png`` per image."""
     write_text(path, "".join(f"{stem(i)}r.png {bg}r.png\n" for i, bg in mapping))
+
+
+# --------------------------------------------------------------------------------------------
+# errors
+# --------------------------------------------------------------------------------------------
+
+
+class CornellFormatError(ValueError):
+    """A Cornell file is missing a part, malformed or inconsistent.
+
+    The message always begins with the offending file's path, then says what is wrong.
+    """
+
+
+class MissingDepthError(CornellFormatError):
+    """A sample has neither ``pcdXXXXd.tiff`` nor ``pcdXXXX.txt`` (or not the requested one)."""
+
+
+def _fail(path: PathLike, problem: str) -> CornellFormatError:
+    """Build the error for ``path`` so that every message has the same ``<path>: <problem>`` shape."""
+    return CornellFormatError(f"{path}: {problem}")
+
+
+def _require_file(path: PathLike) -> Path:
+    """``path`` as a Path; FileNotFoundError naming it when it is not an existing file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    return path
+
+
+def _read_text(path: Path) -> str:
+    """Whole text file; ``utf-8-sig`` so a BOM written by a Windows editor is not a parse error."""
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise _fail(path, f"not a text file ({exc.reason} at byte {exc.start})") from None
+
+
+# --------------------------------------------------------------------------------------------
+# rectangles
+# --------------------------------------------------------------------------------------------
+
+
+def read_rectangles(path: PathLike) -> np.ndarray:
+    """Read a ``cpos``/``cneg`` file: (R, 4, 2) float64 corners, ``x, y`` in pixels.
+
+    Accepts LF, CRLF and mixed line endings (the real pcd0312cpos.txt mixes them), trailing
+    spaces and blank lines. Rectangles with a non-finite coordinate (the ``NaN`` rectangles of
+    some releases) are skipped and counted in one warning. An existing file whose only
+    rectangles were NaN gives (0, 4, 2); a file with no numeric line at all is an error.
+    """
+    path = _require_file(path)
+    values: list[tuple[float, float]] = []
+    # splitlines() treats \n, \r\n and a lone \r alike, so mixed endings need no special case.
+    for number, line in enumerate(_read_text(path).splitlines(), start=1):
+        tokens = line.split()
+        if not tokens:
+            continue
+        if len(tokens) != 2:
+            raise _fail(path, f"line {number}: expected 2 values 'x y', got {len(tokens)}: {line.strip()!r}")
+        try:
+            values.append((float(tokens[0]), float(tokens[1])))
+        except ValueError:
+            raise _fail(path, f"line {number}: non-numeric value in {line.strip()!r}") from None
+    if not values:
+        raise _fail(path, "empty rectangle file (no 'x y' line)")
+    if len(values) % 4:
+        raise _fail(
+            path,
+            f"{len(values)} coordinate lines is not a multiple of 4 "
+            f"(each rectangle is 4 corner lines; {len(values) % 4} left over)",
+        )
+    corners = np.asarray(values, dtype=np.float64).reshape(-1, 4, 2)
+    finite = np.isfinite(corners).all(axis=(1, 2))
+    if not finite.all():
+        log.warning(
+            "%s: skipped %d rectangle(s) with NaN/non-finite corners (of %d)",
+            path,
+            int((~finite).sum()),
+            len(corners),
+        )
+    return corners[finite]
+
+
+# --------------------------------------------------------------------------------------------
+# RGB
+# --------------------------------------------------------------------------------------------
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _check_png_chunks(path: Path, data: bytes) -> None:
+    """Walk the PNG chunk list up to ``IEND``.
+
+    Decoders are lenient with truncated files (libpng may hand back a partly grey image with
+    only a warning), so completeness is checked on the container itself: every chunk must fit
+    in the file and the last one must be ``IEND``.
+    """
+    if not data.startswith(_PNG_SIGNATURE):
+        raise _fail(path, "not a PNG file (bad signature)")
+    pos = len(_PNG_SIGNATURE)
+    while True:
+        if pos + 8 > len(data):
+            raise _fail(path, f"truncated PNG: file ends at byte {len(data)} before the IEND chunk")
+        length = int.from_bytes(data[pos : pos + 4], "big")
+        kind = data[pos + 4 : pos + 8]
+        end = pos + 12 + length  # length, type, data, CRC
+        if end > len(data):
+            raise _fail(
+                path,
+                f"truncated PNG: chunk {kind!r} at byte {pos} needs {end} bytes, file has {len(data)}"
+                " (no IEND chunk)",
+            )
+        if kind == b"IEND":
+            return
+        pos = end
+
+
+def read_rgb(path: PathLike) -> np.ndarray:
+    """Read ``pcdXXXXr.png``: (H, W, 3) uint8 in RGB order (OpenCV's BGR is swapped here)."""
+    path = _require_file(path)
+    data = path.read_bytes()
+    _check_png_chunks(path, data)
+    # imdecode on the bytes already read: one read, and non-ASCII paths work on every platform.
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise _fail(path, "corrupt PNG: OpenCV could not decode it")
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+        raise _fail(path, f"expected an 8-bit 3-channel colour PNG, got shape {image.shape} {image.dtype}")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+# --------------------------------------------------------------------------------------------
+# depth
+# --------------------------------------------------------------------------------------------
+
+
+def read_depth_tiff(path: PathLike) -> np.ndarray:
+    """Read ``pcdXXXXd.tiff`` (Kaggle re-release): (H, W) float32 metres.
+
+    The Kaggle files hold the Euclidean distance of each pixel's point from the sensor
+    (ggcnn's ``DepthImage.from_pcd``), already inpainted: no NaN. NaN or <= 0 values, if a
+    file has them, are returned as they are (missing pixels for :func:`fill_missing_depth`).
+    """
+    path = _require_file(path)
+    try:
+        depth = tifffile.imread(path)
+    except Exception as exc:  # tifffile raises many types (TiffFileError, ValueError, struct.error ...)
+        raise _fail(path, f"unreadable TIFF ({type(exc).__name__}: {exc})") from None
+    depth = np.asarray(depth)
+    if depth.ndim == 3 and depth.shape[2] == 1:
+        depth = depth[:, :, 0]
+    if depth.ndim != 2:
+        raise _fail(path, f"expected a single-channel depth image, got shape {depth.shape}")
+    if depth.dtype.kind != "f":
+        # An integer TIFF would most likely be millimetres; guessing the unit silently is worse
+        # than refusing.
+        raise _fail(path, f"expected float depth in metres, got dtype {depth.dtype}")
+    return depth.astype(np.float32, copy=False)
+
+
+# PCD header keywords in the order of the v.7 spec; VERSION is optional (Cornell omits it).
+_PCD_KEYWORDS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA")
+_PCD_MAX_HEADER_LINES = 64
+
+
+def _read_pcd_header(path: Path, fh: BinaryIO) -> dict[str, list[str]]:
+    """Read header lines up to and including ``DATA``; ``fh`` is left at the first data row.
+
+    Returns keyword -> its values. Strict: unknown or repeated keywords are errors, because a
+    header we do not understand means columns we might misread.
+    """
+    header: dict[str, list[str]] = {}
+    for number in range(1, _PCD_MAX_HEADER_LINES + 1):
+        raw = fh.readline()
+        if not raw:
+            raise _fail(path, "PCD header has no DATA line (file ended in the header)")
+        try:
+            line = raw.decode("ascii").strip()
+        except UnicodeDecodeError:
+            raise _fail(path, f"PCD header line {number} is not ASCII") from None
+        if not line or line.startswith("#"):
+            continue
+        keyword, *values = line.split()
+        if keyword[0] in "+-.0123456789n":
+            # A number where a keyword should be: the data started without a DATA line.
+            raise _fail(path, f"PCD header has no DATA line (line {number} is already a data row)")
+        if keyword not in _PCD_KEYWORDS:
+            raise _fail(path, f"PCD header line {number}: unknown keyword {keyword!r} before DATA")
+        if keyword in header:
+            raise _fail(path, f"PCD header line {number}: {keyword} given twice")
+        header[keyword] = values
+        if keyword == "DATA":
+            return header
+    raise _fail(path, f"PCD header has no DATA line in its first {_PCD_MAX_HEADER_LINES} lines")
+
+
+def _header_int(path: Path, header: dict[str, list[str]], key: str) -> int | None:
+    """Single non-negative integer header value, None when the keyword is absent."""
+    if key not in header:
+        return None
+    values = header[key]
+    if len(values) != 1 or not values[0].isdigit():
+        raise _fail(path, f"PCD header: {key} must be one non-negative integer, got {' '.join(values)!r}")
+    return int(values[0])
+
+
+def _check_pcd_header(path: Path, header: dict[str, list[str]]) -> tuple[list[str], int]:
+    """Validate a parsed header; return the field names and the declared point count."""
+    fields = header.get("FIELDS")
+    if not fields:
+        raise _fail(path, "PCD header has no FIELDS line")
+    missing = [f for f in ("x", "y", "z", "index") if f not in fields]
+    if missing:
+        raise _fail(path, f"PCD header: FIELDS {' '.join(fields)!r} lacks {', '.join(missing)}")
+    if len(set(fields)) != len(fields):
+        raise _fail(path, f"PCD header: FIELDS {' '.join(fields)!r} repeats a name")
+    for key in ("SIZE", "TYPE", "COUNT"):
+        if key in header and len(header[key]) != len(fields):
+            raise _fail(path, f"PCD header: {key} has {len(header[key])} entries for {len(fields)} FIELDS")
+    if any(c != "1" for c in header.get("COUNT", [])):
+        # COUNT > 1 would spread one field over several columns; Cornell never does that.
+        raise _fail(path, f"PCD header: COUNT {' '.join(header['COUNT'])!r} not supported (all must be 1)")
+    data = header["DATA"]
+    if data != ["ascii"]:
+        raise _fail(path, f"PCD header: DATA {' '.join(data)!r} not supported (only 'ascii')")
+    points = _header_int(path, header, "POINTS")
+    if points is None:
+        raise _fail(path, "PCD header has no POINTS line")
+    width, height = _header_int(path, header, "WIDTH"), _header_int(path, header, "HEIGHT")
+    if width is not None and height is not None and width * height != points:
+        raise _fail(path, f"PCD header: WIDTH {width} x HEIGHT {height} != POINTS {points}")
+    return fields, points
+
+
+def _read_pcd_rows(path: Path, fh: BinaryIO, n_fields: int) -> np.ndarray:
+    """Data rows as an (N, n_fields) float64 table with pandas' C parser (about 200 MB/s).
+
+    ``\\s+`` (handled by the C engine) absorbs trailing spaces and CRLF; ``nan`` tokens (PCL's
+    invalid points) become NaN; a short row shows up as NaN padding, a long one as an error.
+    """
+    try:
+        table = pd.read_csv(fh, sep=r"\s+", header=None, engine="c", dtype=np.float64)
+    except pd.errors.EmptyDataError:
+        return np.empty((0, n_fields), dtype=np.float64)
+    except (ValueError, pd.errors.ParserError) as exc:
+        message = " ".join(str(exc).split())
+        raise _fail(path, f"malformed point data ({message}; pandas counts lines from the first data row)") from None
+    if table.shape[1] != n_fields:
+        raise _fail(path, f"point rows have {table.shape[1]} values, FIELDS names {n_fields}")
+    return table.to_numpy()
+
+
+def read_point_cloud(path: PathLike, height: int = IMAGE_HEIGHT, width: int = IMAGE_WIDTH) -> np.ndarray:
+    """Read ``pcdXXXX.txt`` (PCD v.7 ASCII, millimetres) into an (H, W) float32 depth map in metres.
+
+    The depth of a pixel is the point's Euclidean distance from the sensor,
+    ``sqrt(x^2 + y^2 + z^2) / 1000``, NaN where no point (or a NaN/zero point) falls. This is
+    what the Kaggle ``pcdXXXXd.tiff`` files hold, to float32 precision (checked on pcd0100: the
+    tiff equals the norm of the published pcd0100.txt rows). It is NOT ``z``: the real files use
+    a frame with ``x`` forward (x ~ 1900 mm, z ~ -120 mm near the top right of pcd0100), so ``z``
+    alone would be a height, often negative.
+
+    Pixel of a point: row = index // width, col = index % width. If several points share an
+    index the last one wins (as in ggcnn's loader) and a warning counts them.
+    """
+    path = _require_file(path)
+    with open(path, "rb") as fh:
+        header = _read_pcd_header(path, fh)
+        fields, points = _check_pcd_header(path, header)
+        table = _read_pcd_rows(path, fh, len(fields))
+    if len(table) != points:
+        raise _fail(path, f"PCD header says POINTS {points} but the file holds {len(table)} data rows")
+    index = table[:, fields.index("index")]
+    xyz = table[:, [fields.index("x"), fields.index("y"), fields.index("z")]]
+    index_int = _pixel_indices(path, index, height * width)
+    depth = np.full(height * width, np.nan, dtype=np.float32)
+    range_m = np.sqrt(np.einsum("ij,ij->i", xyz, xyz)) / 1000.0
+    range_m[~(range_m > 0)] = np.nan  # NaN and 0 (a point at the sensor) are "no measurement"
+    depth[index_int] = range_m
+    return depth.reshape(height, width)
+
+
+def _pixel_indices(path: Path, index: np.ndarray, n_pixels: int) -> np.ndarray:
+    """Check the ``index`` column: integers in [0, n_pixels); warn about duplicates."""
+    bad = ~np.isfinite(index)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0]) + 1
+        raise _fail(
+            path, f"{int(bad.sum())} point row(s) have no index value (first: data row {row}; short row?)"
+        )
+    index_int = index.astype(np.int64)
+    if (index_int != index).any():
+        value = float(index[index_int != index][0])
+        raise _fail(path, f"point index {value:g} is not an integer")
+    out = (index_int < 0) | (index_int >= n_pixels)
+    if out.any():
+        raise _fail(
+            path,
+            f"{int(out.sum())} point index(es) outside [0, {n_pixels}) "
+            f"(range {index_int.min()}..{index_int.max()}); wrong image size?",
+        )
+    # bincount, not np.unique: a linear pass instead of a sort/hash (0.1 s on 250k points).
+    duplicates = index_int.size - int(np.count_nonzero(np.bincount(index_int, minlength=n_pixels)))
+    if duplicates:
+        log.warning(
+            "%s: %d point(s) share a pixel index with an earlier point; the last one is kept", path, duplicates
+        )
+    return index_int
+
+
+# cv2.inpaint's Telea mode misbehaves on float images with values around 1 (in this cv2 5.1 it
+# returned -0.8..3.6 m for a 0.8..2.0 m scene); Navier-Stokes is fine there, but both behave at
+# the scale of millimetres. Depth is therefore rescaled so the median valid value is 1000.
+_INPAINT_TARGET_MEDIAN = 1000.0
+_INPAINT_RADIUS_PX = 3
+
+
+def fill_missing_depth(depth: np.ndarray) -> np.ndarray:
+    """Fill missing pixels (NaN, inf or <= 0) of an (H, W) depth map by inpainting.
+
+    Returns a new (H, W) float32 array in the input's unit with no missing pixel left.
+    Uses ``cv2.inpaint`` (Navier-Stokes, radius 3 px) on a copy rescaled to a median of 1000,
+    then clips the filled pixels to the range of the valid ones, so an overshoot can never
+    create a non-positive depth. Valid pixels are returned unchanged. All-missing: ValueError.
+    """
+    depth = np.asarray(depth, dtype=np.float32)
+    if depth.ndim != 2:
+        raise ValueError(f"expected an (H, W) depth map, got shape {depth.shape}")
+    missing = ~(np.isfinite(depth) & (depth > 0))
+    if not missing.any():
+        return depth.copy()
+    valid = depth[~missing]
+    if valid.size == 0:
+        raise ValueError(f"depth map {depth.shape} has no valid pixel to inpaint from")
+    scale = _INPAINT_TARGET_MEDIAN / float(np.median(valid))
+    scaled = np.where(missing, 0.0, depth * scale).astype(np.float32)
+    filled = cv2.inpaint(scaled, missing.astype(np.uint8), _INPAINT_RADIUS_PX, cv2.INPAINT_NS)
+    filled = np.clip(filled / scale, valid.min(), valid.max()).astype(np.float32)
+    out = depth.copy()
+    out[missing] = filled[missing]
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# samples
+# --------------------------------------------------------------------------------------------
+
+_RGB_NAME = re.compile(r"pcd(\d{4,})r\.png")
+
+
+@dataclass(frozen=True)
+class SampleFiles:
+    """Files of one image; a companion file that does not exist is None."""
+
+    image_id: int
+    rgb: Path
+    depth_tiff: Path | None
+    point_cloud: Path | None
+    cpos: Path | None
+    cneg: Path | None
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One loaded image.
+
+    rgb (H, W, 3) uint8; depth (H, W) float32 metres (missing pixels filled unless
+    ``fill_depth=False``, None when the sample has no depth); positives (P, 4, 2) and
+    negatives (Q, 4, 2) float64 corners in pixels.
+    """
+
+    image_id: int
+    rgb: np.ndarray
+    depth: np.ndarray | None
+    positives: np.ndarray
+    negatives: np.ndarray
+
+
+def _companion(rgb: Path, suffix: str) -> Path:
+    """``pcd0100r.png`` + ``cpos.txt`` -> ``pcd0100cpos.txt`` in the same folder."""
+    return rgb.with_name(rgb.name[: -len("r.png")] + suffix)
+
+
+def _existing(path: Path) -> Path | None:
+    return path if path.is_file() else None
+
+
+def find_samples(root: PathLike) -> list[SampleFiles]:
+    """Every ``pcdXXXXr.png`` under ``root`` at any depth, sorted by image id.
+
+    Works for the original layout (folders 01..10), a flat folder, or any nesting; companion
+    files are looked up beside the PNG. Background images (``pcdb_XXXXr.png``) and hidden
+    temporaries of atomic writes (``.pcd0100r.*.tmp.png``) do not match. A duplicate image id
+    raises CornellFormatError naming both paths.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"{root}: no such folder")
+    found: dict[int, SampleFiles] = {}
+    for rgb in sorted(root.rglob("pcd*r.png")):
+        match = _RGB_NAME.fullmatch(rgb.name)
+        if match is None or not rgb.is_file():
+            continue
+        image_id = int(match.group(1))
+        if image_id in found:
+            raise _fail(rgb, f"duplicate image id {image_id:04d}: also {found[image_id].rgb}")
+        found[image_id] = SampleFiles(
+            image_id=image_id,
+            rgb=rgb,
+            depth_tiff=_existing(_companion(rgb, "d.tiff")),
+            point_cloud=_existing(_companion(rgb, ".txt")),
+            cpos=_existing(_companion(rgb, "cpos.txt")),
+            cneg=_existing(_companion(rgb, "cneg.txt")),
+        )
+    if not found:
+        log.warning("%s: no pcdXXXXr.png image found", root)
+    return [found[i] for i in sorted(found)]
+
+
+_DEPTH_SOURCES = ("auto", "tiff", "pcd")
+
+
+def _depth_path(files: SampleFiles, depth_source: str) -> Path | None:
+    """The depth file to read for ``depth_source``, None if that file is absent."""
+    if depth_source == "tiff":
+        return files.depth_tiff
+    if depth_source == "pcd":
+        return files.point_cloud
+    return files.depth_tiff or files.point_cloud
+
+
+def _expected_depth_files(files: SampleFiles, depth_source: str) -> list[Path]:
+    names = {"tiff": ["d.tiff"], "pcd": [".txt"], "auto": ["d.tiff", ".txt"]}[depth_source]
+    return [_companion(files.rgb, suffix) for suffix in names]
+
+
+def _no_rectangles() -> np.ndarray:
+    return np.zeros((0, 4, 2), dtype=np.float64)
+
+
+def load_sample(
+    files: SampleFiles,
+    depth_source: str = "auto",
+    require_depth: bool = False,
+    fill_depth: bool = True,
+) -> Sample:
+    """Load one sample's image, depth and rectangles.
+
+    ``depth_source``: "auto" (the tiff if present, else the point cloud), "tiff" or "pcd".
+    Without the chosen depth file: MissingDepthError if ``require_depth``, else depth None.
+    An absent cpos/cneg file means zero rectangles of that class. The depth map must have the
+    RGB image's (H, W); the point cloud is read at that size.
+    """
+    if depth_source not in _DEPTH_SOURCES:
+        raise ValueError(f"depth_source must be one of {_DEPTH_SOURCES}, got {depth_source!r}")
+    rgb = read_rgb(files.rgb)
+    height, width = rgb.shape[:2]
+    depth_path = _depth_path(files, depth_source)
+    depth: np.ndarray | None = None
+    if depth_path is None:
+        expected = _expected_depth_files(files, depth_source)
+        if require_depth:
+            raise MissingDepthError(
+                f"{expected[0]}: image {files.image_id:04d} has no depth "
+                f"(none of {', '.join(str(p) for p in expected)} exists)"
+            )
+    else:
+        if depth_path == files.depth_tiff:
+            depth = read_depth_tiff(depth_path)
+        else:
+            depth = read_point_cloud(depth_path, height=height, width=width)
+        if depth.shape != (height, width):
+            raise _fail(depth_path, f"depth shape {depth.shape} != RGB shape {(height, width)} of {files.rgb}")
+        if fill_depth:
+            try:
+                depth = fill_missing_depth(depth)
+            except ValueError:
+                raise _fail(depth_path, "depth map has no valid pixel") from None
+    positives = read_rectangles(files.cpos) if files.cpos is not None else _no_rectangles()
+    negatives = read_rectangles(files.cneg) if files.cneg is not None else _no_rectangles()
+    return Sample(files.image_id, rgb, depth, positives, negatives)
+
+
+# --------------------------------------------------------------------------------------------
+# processedData: z.txt, backgroundMapping.txt
+# --------------------------------------------------------------------------------------------
+
+_Z_COLUMNS = ("image_id", "object_id", "description", "background")
+
+
+def _content_lines(path: Path) -> list[tuple[int, str]]:
+    """(line number, text) of every line up to the last non-blank one.
+
+    Trailing blank lines are tolerated; a blank line in the middle is kept (and rejected by the
+    callers) because in z.txt the line number IS the rectangle number.
+    """
+    lines = _read_text(path).splitlines()
+    while lines and not lines[-1].strip():
+        lines.pop()
+    if not lines:
+        raise _fail(path, "empty file")
+    return list(enumerate(lines, start=1))
+
+
+def _parse_id(path: Path, number: int, token: str, what: str) -> int:
+    if not token.isdigit():
+        raise _fail(path, f"line {number}: {what} {token!r} is not a non-negative integer")
+    return int(token)
+
+
+def read_z_txt(path: PathLike) -> pd.DataFrame:
+    """Read ``z.txt``: one row per line (= per labelled rectangle of the 7037-rectangle release).
+
+    Columns: image_id (int64), object_id (int64), description (str), background (str, e.g.
+    ``pcdb_0002``). The source path is kept in ``df.attrs["source"]`` for later messages.
+    """
+    path = _require_file(path)
+    rows = []
+    for number, line in _content_lines(path):
+        tokens = line.split()
+        if len(tokens) != 4:
+            raise _fail(
+                path,
+                f"line {number}: expected 4 fields '<image id> <object id> <description> <background>', "
+                f"got {len(tokens)}: {line.strip()!r}",
+            )
+        image_id = _parse_id(path, number, tokens[0], "image id")
+        object_id = _parse_id(path, number, tokens[1], "object id")
+        rows.append((image_id, object_id, tokens[2], tokens[3]))
+    z = pd.DataFrame(rows, columns=list(_Z_COLUMNS))
+    z = z.astype({"image_id": np.int64, "object_id": np.int64, "description": str, "background": str})
+    z.attrs["source"] = str(path)
+    return z
+
+
+def image_objects(z: pd.DataFrame) -> dict[int, int]:
+    """Image id -> object id from a :func:`read_z_txt` table; an image with two objects is an error."""
+    source = z.attrs.get("source", "<z table>")
+    pairs = z[["image_id", "object_id"]].drop_duplicates()
+    counts = pairs["image_id"].value_counts()
+    conflicts = counts[counts > 1].index
+    if len(conflicts):
+        first = int(sorted(conflicts)[0])
+        objects = sorted(int(o) for o in pairs.loc[pairs["image_id"] == first, "object_id"])
+        raise CornellFormatError(
+            f"{source}: {len(conflicts)} image(s) map to several objects, e.g. image {first:04d} -> {objects}"
+        )
+    return {int(i): int(o) for i, o in zip(pairs["image_id"], pairs["object_id"])}
+
+
+_MAPPING_IMAGE = re.compile(r"pcd(\d{4,})r\.png")
+_MAPPING_BACKGROUND = re.compile(r"(\S+)r\.png")
+
+
+def read_background_mapping(path: PathLike) -> dict[int, str]:
+    """Read ``backgroundMapping.txt`` (``pcd0000r.png pcdb_0002r.png`` per line): image id -> ``pcdb_0002``."""
+    path = _require_file(path)
+    mapping: dict[int, str] = {}
+    for number, line in _content_lines(path):
+        tokens = line.split()
+        image = _MAPPING_IMAGE.fullmatch(tokens[0]) if len(tokens) == 2 else None
+        background = _MAPPING_BACKGROUND.fullmatch(tokens[1]) if image else None
+        if background is None:
+            raise _fail(path, f"line {number}: expected 'pcdXXXXr.png <background>r.png', got {line.strip()!r}")
+        image_id = int(image.group(1))
+        if image_id in mapping:
+            raise _fail(path, f"line {number}: image {image_id:04d} mapped twice")
+        mapping[image_id] = background.group(1)
+    return mapping
