@@ -13,5 +13,5 @@ urls:
   - {url: "http://pr.cs.cornell.edu/grasping/rect_data/temp/data08.tar.gz", sha256: null}
   - {url: "http://pr.cs.cornell.edu/grasping/rect_data/temp/data09.tar.gz", sha256: null}
   - {url: "http://pr.cs.cornell.edu/grasping/rect_data/temp/data10.tar.gz", sha256: null}
-  - {url: "http://pr.cs.cornell.edu/grasping/rect_data/temp/processedData.zip", sha256: null}
+  - {url: "http://pr.cs.cornell.edu/grasping/rect_data/processedData.zip", sha256: null}
 synthetic: null

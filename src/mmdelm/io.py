@@ -14,6 +14,26 @@ from typing import Any
 import numpy as np
 
 
+def _read_umask() -> int:
+    # The umask can only be read by setting it; done once, at import, before any threads.
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()
+
+
+def chmod_default(path: str | os.PathLike[str]) -> None:
+    """Give ``path`` the mode a plain ``open``/``mkdir`` would (0o666 / 0o777 minus the umask).
+
+    ``tempfile`` creates 0600 files and 0700 folders; renamed into place they would be
+    readable by their owner only.
+    """
+    base = 0o777 if os.path.isdir(path) else 0o666
+    os.chmod(path, base & ~_UMASK)
+
+
 @contextlib.contextmanager
 def atomic_path(target: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; on success rename it onto ``target``.
@@ -30,6 +50,7 @@ def atomic_path(target: str | os.PathLike[str]) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        chmod_default(tmp_path)
         os.replace(tmp_path, target)
     finally:
         if tmp_path.exists():
@@ -45,6 +66,7 @@ def atomic_dir(target: str | os.PathLike[str]) -> Iterator[Path]:
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    chmod_default(tmp)
     try:
         yield tmp
         if target.exists():
