@@ -34,3 +34,55 @@ contact_sheet:
   real_ids:
   - 100
   - 312
+model:
+  n_hidden: 4000
+  lam: 1.0
+  lam_ae: 1.0
+  k1: 2
+  k2: 2
+  n_layers: 4
+  activation: sigmoid
+  dtype: float32
+  random_state: 0
+  name: mm_delm
+encode:
+  rgb:
+    n_layers: 2
+    n_hidden: 4000
+    lam: 1.0
+    activation: sigmoid
+    dtype: float32
+    random_state: 0
+  depth:
+    n_layers: 2
+    n_hidden: 4000
+    lam: 1.0
+    activation: sigmoid
+    dtype: float32
+    random_state: 0
+  concat:
+    n_layers: 4
+    n_hidden: 4000
+    lam: 1.0
+    activation: sigmoid
+    dtype: float32
+    random_state: 0
+fuse:
+  n_layers: 2
+  n_hidden: 4000
+  lam: 1.0
+  activation: sigmoid
+  dtype: float32
+  random_state: 0
+classify:
+  lam: 1.0
+  n_layers: 4
+  n_hidden: 4000
+  lam_ae: 1.0
+  activation: sigmoid
+  dtype: float32
+  random_state: 0
+evaluate:
+  splits:
+  - image
+  - object

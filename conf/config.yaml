@@ -6,6 +6,11 @@ defaults:
   - patches: default
   - splits: default
   - contact_sheet: default
+  - model: mm_delm
+  - encode: default
+  - fuse: default
+  - classify: default
+  - evaluate: default
   - _self_
 
 hydra:

@@ -121,7 +121,7 @@ def write_point_cloud(
     table = np.column_stack([x_mm, y_mm, z_mm, rgb_float, index.astype(np.float64)])
     with atomic_path(path) as tmp, open(tmp, "w", encoding="ascii") as fh:
         fh.write(header)
-        np.savetxt(fh, table, fmt=["%.4f", "%.4f", "%.4f", "%.7g", "%d"], delimiter=" ")
+        np.savetxt(fh, table, fmt=["%.4f", "%.4f", "%.4f", "%.9g", "%d"], delimiter=" ")
 
 
 def format_rectangles(corners: np.ndarray) -> str:

@@ -1,0 +1,3 @@
+# Which cross-validation splits the pipeline evaluates (both are reported; image-wise is the
+# paper's Table 1 protocol).
+splits: [image, object]

@@ -1,0 +1,65 @@
+"""Table 1 of the paper: accuracy of the four models, ours (mean +- std over folds) beside the paper's."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+#: Table 1 of the paper (accuracy %, lambda = 1, n_h = 4000, Cornell, image-wise split).
+PAPER_TABLE1: dict[str, float] = {
+    "rgb": 87.47,
+    "depth": 90.52,
+    "shallow_fusion": 90.39,
+    "mm_delm": 92.58,
+}
+
+MODEL_LABELS: dict[str, str] = {
+    "rgb": "RGB",
+    "depth": "Depth",
+    "shallow_fusion": "Shallow fusion",
+    "mm_delm": "Proposed method (MM-DELM)",
+}
+
+
+def accuracy(y_true: np.ndarray, y_pred: np.ndarray) -> float:
+    """Fraction of equal entries of two (N,) label arrays."""
+    y_true, y_pred = np.asarray(y_true), np.asarray(y_pred)
+    if y_true.shape != y_pred.shape or y_true.size == 0:
+        raise ValueError(f"label arrays must be equal non-empty shapes: {y_true.shape} vs {y_pred.shape}")
+    return float(np.mean(y_true == y_pred))
+
+
+def summarise_folds(fold_accuracies: Sequence[float]) -> dict[str, float]:
+    """Mean and (population) std over folds, in percent."""
+    acc = 100.0 * np.asarray(fold_accuracies, dtype=np.float64)
+    return {"mean": float(acc.mean()), "std": float(acc.std()), "folds": [float(a) for a in acc]}
+
+
+def table1_markdown(results: Mapping[str, Mapping[str, Mapping]], title: str = "") -> str:
+    """Markdown Table 1.
+
+    ``results[split][model]`` holds ``accuracy`` ({mean, std, folds} in %), ``fit_seconds`` and
+    ``predict_seconds`` (totals over folds). One table per split; the paper's column is shown
+    beside ours (the paper reports the image-wise protocol only).
+    """
+    lines = [f"# {title}" if title else "# Table 1: recognition results for different modalities", ""]
+    for split, models in results.items():
+        lines += [
+            f"## {split}-wise {len(next(iter(models.values()))['accuracy']['folds'])}-fold cross-validation",
+            "",
+            "| Modality | Accuracy (%) ours, mean +- std | per fold | Paper (%) | fit s/fold | predict s/fold |",
+            "|---|---:|---|---:|---:|---:|",
+        ]
+        for model, row in models.items():
+            acc = row["accuracy"]
+            n = len(acc["folds"])
+            folds = ", ".join(f"{a:.2f}" for a in acc["folds"])
+            paper = PAPER_TABLE1.get(model)
+            lines.append(
+                f"| {MODEL_LABELS.get(model, model)} | {acc['mean']:.2f} +- {acc['std']:.2f} | {folds} | "
+                f"{'' if paper is None else f'{paper:.2f}'} | {row['fit_seconds'] / n:.2f} | "
+                f"{row['predict_seconds'] / n:.3f} |"
+            )
+        lines.append("")
+    return "\n".join(lines)
