@@ -14,8 +14,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# dvc.yaml's commands call `python`: put the venv first on PATH so they run in it.
 repro: $(STAMP)
-	$(VENV)/bin/dvc repro
+	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(VENV)/bin/dvc repro
 	@echo ""
 	@echo "Done. Results: reports/index.md (report), reports/table1.md, metrics/, reports/figures/"
 

@@ -362,8 +362,11 @@ def _write_image(out: Path, config: SyntheticConfig, image_id: int, r: RenderedI
         write_depth_tiff(folder / f"{name}d.tiff", depth)
     if config.depth_format in ("pcd", "both"):
         write_point_cloud(folder / f"{name}.txt", r.scene.depth, r.scene.rgb, FX, FY, CX, CY)
-    write_rectangles(folder / f"{name}cpos.txt", r.positives)
-    write_rectangles(folder / f"{name}cneg.txt", r.negatives)
+    # An image without rectangles of a class has no file for it, as pcd0100 has no cneg file in
+    # the real release (an empty rectangle file is malformed input to the reader).
+    for suffix, rects in (("cpos", r.positives), ("cneg", r.negatives)):
+        if len(rects):
+            write_rectangles(folder / f"{name}{suffix}.txt", rects)
 
 
 def generate_dataset(out_dir: Path, config: SyntheticConfig = SyntheticConfig(), progress: bool = True) -> dict:
