@@ -16,6 +16,8 @@ stages:
       - data
     outs:
       - ${paths.raw}
+      - ${paths.metrics}/download.json:
+          cache: false
 
   contact_sheet:
     cmd: python -m stages.contact_sheet ${hydra}
@@ -55,4 +57,77 @@ stages:
     outs:
       - ${paths.splits}
       - ${paths.metrics}/splits.json:
+          cache: false
+
+  encode:
+    matrix:
+      input: [rgb, depth, concat]
+    cmd: python -m stages.encode "encode.inputs=[${item.input}]" ${hydra}
+    deps:
+      - stages/encode.py
+      - src/mmdelm/models
+      - src/mmdelm/evaluation/staged.py
+      - ${paths.patches}
+      - ${paths.splits}
+    params:
+      - encode.${item.input}
+      - evaluate
+    outs:
+      - ${paths.encodings}/${item.input}.npz
+
+  fuse:
+    cmd: python -m stages.fuse ${hydra}
+    deps:
+      - stages/fuse.py
+      - src/mmdelm/models
+      - src/mmdelm/evaluation/staged.py
+      - ${paths.encodings}/rgb.npz
+      - ${paths.encodings}/depth.npz
+    params:
+      - fuse
+      - evaluate
+    outs:
+      - ${paths.fused}
+
+  classify:
+    cmd: python -m stages.classify ${hydra}
+    deps:
+      - stages/classify.py
+      - src/mmdelm/models
+      - src/mmdelm/evaluation/staged.py
+      - ${paths.patches}
+      - ${paths.splits}
+      - ${paths.encodings}/rgb.npz
+      - ${paths.encodings}/depth.npz
+      - ${paths.encodings}/concat.npz
+      - ${paths.fused}
+    params:
+      - classify
+      - evaluate
+      - encode.rgb.n_layers
+      - encode.depth.n_layers
+    outs:
+      - ${paths.predictions}
+
+  table1:
+    cmd: python -m stages.table1 ${hydra}
+    deps:
+      - stages/table1.py
+      - src/mmdelm/evaluation
+      - ${paths.patches}
+      - ${paths.splits}
+      - ${paths.predictions}
+      - ${paths.metrics}/download.json
+    params:
+      - evaluate
+      - classify.n_hidden
+      - classify.lam
+      - classify.lam_ae
+    outs:
+      - ${paths.reports}/table1.md:
+          cache: false
+      - ${paths.metrics}/table1_folds.csv:
+          cache: false
+    metrics:
+      - ${paths.metrics}/table1.json:
           cache: false

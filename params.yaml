@@ -4,6 +4,9 @@ paths:
   download_cache: data/download-cache
   patches: data/patches.npz
   splits: data/splits.npz
+  encodings: data/encode
+  fused: data/fuse.npz
+  predictions: data/predictions.npz
   reports: reports
   figures: reports/figures
   metrics: metrics
@@ -41,37 +44,36 @@ model:
   k1: 2
   k2: 2
   n_layers: 4
-  activation: sigmoid
   dtype: float32
   random_state: 0
   name: mm_delm
 encode:
+  inputs:
+  - rgb
+  - depth
+  - concat
   rgb:
     n_layers: 2
     n_hidden: 4000
     lam: 1.0
-    activation: sigmoid
     dtype: float32
     random_state: 0
   depth:
     n_layers: 2
     n_hidden: 4000
     lam: 1.0
-    activation: sigmoid
     dtype: float32
     random_state: 0
   concat:
     n_layers: 4
     n_hidden: 4000
     lam: 1.0
-    activation: sigmoid
     dtype: float32
     random_state: 0
 fuse:
   n_layers: 2
   n_hidden: 4000
   lam: 1.0
-  activation: sigmoid
   dtype: float32
   random_state: 0
 classify:
@@ -79,7 +81,6 @@ classify:
   n_layers: 4
   n_hidden: 4000
   lam_ae: 1.0
-  activation: sigmoid
   dtype: float32
   random_state: 0
 evaluate:

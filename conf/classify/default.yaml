@@ -4,6 +4,5 @@ lam: ${model.lam}
 n_layers: ${model.n_layers}
 n_hidden: ${model.n_hidden}
 lam_ae: ${model.lam_ae}
-activation: ${model.activation}
 dtype: ${model.dtype}
 random_state: ${model.random_state}

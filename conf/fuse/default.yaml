@@ -2,6 +2,5 @@
 n_layers: ${model.k2}
 n_hidden: ${model.n_hidden}
 lam: ${model.lam_ae}
-activation: ${model.activation}
 dtype: ${model.dtype}
 random_state: ${model.random_state}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -30,10 +31,12 @@ def accuracy(y_true: np.ndarray, y_pred: np.ndarray) -> float:
     return float(np.mean(y_true == y_pred))
 
 
-def summarise_folds(fold_accuracies: Sequence[float]) -> dict[str, float]:
-    """Mean and (population) std over folds, in percent."""
+def summarise_folds(fold_accuracies: Sequence[float]) -> dict[str, Any]:
+    """Mean and (population) std over folds and each fold's accuracy (``folds``: fold index ->
+    value, a mapping so that `dvc metrics show` lists every fold), all in percent."""
     acc = 100.0 * np.asarray(fold_accuracies, dtype=np.float64)
-    return {"mean": float(acc.mean()), "std": float(acc.std()), "folds": [float(a) for a in acc]}
+    return {"mean": float(acc.mean()), "std": float(acc.std()),
+            "folds": {str(f): float(a) for f, a in enumerate(acc)}}
 
 
 def table1_markdown(results: Mapping[str, Mapping[str, Mapping]], title: str = "") -> str:
@@ -54,7 +57,7 @@ def table1_markdown(results: Mapping[str, Mapping[str, Mapping]], title: str = "
         for model, row in models.items():
             acc = row["accuracy"]
             n = len(acc["folds"])
-            folds = ", ".join(f"{a:.2f}" for a in acc["folds"])
+            folds = ", ".join(f"{a:.2f}" for a in acc["folds"].values())
             paper = PAPER_TABLE1.get(model)
             lines.append(
                 f"| {MODEL_LABELS.get(model, model)} | {acc['mean']:.2f} +- {acc['std']:.2f} | {folds} | "

@@ -1,0 +1,70 @@
+"""Hydra app: cross-validate ONE model in memory (the scikit-learn-style estimator).
+
+    python -m stages.train model=depth
+    python -m stages.train -m model=rgb,depth,shallow_fusion,mm_delm         # Table 1 as a multirun
+    python -m stages.train -m model.n_hidden=range(500,5001,500) 'model.lam=10**0,...'  # a sweep
+
+Each run writes result.json (tidy per-fold rows: model, n_hidden, lambda, split, fold, accuracy,
+fit and predict seconds, plus the config) into its Hydra output folder;
+`python -m stages.collect <multirun folder>` gathers them into one table. Reads the patches and
+splits artifacts of the DVC pipeline (`dvc repro splits` first).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from mmdelm.evaluation.splits import fold_indices, load_splits
+from mmdelm.evaluation.staged import build_model, model_inputs
+from mmdelm.evaluation.table1 import accuracy
+from mmdelm.features.dataset import PatchSet
+from mmdelm.io import write_json
+from stages._app import hydra_app, to_dict
+
+log = logging.getLogger(__name__)
+
+
+def cross_validate(cfg: DictConfig) -> list[dict]:
+    """Per-fold result rows of ``cfg.model`` on every split of ``cfg.evaluate.splits``."""
+    patches = PatchSet.load(cfg.paths.patches)
+    splits = load_splits(cfg.paths.splits)
+    params = to_dict(cfg.model)
+    rows = []
+    for split in cfg.evaluate.splits:
+        folds = splits[split]
+        for f in tqdm(range(int(folds.max()) + 1), desc=f"{params['name']} ({split}-wise)", unit="fold"):
+            train, test = fold_indices(folds, f)
+            model = build_model(params["name"], params)
+            start = time.perf_counter()
+            model.fit(model_inputs(params["name"], patches, train), patches.label[train])
+            fitted = time.perf_counter()
+            predicted = model.predict(model_inputs(params["name"], patches, test))
+            rows.append({
+                "model": params["name"], "n_hidden": params["n_hidden"], "lambda": params["lam"],
+                "lambda_ae": params["lam_ae"], "split": split, "fold": f,
+                "accuracy": accuracy(patches.label[test], predicted),
+                "fit_seconds": fitted - start, "predict_seconds": time.perf_counter() - fitted,
+            })
+    return rows
+
+
+def run(cfg: DictConfig) -> list[dict]:
+    rows = cross_validate(cfg)
+    out = Path(HydraConfig.get().runtime.output_dir) / "result.json"
+    write_json(out, {"rows": rows, "config": {k: to_dict(cfg[k]) for k in ("model", "splits", "evaluate")}})
+    for split in cfg.evaluate.splits:
+        accs = [r["accuracy"] for r in rows if r["split"] == split]
+        log.info("%s %s-wise: %.2f%% mean over %d folds", cfg.model.name, split, 100 * sum(accs) / len(accs), len(accs))
+    return rows
+
+
+main = hydra_app(run)
+
+if __name__ == "__main__":
+    main()
