@@ -131,3 +131,23 @@ stages:
     metrics:
       - ${paths.metrics}/table1.json:
           cache: false
+
+  sweep:
+    cmd: python -m stages.sweep ${hydra}
+    deps:
+      - stages/sweep.py
+      - src/mmdelm/models
+      - src/mmdelm/evaluation/sweep.py
+      - src/mmdelm/evaluation/staged.py
+      - ${paths.patches}
+      - ${paths.splits}
+    params:
+      - sweep
+      - model
+    outs:
+      # one cached row per (grid point, fold); kept between runs so only new points are computed
+      - ${paths.sweep_cache}:
+          persist: true
+          cache: false
+      - ${paths.metrics}/sweep.csv:
+          cache: false

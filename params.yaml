@@ -7,6 +7,7 @@ paths:
   encodings: data/encode
   fused: data/fuse.npz
   predictions: data/predictions.npz
+  sweep_cache: data/sweep-cache
   reports: reports
   figures: reports/figures
   metrics: metrics
@@ -87,3 +88,23 @@ evaluate:
   splits:
   - image
   - object
+sweep:
+  model: mm_delm
+  n_hidden:
+  - 500
+  - 1000
+  - 2000
+  - 3000
+  - 4000
+  - 5000
+  lam:
+  - 1.0
+  - 100.0
+  - 10000.0
+  - 1000000.0
+  - 100000000.0
+  - 10000000000.0
+  lam_scope: all
+  split: image
+  fixed_lam: 1.0
+  fixed_n_hidden: 4000

@@ -11,6 +11,7 @@ defaults:
   - fuse: default
   - classify: default
   - evaluate: default
+  - sweep: default
   - _self_
 
 hydra:

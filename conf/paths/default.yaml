@@ -7,6 +7,7 @@ splits: ${paths.data}/splits.npz
 encodings: ${paths.data}/encode
 fused: ${paths.data}/fuse.npz
 predictions: ${paths.data}/predictions.npz
+sweep_cache: ${paths.data}/sweep-cache
 reports: reports
 figures: ${paths.reports}/figures
 metrics: metrics

@@ -1,0 +1,52 @@
+"""Stage: the n_hidden x lambda sensitivity sweep -> metrics/sweep.csv (Figs. 10-12).
+
+Each (grid point, fold) row is cached in paths.sweep_cache under a hash of its parameters, the
+data artifacts and the model code, so adding a grid point computes only that point. The same
+table comes from a Hydra multirun of stages.train collected with stages.collect.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from mmdelm.evaluation.results import rows_frame
+from mmdelm.evaluation.splits import load_splits
+from mmdelm.evaluation.sweep import file_fingerprint, run_sweep
+from mmdelm.features.dataset import PatchSet
+from mmdelm.io import atomic_path
+from stages._app import hydra_app, to_dict
+
+log = logging.getLogger(__name__)
+
+MODEL_SOURCES = sorted((Path(__file__).resolve().parent.parent / "src" / "mmdelm" / "models").glob("*.py"))
+
+
+def run(cfg: DictConfig) -> None:
+    s = cfg.sweep
+    patches = PatchSet.load(cfg.paths.patches)
+    folds = load_splits(cfg.paths.splits)[s.split]
+    base = dict(to_dict(cfg.model), name=s.model)
+    fingerprint = file_fingerprint([cfg.paths.patches, cfg.paths.splits, *MODEL_SOURCES])
+    cache = Path(cfg.paths.sweep_cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    rows, computed = run_sweep(
+        s.model, base, list(s.n_hidden), list(s.lam), s.lam_scope, patches, folds, s.split, cache,
+        fingerprint, progress=lambda jobs: tqdm(jobs, desc="sweep (n_hidden, fold)", unit="job"),
+    )
+    out = Path(cfg.paths.metrics) / "sweep.csv"
+    with atomic_path(out) as tmp:
+        rows_frame(rows).to_csv(tmp, index=False)
+    log.info("%d rows (%d computed now, %d cached) in %.1f s -> %s",
+             len(rows), computed, len(rows) - computed, time.perf_counter() - start, out)
+
+
+main = hydra_app(run)
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""Sweeps: per-point caching, the classifier-only shortcut, and DVC path == Hydra multirun path."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from mmdelm.evaluation.splits import make_splits, save_splits
+from mmdelm.evaluation.sweep import fit_predict_fold, point_params, readout_sweep_fold, run_sweep
+from tests.test_config import ROOT
+from tests.test_staged import small_patches
+
+BASE = {"name": "mm_delm", "n_hidden": 30, "lam": 1.0, "lam_ae": 1.0, "k1": 2, "k2": 2, "n_layers": 4,
+        "dtype": "float32", "random_state": 0}
+
+
+@pytest.fixture(scope="module")
+def data():
+    patches = small_patches(120)
+    folds = make_splits(patches.image_id, patches.object_id, patches.label, 3, 0)["image"]
+    return patches, folds
+
+
+def test_classifier_scope_shortcut_equals_full_fits(data):
+    patches, folds = data
+    lams = [1.0, 100.0, 1e6]
+    shortcut = readout_sweep_fold("mm_delm", point_params(BASE, 30, lams[0], "classifier"), lams,
+                                  patches, folds, 1, "image")
+    for row, lam in zip(shortcut, lams):
+        full = fit_predict_fold("mm_delm", point_params(BASE, 30, lam, "classifier"), patches, folds, 1, "image")
+        assert row["accuracy"] == full["accuracy"] and row["lambda"] == lam and row["lambda_ae"] == 1.0
+
+
+def test_adding_a_grid_point_computes_only_that_point(data, tmp_path):
+    patches, folds = data
+    rows, computed = run_sweep("mm_delm", BASE, [20, 30], [1.0, 1e4], "all", patches, folds, "image", tmp_path, "fp")
+    assert computed == 2 * 2 * 3 and len(rows) == 12
+    rows2, computed2 = run_sweep("mm_delm", BASE, [20, 30], [1.0, 1e4, 1e8], "all", patches, folds, "image", tmp_path, "fp")
+    assert computed2 == 2 * 3 and len(rows2) == 18
+    old = {(r["n_hidden"], r["lambda"], r["fold"]): r["accuracy"] for r in rows}
+    assert all(old[k] == r["accuracy"] for r in rows2 if (k := (r["n_hidden"], r["lambda"], r["fold"])) in old)
+    _, computed3 = run_sweep("mm_delm", BASE, [20, 30], [1.0, 1e4], "all", patches, folds, "image", tmp_path, "other-data")
+    assert computed3 == 12  # new data fingerprint: nothing reused
+
+
+@pytest.mark.slow
+def test_hydra_multirun_with_joblib_gives_the_dvc_sweep_table(data, tmp_path):
+    patches, _ = data
+    data_dir = tmp_path / "data"
+    data_dir.mkdir()
+    patches.save(data_dir / "patches.npz")
+    save_splits(data_dir / "splits.npz", make_splits(patches.image_id, patches.object_id, patches.label, 3, 0))
+    sweep_dir = tmp_path / "multirun"
+    cmd = [sys.executable, "-m", "stages.train", "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+           f"hydra.sweep.dir={sweep_dir}", f"paths.data={data_dir}", "evaluate.splits=[image]",
+           "model.n_hidden=20,30", "model.lam=1,1e4"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    subprocess.run(cmd, cwd=ROOT, env=env, check=True, capture_output=True, timeout=300)
+    out = tmp_path / "multirun.csv"
+    subprocess.run([sys.executable, "-m", "stages.collect", str(sweep_dir), "--out", str(out)],
+                   cwd=ROOT, env=env, check=True, capture_output=True, timeout=120)
+    multirun = pd.read_csv(out)
+    folds = np.load(data_dir / "splits.npz")["image"]
+    rows, _ = run_sweep("mm_delm", BASE, [20, 30], [1.0, 1e4], "all", patches, folds, "image", tmp_path / "cache", "fp")
+    dvc = pd.DataFrame(rows)
+    key = ["n_hidden", "lambda", "fold"]
+    merged = multirun.merge(dvc, on=key, suffixes=("_multirun", "_dvc"))
+    assert len(merged) == len(multirun) == 12
+    assert (merged["accuracy_multirun"] == merged["accuracy_dvc"]).all()
+    assert (merged["lambda_ae_multirun"] == merged["lambda_ae_dvc"]).all()
+    assert json.loads(next(sweep_dir.rglob("result.json")).read_text())["config"]["model"]["name"] == "mm_delm"
