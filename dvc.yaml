@@ -151,3 +151,71 @@ stages:
           cache: false
       - ${paths.metrics}/sweep.csv:
           cache: false
+
+  report:
+    cmd: python -m stages.report ${hydra}
+    deps:
+      - stages/report.py
+      - src/mmdelm/report/figures.py
+      - ${paths.metrics}/table1.json
+      - ${paths.metrics}/sweep.csv
+      - ${paths.predictions}
+      - ${paths.patches}
+      - ${paths.splits}
+      - ${paths.raw}
+    params:
+      - report
+      - data
+      - patches
+      - splits
+      - model
+      - evaluate
+      - sweep
+    outs:
+      - ${paths.reports}/index.md:
+          cache: false
+      - ${paths.reports}/plots:
+          cache: false
+      - ${paths.figures}/table1.png:
+          cache: false
+      - ${paths.figures}/table1.svg:
+          cache: false
+      - ${paths.figures}/timings.png:
+          cache: false
+      - ${paths.figures}/timings.svg:
+          cache: false
+      - ${paths.figures}/fig10_surface.png:
+          cache: false
+      - ${paths.figures}/fig10_surface.svg:
+          cache: false
+      - ${paths.figures}/fig10_heatmap.png:
+          cache: false
+      - ${paths.figures}/fig10_heatmap.svg:
+          cache: false
+      - ${paths.figures}/fig11.png:
+          cache: false
+      - ${paths.figures}/fig11.svg:
+          cache: false
+      - ${paths.figures}/fig12.png:
+          cache: false
+      - ${paths.figures}/fig12.svg:
+          cache: false
+      - ${paths.figures}/fig9_verdicts.png:
+          cache: false
+      - ${paths.figures}/fig9_verdicts.svg:
+          cache: false
+
+# `dvc plots show` draws the sweep curves (written by the report stage; mean over folds, %).
+plots:
+  - Fig. 11 - accuracy against n_h at fixed lambda:
+      x: n_hidden
+      y:
+        reports/plots/fig11_accuracy_vs_n_hidden.csv: accuracy_mean
+      x_label: number of hidden nodes n_h
+      y_label: accuracy (%)
+  - Fig. 12 - accuracy against lambda at fixed n_h:
+      x: log10_lambda
+      y:
+        reports/plots/fig12_accuracy_vs_lambda.csv: accuracy_mean
+      x_label: log10 lambda
+      y_label: accuracy (%)

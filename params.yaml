@@ -108,3 +108,5 @@ sweep:
   split: image
   fixed_lam: 1.0
   fixed_n_hidden: 4000
+report:
+  n_verdict_images: 4

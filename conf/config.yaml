@@ -12,6 +12,7 @@ defaults:
   - classify: default
   - evaluate: default
   - sweep: default
+  - report: default
   - _self_
 
 hydra:

@@ -1,0 +1,479 @@
+"""Result figures (Table 1, timings, Figs. 9-12) and the sweep summaries behind them."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
+from matplotlib.text import Text  # noqa: E402
+
+from mmdelm.evaluation.table1 import MODEL_LABELS, PAPER_TABLE1  # noqa: E402
+from mmdelm.report import figures  # noqa: E402
+from mmdelm.report.figures import (  # noqa: E402
+    MODEL_COLOURS,
+    best_point,
+    plot_fig10,
+    plot_fig11,
+    plot_fig12,
+    plot_table1,
+    plot_timings,
+    plot_verdicts,
+    pow10_label,
+    sweep_summary,
+)
+
+MODELS = ["rgb", "depth", "shallow_fusion", "mm_delm"]
+
+
+# --------------------------------------------------------------------------------------------
+# Fixtures: made-up but plausible tables
+# --------------------------------------------------------------------------------------------
+
+
+def make_sweep(n_hiddens, lams, n_folds=3, models=("mm_delm",), split="image", seed=0, drop=()):
+    """Tidy sweep rows; accuracy rises with n_hidden and falls with lambda, plus fold noise."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for model, nh, lam in itertools.product(models, n_hiddens, lams):
+        if (nh, lam) in drop:
+            continue
+        base = 0.90 - 0.03 * math.exp(-nh / 1500) - 0.004 * abs(math.log10(lam) - 1)
+        for fold in range(n_folds):
+            rows.append({
+                "model": model, "n_hidden": nh, "lambda": float(lam), "lambda_ae": float(lam), "split": split,
+                "fold": fold, "accuracy": float(np.clip(base + rng.normal(0, 0.005), 0, 1)),
+                "fit_seconds": nh / 1000 + rng.random(), "predict_seconds": nh / 1e5,
+            })
+    return pd.DataFrame(rows)
+
+
+def make_results(splits=("image", "object"), n_folds=5, seed=0):
+    rng = np.random.default_rng(seed)
+    fit = {"rgb": 40.0, "depth": 20.0, "shallow_fusion": 60.0, "mm_delm": 95.0}
+    predict = {"rgb": 0.5, "depth": 0.2, "shallow_fusion": 0.6, "mm_delm": 0.004}
+    results = {}
+    for k, split in enumerate(splits):
+        results[split] = {}
+        for model in MODELS:
+            folds = PAPER_TABLE1[model] - 1.0 - 3.0 * k + rng.normal(0, 1.0, n_folds)
+            results[split][model] = {
+                "accuracy": {"mean": float(folds.mean()), "std": float(folds.std()),
+                             "folds": {str(i): float(a) for i, a in enumerate(folds)}},
+                "fit_seconds": fit[model] * n_folds, "predict_seconds": predict[model] * n_folds,
+                "n_hidden": 4000, "lambda": 1.0,
+            }
+    return results
+
+
+@pytest.fixture
+def sweep():
+    return make_sweep([1000, 2000, 3000], [1.0, 1e2, 1e4, 1e6])
+
+
+# --------------------------------------------------------------------------------------------
+# Checks on written files and drawn figures
+# --------------------------------------------------------------------------------------------
+
+
+def check_written(paths, stem, min_side=300):
+    """PNG + SVG at ``stem``; the PNG decodes to a sane size; the SVG's text."""
+    png, svg = stem.with_name(stem.name + ".png"), stem.with_name(stem.name + ".svg")
+    assert png in paths and svg in paths
+    image = cv2.imread(str(png))
+    assert image is not None, f"{png} does not decode"
+    h, w = image.shape[:2]
+    assert min(h, w) >= min_side and max(h, w) <= 6000, (h, w)
+    assert image.std() > 5, "blank image"
+    text = svg.read_text(encoding="utf-8")
+    assert text.lstrip().startswith("<?xml") and "</svg>" in text
+    # No temporary files left beside the targets.
+    assert not [p for p in stem.parent.iterdir() if p.name.startswith(".")]
+    return text
+
+
+def svg_text(svg: str) -> str:
+    """The SVG with XML escapes undone, for matching labels."""
+    return svg.replace("&amp;", "&").replace("&lt;", "<").replace("&gt;", ">").replace("&#x27;", "'")
+
+
+def drawn_texts(fig):
+    """(text, window extent) of every non-empty text as it is drawn.
+
+    Recorded during the draw: 3-D axes place their tick labels only then (asking an axis for
+    its tick labels afterwards resets them to 2-D positions).
+    """
+    drawn = []
+    original = Text.draw
+
+    def recording_draw(self, renderer):
+        original(self, renderer)
+        if self.get_visible() and self.get_text().strip():
+            drawn.append((self, self.get_window_extent(renderer)))
+
+    Text.draw = recording_draw
+    try:
+        fig.canvas.draw()
+    finally:
+        Text.draw = original
+    return drawn
+
+
+def assert_legible_and_no_overlap(fig):
+    """Every text >= 9 pt, and no two texts of the figure overlap (tick labels included).
+
+    Only axis-aligned texts are compared: the window extent of an obliquely rotated text (the
+    axis labels of a 3-D plot) is its bounding box, far larger than the text itself.
+    """
+    drawn = drawn_texts(fig)
+    assert drawn
+    small = [(t.get_text(), t.get_fontsize()) for t, _ in drawn if t.get_fontsize() < 9]
+    assert not small, small
+    aligned = [(t, box) for t, box in drawn if abs(t.get_rotation() % 90) < 1e-6]
+    for (a, ba), (b, bb) in itertools.combinations(aligned, 2):
+        overlap_w = min(ba.x1, bb.x1) - max(ba.x0, bb.x0)
+        overlap_h = min(ba.y1, bb.y1) - max(ba.y0, bb.y0)
+        assert overlap_w <= 1 or overlap_h <= 1, f"texts overlap: {a.get_text()!r} and {b.get_text()!r}"
+
+
+# --------------------------------------------------------------------------------------------
+# sweep_summary and best_point
+# --------------------------------------------------------------------------------------------
+
+
+def test_sweep_summary_hand_computed():
+    rows = [
+        # (model, n_hidden, lambda, fold, accuracy, fit_seconds)
+        ("mm_delm", 500, 1.0, 0, 0.80, 1.0),
+        ("mm_delm", 500, 1.0, 1, 0.90, 3.0),
+        ("mm_delm", 500, 10.0, 0, 0.70, 2.0),
+        ("mm_delm", 500, 10.0, 1, 0.70, 2.0),
+        ("mm_delm", 500, 10.0, 2, 0.76, 5.0),
+        ("rgb", 500, 1.0, 0, 0.50, 0.5),
+    ]
+    sweep = pd.DataFrame([
+        {"model": m, "n_hidden": n, "lambda": lam, "lambda_ae": lam, "split": "image", "fold": f,
+         "accuracy": a, "fit_seconds": t, "predict_seconds": t / 10}
+        for m, n, lam, f, a, t in rows
+    ])
+    out = sweep_summary(sweep)
+    assert list(out.columns[:8]) == ["model", "split", "n_hidden", "lambda", "accuracy_mean", "accuracy_std",
+                                     "n_folds", "fit_seconds_mean"]
+    assert len(out) == 3
+    assert list(out["model"]) == ["rgb", "mm_delm", "mm_delm"]  # Table 1's model order
+    by_key = out.set_index(["model", "lambda"])
+    a = by_key.loc[("mm_delm", 1.0)]
+    assert a["accuracy_mean"] == pytest.approx(85.0)
+    assert a["accuracy_std"] == pytest.approx(5.0)  # population std of 80, 90
+    assert a["n_folds"] == 2 and a["fit_seconds_mean"] == pytest.approx(2.0)
+    b = by_key.loc[("mm_delm", 10.0)]
+    assert b["accuracy_mean"] == pytest.approx(72.0)
+    assert b["accuracy_std"] == pytest.approx(math.sqrt(((2**2) * 2 + 4**2) / 3))
+    assert b["n_folds"] == 3 and b["fit_seconds_mean"] == pytest.approx(3.0)
+    c = by_key.loc[("rgb", 1.0)]
+    assert c["accuracy_mean"] == pytest.approx(50.0) and c["accuracy_std"] == 0.0 and c["n_folds"] == 1
+
+
+def test_sweep_summary_rejects_percent_and_missing_columns(sweep):
+    with pytest.raises(ValueError, match="fraction"):
+        sweep_summary(sweep.assign(accuracy=sweep["accuracy"] * 100))
+    with pytest.raises(ValueError, match="lacks columns"):
+        sweep_summary(sweep.drop(columns="fold"))
+
+
+def test_best_point_hand_made():
+    sweep = pd.DataFrame([
+        {"model": "mm_delm", "n_hidden": nh, "lambda": lam, "lambda_ae": lam, "split": "image", "fold": f,
+         "accuracy": acc, "fit_seconds": 1.0, "predict_seconds": 0.1}
+        for nh, lam, accs in [
+            (1000, 1.0, [0.90, 0.92]),  # mean 91
+            (2000, 1.0, [0.93, 0.95]),  # mean 94 (best)
+            (2000, 1e3, [0.94, 0.93]),  # mean 93.5
+            (3000, 1e3, [0.80, 0.82]),
+        ]
+        for f, acc in enumerate(accs)
+    ])
+    best = best_point(sweep)
+    assert set(best) == {"n_hidden", "lambda", "accuracy_mean", "accuracy_std"}
+    assert best["n_hidden"] == 2000 and best["lambda"] == 1.0
+    assert best["accuracy_mean"] == pytest.approx(94.0) and best["accuracy_std"] == pytest.approx(1.0)
+    assert isinstance(best["n_hidden"], int) and isinstance(best["lambda"], float)
+
+
+def test_best_point_ties_prefer_smaller_std_then_smaller_model():
+    sweep = pd.DataFrame([
+        {"model": "mm_delm", "n_hidden": nh, "lambda": 1.0, "lambda_ae": 1.0, "split": "image", "fold": f,
+         "accuracy": acc, "fit_seconds": 1.0, "predict_seconds": 0.1}
+        for nh, accs in [(3000, [0.9, 0.9]), (1000, [0.9, 0.9]), (2000, [0.88, 0.92])]
+        for f, acc in enumerate(accs)
+    ])
+    assert best_point(sweep)["n_hidden"] == 1000
+
+
+# --------------------------------------------------------------------------------------------
+# Table 1 and timings
+# --------------------------------------------------------------------------------------------
+
+
+def test_plot_table1(tmp_path):
+    results = make_results()
+    stem = tmp_path / "table1"
+    paths = plot_table1(results, stem)
+    svg = svg_text(check_written(paths, stem))
+    assert "accuracy (%)" in svg and "not 0" in svg  # zoomed axis, and it says so
+    for model in MODELS:
+        assert MODEL_LABELS[model].split()[0] in svg
+        assert f"{PAPER_TABLE1[model]:.2f}" in svg  # the paper's value labelled on its bar
+        assert f"{results['image'][model]['accuracy']['mean']:.2f}" in svg
+    assert "image-wise" in svg and "object-wise" in svg and "paper" in svg
+    fig = figures.figure_table1(results)
+    assert_legible_and_no_overlap(fig)
+    assert fig.axes[0].get_ylim()[0] > 50
+
+
+def test_plot_table1_single_split_and_low_values_start_at_zero(tmp_path):
+    results = make_results(splits=("image",))
+    for row in results["image"].values():
+        row["accuracy"]["mean"] = 40.0
+    paths = plot_table1(results, tmp_path / "t1")
+    svg = svg_text(check_written(paths, tmp_path / "t1"))
+    assert "object-wise" not in svg and "not 0" not in svg
+    assert figures.figure_table1(results).axes[0].get_ylim()[0] == 0
+
+
+def test_plot_timings(tmp_path):
+    results = make_results()
+    stem = tmp_path / "timings"
+    svg = svg_text(check_written(plot_timings(results, stem), stem))
+    assert "training time per fold (s)" in svg and "prediction time per fold (s)" in svg
+    fig = figures.figure_timings(results)
+    train_ax, predict_ax = fig.axes[:2]
+    assert train_ax.get_yscale() == "linear"  # 20..95 s: narrow range
+    assert predict_ax.get_yscale() == "log"  # 4 ms..0.6 s: wide range
+    assert "95.0 s" in svg and "475" not in svg  # per fold (475 s total / 5 folds)
+    assert_legible_and_no_overlap(fig)
+
+
+def test_model_colours_fixed_and_distinct():
+    assert set(MODEL_COLOURS) == set(MODELS)
+    assert len(set(MODEL_COLOURS.values())) == len(MODELS)
+    assert figures.model_colour("something_else") == figures.model_colour("something_else")
+
+
+# --------------------------------------------------------------------------------------------
+# Fig. 10
+# --------------------------------------------------------------------------------------------
+
+
+def test_plot_fig10(tmp_path, sweep):
+    paths = plot_fig10(sweep, tmp_path / "fig10_surface", tmp_path / "fig10_heatmap")
+    assert len(paths) == 4
+    surface = svg_text(check_written(paths, tmp_path / "fig10_surface"))
+    heatmap = svg_text(check_written(paths, tmp_path / "fig10_heatmap"))
+    for svg in (surface, heatmap):
+        assert "number of hidden nodes" in svg and "mean test accuracy (%)" in svg and "Fig. 10" in svg
+    assert "accuracy (%)" in surface
+    # Every cell's value is written in the heatmap.
+    summary = sweep_summary(sweep)
+    for value in summary["accuracy_mean"]:
+        assert f"{value:.1f}" in heatmap
+
+
+def test_fig10_full_paper_grid_ticks_do_not_collide():
+    sweep = make_sweep([500 * k for k in range(1, 11)], [10.0**k for k in range(11)], n_folds=2)
+    for fig in (figures.figure_fig10_heatmap(sweep), figures.figure_fig10_surface(sweep)):
+        assert_legible_and_no_overlap(fig)
+    heat = figures.figure_fig10_heatmap(sweep).axes[0]
+    assert [t.get_text() for t in heat.get_yticklabels()] == [pow10_label(10.0**k) for k in range(11)]
+    assert len(heat.get_xticklabels()) == 10
+
+
+def test_fig10_incomplete_grid(tmp_path):
+    drop = {(3000, 1e4), (3000, 1e6), (2000, 1e6)}
+    sweep = make_sweep([1000, 2000, 3000], [1.0, 1e2, 1e4, 1e6], drop=drop)
+    paths = plot_fig10(sweep, tmp_path / "s", tmp_path / "h")
+    heatmap = svg_text(check_written(paths, tmp_path / "h"))
+    assert "not computed" in heatmap
+    check_written(paths, tmp_path / "s")
+    image = figures.figure_fig10_heatmap(sweep).axes[0].images[0].get_array()
+    assert np.ma.getmaskarray(image).sum() == len(drop)
+
+
+@pytest.mark.parametrize("shape", ["row", "column", "point"])
+def test_fig10_degenerate_grids(tmp_path, shape):
+    nhs, lams = {"row": ([1000, 2000, 3000], [1.0]), "column": ([2000], [1.0, 1e2, 1e4]),
+                 "point": ([2000], [1e2])}[shape]
+    sweep = make_sweep(nhs, lams)
+    paths = plot_fig10(sweep, tmp_path / "s", tmp_path / "h")
+    check_written(paths, tmp_path / "s", min_side=200)
+    check_written(paths, tmp_path / "h", min_side=200)
+
+
+def test_fig10_picks_mm_delm_and_image_split():
+    sweep = pd.concat([make_sweep([1000, 2000], [1.0, 10.0], models=("rgb", "mm_delm")),
+                       make_sweep([1000, 2000], [1.0, 10.0], split="object", seed=1)])
+    fig = figures.figure_fig10_heatmap(sweep)
+    title = fig.axes[0].get_title()
+    assert MODEL_LABELS["mm_delm"] in title and "image-wise" in title
+    fig = figures.figure_fig10_heatmap(sweep, model="rgb", split="image")
+    assert "RGB" in fig.axes[0].get_title()
+    with pytest.raises(ValueError, match="split"):
+        figures.figure_fig10_heatmap(sweep, split="nope")
+
+
+# --------------------------------------------------------------------------------------------
+# Figs. 11 and 12
+# --------------------------------------------------------------------------------------------
+
+
+def test_plot_fig11(tmp_path, sweep):
+    stem = tmp_path / "fig11"
+    svg = svg_text(check_written(plot_fig11(sweep, 1e2, stem), stem))
+    assert "number of hidden nodes" in svg and "test accuracy (%)" in svg and "best" in svg
+    assert "nearest" not in svg
+    fig = figures.figure_fig11(sweep, 1e2)
+    assert_legible_and_no_overlap(fig)
+    ax = fig.axes[0]
+    # The plotted means are those of lambda = 100.
+    expected = sweep_summary(sweep).query("`lambda` == 100.0").sort_values("n_hidden")["accuracy_mean"]
+    line = next(l for l in ax.get_lines() if len(l.get_xdata()) == 3)
+    np.testing.assert_allclose(line.get_ydata(), expected.to_numpy())
+
+
+def test_fig11_nearest_lambda_fallback(tmp_path, sweep):
+    # 3e3 is nearest (in log distance) to 1e4 among {1, 1e2, 1e4, 1e6}.
+    fig = figures.figure_fig11(sweep, 3e3)
+    title = fig.axes[0].get_title()
+    assert "nearest" in title and pow10_label(1e4) in title and pow10_label(3e3) in title
+    expected = sweep_summary(sweep).query("`lambda` == 1e4").sort_values("n_hidden")["accuracy_mean"]
+    line = next(l for l in fig.axes[0].get_lines() if len(l.get_xdata()) == 3)
+    np.testing.assert_allclose(line.get_ydata(), expected.to_numpy())
+    svg = svg_text(check_written(plot_fig11(sweep, 3e3, tmp_path / "f"), tmp_path / "f"))
+    assert "nearest" in svg
+
+
+def test_plot_fig12(tmp_path, sweep):
+    stem = tmp_path / "fig12"
+    svg = svg_text(check_written(plot_fig12(sweep, 2000, stem), stem))
+    assert "test accuracy (%)" in svg and "log scale" in svg and "best" in svg
+    fig = figures.figure_fig12(sweep, 2000)
+    ax = fig.axes[0]
+    assert ax.get_xscale() == "log"
+    assert [t.get_text() for t in ax.get_xticklabels()] == [pow10_label(10.0**k) for k in range(7)]
+    assert "nearest" not in ax.get_title()
+    fig = figures.figure_fig12(sweep, 2400)
+    assert "nearest" in fig.axes[0].get_title() and "2000" in fig.axes[0].get_title()
+
+
+def test_fig11_fig12_full_grid_ticks_and_several_models():
+    sweep = make_sweep([500 * k for k in range(1, 11)], [10.0**k for k in range(11)], n_folds=2,
+                       models=("rgb", "mm_delm"))
+    for fig in (figures.figure_fig11(sweep, 1.0), figures.figure_fig12(sweep, 4000)):
+        assert_legible_and_no_overlap(fig)
+        labels = [t.get_text() for t in fig.legends[0].get_texts()]
+        assert any("RGB" in s for s in labels) and any("MM-DELM" in s for s in labels)
+    assert len(figures.figure_fig12(sweep, 4000).axes[0].get_xticklabels()) == 11
+
+
+def test_fig11_fig12_single_point(tmp_path):
+    sweep = make_sweep([2000], [1.0])
+    check_written(plot_fig11(sweep, 1.0, tmp_path / "a"), tmp_path / "a", min_side=200)
+    check_written(plot_fig12(sweep, 2000, tmp_path / "b"), tmp_path / "b", min_side=200)
+
+
+# --------------------------------------------------------------------------------------------
+# Fig. 9
+# --------------------------------------------------------------------------------------------
+
+
+def synthetic_panel(image_id, rng):
+    rgb = np.full((120, 160, 3), 200, np.uint8)
+    cv2.rectangle(rgb, (60, 40), (100, 80), (30, 60, 200), -1)
+    corners = np.array([
+        [[55, 50], [105, 50], [105, 70], [55, 70]],
+        [[70, 35], [90, 35], [90, 85], [70, 85]],
+        [[40, 40], [60, 40], [60, 60], [40, 60]],
+    ], dtype=float)
+    truth = np.array([1, 1, 0])
+    predicted = {m: truth.copy() for m in MODELS}
+    predicted["rgb"][0] = 0  # one wrong
+    predicted["depth"][[0, 2]] = [0, 1]  # two wrong
+    return {"image_id": image_id, "rgb": rgb, "corners": corners, "truth": truth, "predicted": predicted}
+
+
+def test_plot_verdicts(tmp_path):
+    rng = np.random.default_rng(0)
+    panels = [synthetic_panel(100, rng), synthetic_panel(312, rng)]
+    stem = tmp_path / "fig9"
+    svg = svg_text(check_written(plot_verdicts(panels, stem), stem))
+    for model in MODELS:  # column headers (long labels wrap onto two lines)
+        assert MODEL_LABELS[model].split(" (")[0] in svg
+    assert "(MM-DELM)" in svg
+    assert "Ground truth" in svg and "2/3 correct" in svg and "1/3 correct" in svg and "3/3 correct" in svg
+    assert "image 100" in svg and "image 312" in svg and "wrong verdict" in svg
+    fig = figures.figure_verdicts(panels)
+    assert len(fig.axes) == 2 * (1 + len(MODELS))
+    assert_legible_and_no_overlap(fig)
+    # Wrong verdicts get an X marker at the rectangle's centre (crop coordinates).
+    markers = [l for ax in fig.axes for l in ax.get_lines() if l.get_marker() == "X"]
+    assert len(markers) == 2 * 3  # rgb: 1, depth: 2, per panel
+
+
+def test_verdicts_crop_is_around_rectangles():
+    x0, y0, x1, y1 = figures._crop_box(np.array([[[300, 200], [340, 200], [340, 230], [300, 230]]], float),
+                                       (480, 640, 3))
+    assert x0 < 300 and x1 > 340 and y0 < 200 and y1 > 230
+    assert x1 - x0 < 200 and y1 - y0 < 200  # cropped, not the whole image
+    # Near the border the crop stays inside the image.
+    x0, y0, x1, y1 = figures._crop_box(np.array([[[0, 0], [30, 0], [30, 20], [0, 20]]], float), (480, 640, 3))
+    assert x0 == 0 and y0 == 0 and x1 <= 640 and y1 <= 480
+
+
+def test_verdicts_validate_shapes():
+    panel = synthetic_panel(1, None)
+    panel["predicted"]["rgb"] = np.array([1, 0])
+    with pytest.raises(ValueError, match="rgb"):
+        figures.figure_verdicts([panel])
+
+
+def test_verdicts_on_real_image(tmp_path, real_dir):
+    from mmdelm.data.cornell import read_rectangles
+
+    rgb = cv2.cvtColor(cv2.imread(str(real_dir / "pcd0100r.png")), cv2.COLOR_BGR2RGB)
+    corners = read_rectangles(real_dir / "pcd0100cpos.txt")
+    truth = np.ones(len(corners), int)
+    predicted = {m: truth.copy() for m in MODELS}
+    predicted["rgb"][0] = 0
+    panel = {"image_id": 100, "rgb": rgb, "corners": corners, "truth": truth, "predicted": predicted}
+    svg = svg_text(check_written(plot_verdicts([panel], tmp_path / "v"), tmp_path / "v"))
+    assert f"{len(corners) - 1}/{len(corners)} correct" in svg
+
+
+# --------------------------------------------------------------------------------------------
+# Labels and saving
+# --------------------------------------------------------------------------------------------
+
+
+def test_pow10_label():
+    assert pow10_label(1.0) == "$10^{0}$"
+    assert pow10_label(1e10) == "$10^{10}$"
+    assert pow10_label(1e-3) == "$10^{-3}$"
+    assert pow10_label(3e4) == "$3\\times10^{4}$"
+
+
+def test_stem_with_dot_keeps_its_name(tmp_path, sweep):
+    paths = plot_fig11(sweep, 1.0, tmp_path / "fig11.lam")
+    assert sorted(p.name for p in paths) == ["fig11.lam.png", "fig11.lam.svg"]
+
+
+def test_svg_output_is_reproducible(tmp_path, sweep):
+    plot_fig12(sweep, 2000, tmp_path / "a")
+    plot_fig12(sweep, 2000, tmp_path / "b")
+    assert (tmp_path / "a.svg").read_text() == (tmp_path / "b.svg").read_text()
