@@ -1,0 +1,51 @@
+"""Extreme learning machines of the paper: classic ELM, ELM auto-encoders, deep and multi-modal models.
+
+Public, scikit-learn-style models (``fit`` / ``predict`` / ``predict_proba`` /
+``decision_function`` / ``score`` / ``get_params`` / ``set_params`` / ``save`` / ``load``):
+
+* :class:`ELMClassifier` - classic single-hidden-layer ELM (random hidden layer + ridge readout);
+* :class:`DeepELM` - ELM-AE stack on one input + readout (Table 1, RGB / depth rows);
+* :class:`ShallowFusionELM` - ELM-AE stack on the concatenated modalities + readout (Fig. 3);
+* :class:`MMDELM` - per-modality ELM-AE branches, shared ELM-AE layers, readout (Fig. 4, Alg. 1).
+
+Building blocks (for staged pipelines; composing them reproduces the models bit for bit):
+:class:`Standardizer`, :class:`ELMAutoEncoder`, :class:`ELMAEStack`, :class:`RidgeReadout`,
+:func:`layer_rng`; numerical kernels: :func:`solve_ridge`, :func:`polar_factor`,
+:func:`procrustes`, :func:`random_orthonormal`, :func:`gram`.
+"""
+
+from ._base import BaseModel, NotFittedError, clone, layer_rng, load_model, resolve_seed, stack_name_hash
+from .autoencoder import ELMAEStack, ELMAutoEncoder
+from .deep import MMDELM, DeepELM, ShallowFusionELM
+from .elm import ELMClassifier, RidgeReadout, random_hidden_weights
+from .linalg import NumericalWarning, SolveInfo, gram, polar_factor, procrustes, random_orthonormal, solve_ridge
+from .preprocessing import Standardizer
+
+load = load_model
+
+__all__ = [
+    "BaseModel",
+    "NotFittedError",
+    "NumericalWarning",
+    "SolveInfo",
+    "clone",
+    "layer_rng",
+    "resolve_seed",
+    "stack_name_hash",
+    "load",
+    "load_model",
+    "Standardizer",
+    "ELMAutoEncoder",
+    "ELMAEStack",
+    "RidgeReadout",
+    "ELMClassifier",
+    "DeepELM",
+    "ShallowFusionELM",
+    "MMDELM",
+    "random_hidden_weights",
+    "gram",
+    "solve_ridge",
+    "polar_factor",
+    "procrustes",
+    "random_orthonormal",
+]

@@ -1,0 +1,301 @@
+"""Small scikit-learn-like base: parameters, input validation, seeding, one-file persistence.
+
+No scikit-learn dependency. The contract follows ``sklearn.base.BaseEstimator``:
+
+* the parameters are exactly the keyword arguments of ``__init__``, stored unchanged as
+  attributes of the same name; ``__init__`` does no work and no validation (an invalid value is
+  reported by ``fit``);
+* fitted state lives in attributes ending with ``_``;
+* ``get_params()`` / ``set_params(**p)`` / ``clone(est)``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import os
+import zlib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..io import atomic_path
+from .linalg import float_dtype
+
+__all__ = [
+    "BaseModel",
+    "NotFittedError",
+    "clone",
+    "layer_rng",
+    "resolve_seed",
+    "stack_name_hash",
+    "save_model",
+    "load_model",
+    "FORMAT",
+]
+
+#: Identifier of the on-disk format written by :meth:`BaseModel.save`.
+FORMAT = "mmdelm.models/1"
+
+_REGISTRY: dict[str, type["BaseModel"]] = {}
+
+
+class NotFittedError(ValueError, AttributeError):
+    """The model is used before ``fit``."""
+
+
+# --------------------------------------------------------------------------------------------
+# seeding
+
+
+def stack_name_hash(name: str) -> int:
+    """Stable 32-bit hash of a stack name (``zlib.crc32`` of its UTF-8 bytes)."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a stack name must be a non-empty string, got {name!r}")
+    return zlib.crc32(name.encode("utf-8"))
+
+
+def resolve_seed(random_state: Any) -> int:
+    """A non-negative int seed: ``random_state`` itself, or fresh OS entropy when it is None."""
+    if random_state is None:
+        return int(np.random.SeedSequence().entropy) % (2**63)
+    if isinstance(random_state, (bool, np.bool_)) or not isinstance(random_state, (int, np.integer)):
+        raise ValueError(f"random_state must be a non-negative int or None, got {random_state!r}")
+    if random_state < 0:
+        raise ValueError(f"random_state must be a non-negative int or None, got {random_state!r}")
+    return int(random_state)
+
+
+def layer_rng(seed: int, name: str, index: int) -> np.random.Generator:
+    """Generator of layer ``index`` of the stack ``name``: seeded by ``(seed, crc32(name), index)``.
+
+    This makes seeding composable: layer ``i`` of a stack depends only on these three values, so
+    a 4-layer stack shares its first 2 layers with a 2-layer stack of the same name and seed, and
+    a stack with ``first_layer=2`` continues it.
+    """
+    return np.random.default_rng(np.random.SeedSequence([int(seed), stack_name_hash(name), int(index)]))
+
+
+# --------------------------------------------------------------------------------------------
+# parameters
+
+
+class BaseModel:
+    """Parameters = ``__init__`` signature; ``get_params``/``set_params``; ``save``/``load``."""
+
+    #: names of fitted attributes that must exist after fit (for the not-fitted check)
+    _fitted_attr: ClassVar[str] = "n_features_in_"
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        _REGISTRY[cls.__name__] = cls
+
+    @classmethod
+    def _get_param_names(cls) -> list[str]:
+        sig = inspect.signature(cls.__init__)
+        names = []
+        for p in sig.parameters.values():
+            if p.name == "self":
+                continue
+            if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+                raise TypeError(f"{cls.__name__}.__init__ must not take *args/**kwargs")
+            names.append(p.name)
+        return names
+
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        """The constructor parameters (``deep`` is accepted for scikit-learn compatibility;
+        no parameter of these models is itself an estimator)."""
+        return {name: getattr(self, name) for name in self._get_param_names()}
+
+    def set_params(self, **params: Any) -> "BaseModel":
+        valid = set(self._get_param_names())
+        for key, value in params.items():
+            if key not in valid:
+                raise ValueError(f"invalid parameter {key!r} for {type(self).__name__}; valid: {sorted(valid)}")
+            setattr(self, key, value)
+        return self
+
+    def __repr__(self) -> str:
+        sig = inspect.signature(type(self).__init__)
+        parts = []
+        for name in self._get_param_names():
+            value = getattr(self, name, None)
+            default = sig.parameters[name].default
+            if default is inspect.Parameter.empty or not _same(value, default):
+                parts.append(f"{name}={value!r}")
+        return f"{type(self).__name__}({', '.join(parts)})"
+
+    # -- fitted state -----------------------------------------------------------------------
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, self._fitted_attr):
+            raise NotFittedError(f"this {type(self).__name__} is not fitted yet; call fit first")
+
+    def _dtype(self) -> np.dtype:
+        return float_dtype(getattr(self, "dtype", "float32"))
+
+    # -- persistence ------------------------------------------------------------------------
+
+    def _get_state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """(JSON-able fitted scalars, arrays) of a fitted model."""
+        raise NotImplementedError
+
+    def _set_state(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        raise NotImplementedError
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the fitted model to ONE ``.npz`` file atomically (arrays + JSON metadata in a
+        string array; no pickle). ``load`` of it predicts bit-identically."""
+        return save_model(self, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> "BaseModel":
+        """Read a model written by :meth:`save`; it must be an instance of ``cls``."""
+        model = load_model(path)
+        if not isinstance(model, cls):
+            raise TypeError(f"{path} holds a {type(model).__name__}, not a {cls.__name__}")
+        return model
+
+
+def _same(a: Any, b: Any) -> bool:
+    try:
+        return bool(a == b) if not isinstance(a, np.ndarray) else False
+    except Exception:  # noqa: BLE001 - repr only
+        return False
+
+
+def clone(model: BaseModel) -> BaseModel:
+    """A new unfitted model with the same parameters."""
+    return type(model)(**model.get_params())
+
+
+# --------------------------------------------------------------------------------------------
+# persistence
+
+
+def _jsonable_params(params: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for k, v in params.items():
+        if isinstance(v, np.dtype) or (isinstance(v, type) and issubclass(v, np.generic)):
+            v = np.dtype(v).name
+        elif isinstance(v, np.generic):
+            v = v.item()
+        elif isinstance(v, tuple):
+            v = list(v)
+        out[k] = v
+    return out
+
+
+def _restore_params(cls: type[BaseModel], params: dict[str, Any]) -> dict[str, Any]:
+    sig = inspect.signature(cls.__init__)
+    out = {}
+    for k, v in params.items():
+        default = sig.parameters[k].default if k in sig.parameters else None
+        if isinstance(v, list) and not isinstance(default, list):
+            v = tuple(v)
+        out[k] = v
+    return out
+
+
+def save_model(model: BaseModel, path: str | os.PathLike[str]) -> Path:
+    model._check_fitted()
+    meta, arrays = model._get_state()
+    doc = {
+        "format": FORMAT,
+        "class": type(model).__name__,
+        "params": _jsonable_params(model.get_params()),
+        "state": meta,
+    }
+    text = json.dumps(doc, allow_nan=True, sort_keys=True)
+    for key, arr in arrays.items():
+        if key.startswith("__"):
+            raise ValueError(f"array name {key!r} is reserved")
+        if np.asarray(arr).dtype.hasobject:
+            raise ValueError(f"array {key!r} has dtype object, which cannot be saved without pickle")
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, __meta__=np.array(text), **arrays)
+    return path
+
+
+def load_model(path: str | os.PathLike[str]) -> BaseModel:
+    """Load any model written by :meth:`BaseModel.save` (the class is read from the file)."""
+    with np.load(path, allow_pickle=False) as z:
+        if "__meta__" not in z.files:
+            raise ValueError(f"{path} is not an mmdelm model file (no __meta__)")
+        doc = json.loads(str(z["__meta__"][()]))
+        arrays = {k: z[k] for k in z.files if k != "__meta__"}
+    if doc.get("format") != FORMAT:
+        raise ValueError(f"{path}: unsupported format {doc.get('format')!r} (expected {FORMAT!r})")
+    cls = _REGISTRY.get(doc["class"])
+    if cls is None:
+        raise ValueError(f"{path}: unknown model class {doc['class']!r}")
+    model = cls(**_restore_params(cls, doc["params"]))
+    model._set_state(doc["state"], arrays)
+    return model
+
+
+def sub_state(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The arrays under ``prefix.`` with the prefix removed."""
+    p = prefix + "."
+    return {k[len(p):]: v for k, v in arrays.items() if k.startswith(p)}
+
+
+def prefixed(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {f"{prefix}.{k}": v for k, v in arrays.items()}
+
+
+# --------------------------------------------------------------------------------------------
+# validation
+
+
+def check_array(
+    X: Any, dtype: np.dtype, *, name: str = "X", n_features: int | None = None
+) -> np.ndarray:
+    """2-D, non-empty, finite, numeric array as a C-contiguous ``dtype`` array (copied only when
+    needed). Clear ``ValueError`` otherwise."""
+    try:
+        A = np.asarray(X)
+    except Exception as exc:  # noqa: BLE001
+        raise ValueError(f"{name} cannot be converted to an array: {exc}") from exc
+    if A.dtype.kind not in "biuf":
+        raise ValueError(f"{name} must be numeric, got dtype {A.dtype}")
+    if A.ndim != 2:
+        raise ValueError(f"{name} must be 2-D (n_samples, n_features), got shape {A.shape}")
+    if A.shape[0] == 0 or A.shape[1] == 0:
+        raise ValueError(f"{name} is empty: shape {A.shape}")
+    if n_features is not None and A.shape[1] != n_features:
+        raise ValueError(f"{name} has {A.shape[1]} features, but the model was fitted with {n_features}")
+    A = np.ascontiguousarray(A, dtype=dtype)
+    if not np.isfinite(A).all():
+        raise ValueError(f"{name} contains NaN or infinity")
+    return A
+
+
+def check_labels(y: Any, n_samples: int) -> np.ndarray:
+    y = np.asarray(y)
+    if y.ndim == 2 and y.shape[1] == 1:
+        y = y[:, 0]
+    if y.ndim != 1:
+        raise ValueError(f"y must be 1-D (n_samples,), got shape {y.shape}")
+    if y.shape[0] != n_samples:
+        raise ValueError(f"X and y have different lengths: {n_samples} and {y.shape[0]}")
+    if y.dtype.hasobject:
+        raise ValueError("y must be numeric or strings, not objects")
+    if y.dtype.kind == "f" and not np.isfinite(y).all():
+        raise ValueError("y contains NaN or infinity")
+    return y
+
+
+def as_modalities(Xs: Any, name: str = "X") -> list[Any]:
+    """A sequence of per-modality arrays; a single 2-D array counts as one modality."""
+    if isinstance(Xs, np.ndarray):
+        if Xs.ndim == 2:
+            return [Xs]
+        raise ValueError(f"{name} must be a sequence of 2-D arrays (one per modality), got an array of shape {Xs.shape}")
+    if not isinstance(Xs, Sequence) or isinstance(Xs, (str, bytes)) or len(Xs) == 0:
+        raise ValueError(f"{name} must be a non-empty sequence of 2-D arrays, one per modality")
+    return list(Xs)

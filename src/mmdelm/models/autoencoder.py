@@ -1,0 +1,293 @@
+"""ELM auto-encoder layers and stacks (paper sect. 4, eqs. 9-14, Algorithm 1)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ._base import (
+    BaseModel,
+    _jsonable_params,
+    check_array,
+    layer_rng,
+    prefixed,
+    resolve_seed,
+    stack_name_hash,
+    sub_state,
+)
+from .elm import _check_choice, _check_lam, hidden_layer, random_hidden_weights
+from .linalg import SolveInfo, float_dtype, procrustes, solve_ridge
+
+__all__ = ["ELMAutoEncoder", "ELMAEStack"]
+
+_SOLVERS = ("auto", "ridge", "procrustes")
+
+
+def _check_int(value: Any, what: str, minimum: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{what} must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+class ELMAutoEncoder(BaseModel):
+    """One ELM-AE layer: random orthonormal projection, output weights from reconstructing the
+    layer's own input, the transposed output weights as the encoder (Algorithm 1, inner loop).
+
+    ``fit(X)``:
+
+    1. draw ``A`` (``d x L``) and ``b`` (``L``) from the generator of
+       ``(random_state, crc32(name), layer_index)`` (weights first, then bias);
+    2. ``H = g(X A + b)`` (eq. 9 with the random weights);
+    3. ``beta`` (``L x d``) with ``H beta ~ X``: eq. (7)/(8) (``solver="ridge"``), or the orthogonal
+       Procrustes solution of eq. (13) (``solver="procrustes"``); ``"auto"`` takes Procrustes
+       exactly when ``L == d``, as the paper does;
+    4. ``W = beta^T`` (eq. 14), the layer's output is ``g(X W + b)`` (Algorithm 1 "Update"; with
+       ``update_bias=False`` the bias is dropped there: ``g(X W)``).
+
+    Parameters
+    ----------
+    n_hidden : int
+        ``L``.
+    lam : float, inf or None
+        Regularisation of the ridge solve (unused by Procrustes layers); None/inf: pinv.
+    random_state : int or None
+    name, layer_index : str, int
+        Seeding coordinates (see :func:`mmdelm.models.layer_rng`).
+    solver : "auto", "ridge" or "procrustes"
+    weights : "orthogonal" (default), "normal" or "uniform"
+        Orthonormal columns of ``A`` when ``L <= d``, orthonormal rows when ``L > d``.
+    bias : "unit" (default: Gaussian normalised to unit norm), "normal", "uniform" or "zero"
+    weight_scale : float
+        Multiplier of the random ``A`` (default 1: the orthonormal matrix itself).
+    update_bias : bool
+        Keep the random bias in the update step (default True, as Algorithm 1 writes it).
+    form : "auto", "primal" or "dual"
+    polar : "auto", "newton" or "svd"
+        Polar-factor method of the Procrustes solve (see :func:`mmdelm.models.polar_factor`).
+    rcond_min : float or None
+    dtype : "float32" or "float64"
+    """
+
+    _fitted_attr = "W_"
+
+    def __init__(
+        self,
+        n_hidden: int = 1000,
+        lam: float | None = 1.0,
+        random_state: int | None = None,
+        name: str = "input",
+        layer_index: int = 0,
+        solver: str = "auto",
+        weights: str = "orthogonal",
+        bias: str = "unit",
+        weight_scale: float = 1.0,
+        update_bias: bool = True,
+        form: str = "auto",
+        polar: str = "auto",
+        rcond_min: float | None = None,
+        dtype: Any = "float32",
+    ):
+        self.n_hidden = n_hidden
+        self.lam = lam
+        self.random_state = random_state
+        self.name = name
+        self.layer_index = layer_index
+        self.solver = solver
+        self.weights = weights
+        self.bias = bias
+        self.weight_scale = weight_scale
+        self.update_bias = update_bias
+        self.form = form
+        self.polar = polar
+        self.rcond_min = rcond_min
+        self.dtype = dtype
+
+    def _validate(self) -> tuple[np.dtype, int, float | None]:
+        dtype = float_dtype(self.dtype)
+        L = _check_int(self.n_hidden, "n_hidden", 1)
+        lam = _check_lam(self.lam)
+        _check_int(self.layer_index, "layer_index", 0)
+        stack_name_hash(self.name)
+        _check_choice(self.solver, _SOLVERS, "solver")
+        _check_choice(self.form, ("auto", "primal", "dual"), "form")
+        _check_choice(self.polar, ("auto", "newton", "svd"), "polar")
+        return dtype, L, lam
+
+    def fit(self, X: Any, y: Any = None) -> "ELMAutoEncoder":
+        self.fit_transform(X)
+        return self
+
+    def fit_transform(self, X: Any, y: Any = None) -> np.ndarray:
+        """Fit on ``X`` and return the layer's training output ``g(X W + b)`` (identical to
+        ``transform(X)`` afterwards)."""
+        dtype, L, lam = self._validate()
+        X = check_array(X, dtype)
+        d = X.shape[1]
+        solver = self.solver
+        if solver == "auto":
+            solver = "procrustes" if L == d else "ridge"
+        if solver == "procrustes" and L != d:
+            raise ValueError(f"solver='procrustes' needs n_hidden == n_features, got {L} and {d}")
+        seed = resolve_seed(self.random_state)
+        A, b = random_hidden_weights(
+            layer_rng(seed, self.name, self.layer_index), d, L,
+            weights=self.weights, bias=self.bias, scale=float(self.weight_scale), dtype=dtype,
+        )
+        H = hidden_layer(X, A, b)
+        del A
+        if solver == "procrustes":
+            beta, info = procrustes(H, X, method=self.polar)
+        else:
+            beta, info = solve_ridge(H, X, lam, form=self.form, rcond_min=self.rcond_min, check_finite=False)
+        del H
+        W = beta.T  # eq. (14); C-contiguous d x L view of the F-ordered beta
+        b_eff = b if self.update_bias else np.zeros_like(b)
+        self.seed_ = seed
+        self.solver_ = solver
+        self.solve_info_: SolveInfo = info
+        self.W_ = W
+        self.b_ = b_eff
+        self.n_features_in_ = d
+        return hidden_layer(X, W, b_eff)
+
+    def transform(self, X: Any) -> np.ndarray:
+        self._check_fitted()
+        X = check_array(X, float_dtype(self.dtype), n_features=self.n_features_in_)
+        return hidden_layer(X, self.W_, self.b_)
+
+    @property
+    def beta_(self) -> np.ndarray:
+        """Output weights ``beta = W^T`` (``L x d``)."""
+        self._check_fitted()
+        return self.W_.T
+
+    def _get_state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        return (
+            {"seed": self.seed_, "solver": self.solver_, "n_features_in": self.n_features_in_,
+             "solve_path": self.solve_info_.path, "solve_fallback": self.solve_info_.fallback},
+            {"W": self.W_, "b": self.b_},
+        )
+
+    def _set_state(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        self.seed_ = int(meta["seed"])
+        self.solver_ = meta["solver"]
+        self.n_features_in_ = int(meta["n_features_in"])
+        self.solve_info_ = SolveInfo(path=meta["solve_path"], fallback=meta.get("solve_fallback"))
+        self.W_ = arrays["W"]
+        self.b_ = arrays["b"]
+
+
+class ELMAEStack(BaseModel):
+    """A stack of :class:`ELMAutoEncoder` layers; layer ``i`` is seeded by
+    ``(random_state, crc32(name), first_layer + i)``.
+
+    So ``ELMAEStack((L, L, L, L), name="rgb")`` shares its first two layers with
+    ``ELMAEStack((L, L), name="rgb")``, and ``ELMAEStack((L, L), name="rgb", first_layer=2)``
+    fitted on the latter's output continues it: the pieces compose into the whole bit for bit.
+
+    ``lam`` is one value for every layer or a sequence with one per layer (Algorithm 1's
+    lambda_h). The other parameters are those of :class:`ELMAutoEncoder`, shared by all layers.
+    """
+
+    _fitted_attr = "layers_"
+
+    def __init__(
+        self,
+        layer_sizes: Sequence[int] = (1000, 1000),
+        lam: float | None | Sequence[float | None] = 1.0,
+        random_state: int | None = None,
+        name: str = "input",
+        first_layer: int = 0,
+        solver: str = "auto",
+        weights: str = "orthogonal",
+        bias: str = "unit",
+        weight_scale: float = 1.0,
+        update_bias: bool = True,
+        form: str = "auto",
+        polar: str = "auto",
+        rcond_min: float | None = None,
+        dtype: Any = "float32",
+    ):
+        self.layer_sizes = layer_sizes
+        self.lam = lam
+        self.random_state = random_state
+        self.name = name
+        self.first_layer = first_layer
+        self.solver = solver
+        self.weights = weights
+        self.bias = bias
+        self.weight_scale = weight_scale
+        self.update_bias = update_bias
+        self.form = form
+        self.polar = polar
+        self.rcond_min = rcond_min
+        self.dtype = dtype
+
+    def _layer_params(self) -> list[dict[str, Any]]:
+        sizes = self.layer_sizes
+        if isinstance(sizes, (int, np.integer)) or not isinstance(sizes, Sequence):
+            raise ValueError(f"layer_sizes must be a sequence of ints, got {sizes!r}")
+        sizes = [_check_int(s, "every layer size", 1) for s in sizes]
+        first = _check_int(self.first_layer, "first_layer", 0)
+        lam = self.lam
+        if isinstance(lam, Sequence) and not isinstance(lam, str):
+            if len(lam) != len(sizes):
+                raise ValueError(f"lam has {len(lam)} values for {len(sizes)} layers")
+            lams = list(lam)
+        else:
+            lams = [lam] * len(sizes)
+        common = {k: getattr(self, k) for k in (
+            "name", "solver", "weights", "bias", "weight_scale", "update_bias", "form", "polar",
+            "rcond_min", "dtype")}
+        return [dict(n_hidden=s, lam=lams[i], layer_index=first + i, **common) for i, s in enumerate(sizes)]
+
+    def fit(self, X: Any, y: Any = None) -> "ELMAEStack":
+        self.fit_transform(X)
+        return self
+
+    def fit_transform(self, X: Any, y: Any = None) -> np.ndarray:
+        """Fit layer after layer and return the last layer's training output (the code)."""
+        params = self._layer_params()
+        dtype = float_dtype(self.dtype)
+        seed = resolve_seed(self.random_state)
+        H = check_array(X, dtype)
+        n_in = H.shape[1]
+        layers = []
+        for p in params:
+            layer = ELMAutoEncoder(random_state=seed, **p)
+            H = layer.fit_transform(H)
+            layers.append(layer)
+        self.seed_ = seed
+        self.layers_ = layers
+        self.n_features_in_ = n_in
+        self.n_features_out_ = H.shape[1]
+        return H
+
+    def transform(self, X: Any) -> np.ndarray:
+        self._check_fitted()
+        H = check_array(X, float_dtype(self.dtype), n_features=self.n_features_in_)
+        for layer in self.layers_:
+            H = layer.transform(H)
+        return H
+
+    def _get_state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        metas, arrays = [], {}
+        for i, layer in enumerate(self.layers_):
+            m, a = layer._get_state()
+            metas.append({"params": _jsonable_params(layer.get_params()), "state": m})
+            arrays.update(prefixed(f"layer{i}", a))
+        return {"seed": self.seed_, "n_features_in": self.n_features_in_,
+                "n_features_out": self.n_features_out_, "layers": metas}, arrays
+
+    def _set_state(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        self.seed_ = int(meta["seed"])
+        self.n_features_in_ = int(meta["n_features_in"])
+        self.n_features_out_ = int(meta["n_features_out"])
+        layers = []
+        for i, lm in enumerate(meta["layers"]):
+            layer = ELMAutoEncoder(**lm["params"])
+            layer._set_state(lm["state"], sub_state(f"layer{i}", arrays))
+            layers.append(layer)
+        self.layers_ = layers

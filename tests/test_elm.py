@@ -1,0 +1,330 @@
+"""Numerical core of the ELM checked against independent truth (small float64 problems)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mmdelm.models import (
+    ELMAutoEncoder,
+    NumericalWarning,
+    gram,
+    layer_rng,
+    polar_factor,
+    procrustes,
+    random_hidden_weights,
+    random_orthonormal,
+    solve_ridge,
+)
+from mmdelm.models import linalg as la
+from mmdelm.models.linalg import sigmoid_
+
+
+def _problem(N, L, q=3, seed=0, dtype=np.float64):
+    rng = np.random.default_rng(seed)
+    H = rng.random((N, L)).astype(dtype)
+    T = rng.standard_normal((N, q)).astype(dtype)
+    return H, T
+
+
+def _ridge_truth_primal(H, T, lam):
+    L = H.shape[1]
+    return np.linalg.solve(np.eye(L) / lam + H.T @ H, H.T @ T)
+
+
+# ---------------------------------------------------------------------------------------------
+# regularised least squares: eqs. (6), (7), (8)
+
+
+@pytest.mark.parametrize("lam", [1e-2, 1.0, 37.0])
+def test_primal_equals_normal_equations(lam):
+    H, T = _problem(80, 25)
+    beta, info = solve_ridge(H, T, lam)
+    assert info.path == "primal" and info.fallback is None
+    np.testing.assert_allclose(beta, _ridge_truth_primal(H, T, lam), rtol=1e-9, atol=1e-11)
+
+
+def test_dual_equals_normal_equations():
+    H, T = _problem(20, 70)
+    lam = 3.0
+    beta, info = solve_ridge(H, T, lam)
+    assert info.path == "dual"
+    truth = H.T @ np.linalg.solve(np.eye(20) / lam + H @ H.T, T)  # eq. (8) with the corrected inverse
+    np.testing.assert_allclose(beta, truth, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(beta, _ridge_truth_primal(H, T, lam), rtol=1e-8, atol=1e-10)
+
+
+@settings(max_examples=20, deadline=None)
+@given(N=st.integers(3, 40), L=st.integers(3, 40), lam=st.floats(1e-3, 1e3), seed=st.integers(0, 10**6))
+def test_primal_and_dual_forms_agree(N, L, lam, seed):
+    H, T = _problem(N, L, q=2, seed=seed)
+    bp, ip = solve_ridge(H, T, lam, form="primal")
+    bd, idl = solve_ridge(H, T, lam, form="dual")
+    assert ip.path == "primal" and idl.path == "dual"
+    scale = max(1.0, float(np.abs(bp).max()))
+    np.testing.assert_allclose(bp, bd, rtol=1e-7, atol=1e-9 * scale)
+
+
+@pytest.mark.parametrize("shape", [(60, 15), (15, 60)])
+@pytest.mark.parametrize("lam", [None, np.inf])
+def test_moore_penrose_path_equals_pinv(shape, lam):
+    H, T = _problem(*shape)
+    beta, info = solve_ridge(H, T, lam)
+    assert info.path == "pinv"
+    np.testing.assert_allclose(beta, np.linalg.pinv(H) @ T, rtol=1e-8, atol=1e-10)
+
+
+def test_float32_path_close_to_float64():
+    H, T = _problem(200, 50)
+    b64, _ = solve_ridge(H, T, 1.0)
+    b32, _ = solve_ridge(H.astype(np.float32), T.astype(np.float32), 1.0)
+    assert b32.dtype == np.float32
+    np.testing.assert_allclose(b32, b64, rtol=0, atol=2e-3 * np.abs(b64).max())
+
+
+def test_gram_is_syrk_upper_triangle():
+    H, _ = _problem(30, 12)
+    G = gram(H)
+    np.testing.assert_allclose(np.triu(G), np.triu(H.T @ H), rtol=1e-12)
+    K = gram(H, dual=True)
+    np.testing.assert_allclose(np.triu(K), np.triu(H @ H.T), rtol=1e-12)
+    Gf = gram(np.asfortranarray(H))
+    np.testing.assert_allclose(np.triu(Gf), np.triu(H.T @ H), rtol=1e-12)
+
+
+def test_ill_conditioned_gram_falls_back_with_warning_float32():
+    rng = np.random.default_rng(1)
+    H0 = rng.random((50, 10)).astype(np.float32)
+    H = np.hstack([H0, H0, H0])  # rank 10 of 30: singular Gram
+    T = rng.standard_normal((50, 2)).astype(np.float32)
+    with pytest.warns(NumericalWarning, match="float64"):
+        beta, info = solve_ridge(H, T, 1e12)
+    assert info.fallback is not None
+    assert beta.dtype == np.float32 and np.isfinite(beta).all()
+    # the answer is the (nearly) minimum-norm least-squares solution of the float64 problem
+    ref = np.linalg.pinv(H.astype(np.float64)) @ T.astype(np.float64)
+    np.testing.assert_allclose(H @ beta, H.astype(np.float64) @ ref, atol=1e-3)
+
+
+def test_hopeless_condition_uses_eigh_fallback_float64():
+    rng = np.random.default_rng(2)
+    H0 = rng.random((40, 8))
+    H = np.hstack([H0, H0])
+    T = rng.standard_normal((40, 3))
+    with pytest.warns(NumericalWarning):
+        beta, info = solve_ridge(H, T, 1e30)
+    assert info.fallback == "float64-eigh"
+    assert np.isfinite(beta).all()
+    np.testing.assert_allclose(beta, np.linalg.pinv(H) @ T, rtol=1e-6, atol=1e-8)
+
+
+def test_failed_cholesky_triggers_fallback(monkeypatch):
+    H, T = _problem(60, 20)
+    real = la._chol_solve
+    calls = []
+
+    def failing(A, B):
+        calls.append(A.dtype)
+        if len(calls) == 1:
+            return None  # the fast path "fails"
+        return real(A, B)
+
+    monkeypatch.setattr(la, "_chol_solve", failing)
+    with pytest.warns(NumericalWarning, match="Cholesky factorisation failed"):
+        beta, info = solve_ridge(H, T, 1.0)
+    assert info.fallback is not None
+    np.testing.assert_allclose(beta, _ridge_truth_primal(H, T, 1.0), rtol=1e-8)
+
+
+def test_nonfinite_result_raises_instead_of_returning_nan(monkeypatch):
+    H, T = _problem(30, 10)
+    monkeypatch.setattr(la, "_chol_solve", lambda A, B: None)
+    monkeypatch.setattr(la, "_eigh_solve64", lambda A, B: np.full((A.shape[0], B.shape[1]), np.nan))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumericalWarning)
+        with pytest.raises(np.linalg.LinAlgError):
+            solve_ridge(H, T, 1.0)
+
+
+def test_solve_ridge_rejects_bad_input():
+    H, T = _problem(10, 4)
+    with pytest.raises(ValueError):
+        solve_ridge(H, T[:5], 1.0)
+    with pytest.raises(ValueError):
+        solve_ridge(H, T, -1.0)
+    Hn = H.copy()
+    Hn[0, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        solve_ridge(Hn, T, 1.0)
+    with pytest.raises(ValueError):
+        solve_ridge(H, T, 1.0, form="sideways")
+
+
+# ---------------------------------------------------------------------------------------------
+# orthogonal Procrustes / polar factor: eq. (13)
+
+
+def _random_orthogonal(rng, n):
+    Q, R = np.linalg.qr(rng.standard_normal((n, n)))
+    return Q * np.sign(np.diag(R))
+
+
+@pytest.mark.parametrize("method", ["newton", "svd", "auto"])
+def test_procrustes_is_orthogonal_optimal_and_matches_svd(method):
+    rng = np.random.default_rng(3)
+    N, L = 90, 25
+    H = rng.random((N, L))
+    T = H @ _random_orthogonal(rng, L) + 0.3 * rng.standard_normal((N, L))
+    beta, info = procrustes(H, T, method=method)
+    np.testing.assert_allclose(beta.T @ beta, np.eye(L), atol=1e-12)
+    U, _s, Vt = np.linalg.svd(H.T @ T)  # eq. (13), computed independently
+    np.testing.assert_allclose(beta, U @ Vt, atol=1e-10)
+    best = np.linalg.norm(H @ beta - T)
+    for _ in range(200):
+        assert np.linalg.norm(H @ _random_orthogonal(rng, L) - T) >= best
+
+
+def test_polar_newton_float32_matches_svd_objective_on_ill_conditioned_matrix():
+    rng = np.random.default_rng(4)
+    n = 300
+    U = _random_orthogonal(rng, n)
+    V = _random_orthogonal(rng, n)
+    s = np.logspace(0, -9, n)  # condition 1e9: numerically singular in float32
+    M = (U * s) @ V.T
+    Q, info = polar_factor(M.astype(np.float32), method="newton")
+    assert info.path == "newton" and info.fallback is None
+    Q64 = Q.astype(np.float64)
+    assert np.abs(Q64.T @ Q64 - np.eye(n)).max() < 1e-5
+    assert s.sum() - np.sum(Q64 * M) <= 1e-5 * s.sum()  # trace objective within float32 rounding
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_polar_of_rank_deficient_matrix(dtype):
+    rng = np.random.default_rng(5)
+    n = 280
+    M = rng.standard_normal((n, n))
+    M[:, :40] = 0.0  # exactly rank deficient
+    M[:15] = 0.0
+    Q, info = polar_factor(M.astype(dtype), method="newton")
+    Q64 = Q.astype(np.float64)
+    tol = 1e-12 if dtype == np.float64 else 1e-5
+    assert np.abs(Q64.T @ Q64 - np.eye(n)).max() < 10 * tol
+    nuclear = np.linalg.svd(M, compute_uv=False).sum()
+    assert abs(nuclear - np.sum(Q64 * M)) <= tol * nuclear * 10
+
+
+def test_polar_zero_matrix_and_bad_input():
+    Q, _ = polar_factor(np.zeros((300, 300)), method="newton")
+    np.testing.assert_array_equal(Q, np.eye(300))
+    with pytest.raises(ValueError):
+        polar_factor(np.zeros((3, 4)))
+    with pytest.raises(ValueError):
+        polar_factor(np.full((3, 3), np.nan))
+
+
+def test_newton_failure_falls_back_to_svd(monkeypatch):
+    rng = np.random.default_rng(6)
+    M = rng.standard_normal((300, 300))
+    monkeypatch.setattr(la, "_polar_newton", lambda M, max_iter, ns, trace=None: (None, 3))
+    with pytest.warns(NumericalWarning, match="SVD"):
+        Q, info = polar_factor(M, method="newton")
+    assert info.fallback == "svd"
+    U, _s, Vt = np.linalg.svd(M)
+    np.testing.assert_allclose(Q, U @ Vt, atol=1e-10)
+
+
+# ---------------------------------------------------------------------------------------------
+# random orthonormal weights
+
+
+@pytest.mark.parametrize("shape", [(40, 40), (60, 25), (100, 20), (33, 1)])
+def test_random_orthonormal_columns_and_determinism(shape):
+    m, k = shape
+    Q = random_orthonormal(np.random.default_rng(7), m, k, np.float64)
+    assert Q.shape == (m, k)
+    np.testing.assert_allclose(Q.T @ Q, np.eye(k), atol=1e-12)
+    Q2 = random_orthonormal(np.random.default_rng(7), m, k, np.float64)
+    np.testing.assert_array_equal(Q, Q2)
+    Q32 = random_orthonormal(np.random.default_rng(7), m, k, np.float32)
+    assert Q32.dtype == np.float32
+    np.testing.assert_allclose(Q32, Q, atol=1e-5)  # same random numbers in both dtypes
+
+
+def test_random_orthonormal_is_haar_like():
+    # first column of a Haar matrix is uniform on the sphere: E[q_1^2] = 1/m, E[q_11] = 0
+    m = 6
+    qs = np.array([random_orthonormal(np.random.default_rng(s), m, m, np.float64)[:, 0] for s in range(3000)])
+    np.testing.assert_allclose((qs**2).mean(axis=0), 1 / m, atol=0.02)
+    np.testing.assert_allclose(qs.mean(axis=0), 0.0, atol=0.05)
+
+
+@pytest.mark.parametrize("d,L", [(30, 12), (12, 30), (20, 20)])
+def test_ae_random_weights_orthonormal_rows_or_columns(d, L):
+    A, b = random_hidden_weights(np.random.default_rng(0), d, L, weights="orthogonal", bias="unit",
+                                 scale=1.0, dtype=np.dtype(np.float64))
+    assert A.shape == (d, L)
+    if L <= d:
+        np.testing.assert_allclose(A.T @ A, np.eye(L), atol=1e-12)  # orthonormal columns
+    else:
+        np.testing.assert_allclose(A @ A.T, np.eye(d), atol=1e-12)  # orthonormal rows (transpose)
+    assert abs(np.linalg.norm(b) - 1) < 1e-12
+
+
+# ---------------------------------------------------------------------------------------------
+# ELM-AE layer against a hand computation of Algorithm 1's inner loop
+
+
+def _sigmoid(z):
+    return 1.0 / (1.0 + np.exp(-z))
+
+
+def test_ae_ridge_layer_matches_algorithm_1():
+    rng = np.random.default_rng(8)
+    X = rng.standard_normal((70, 12))
+    ae = ELMAutoEncoder(n_hidden=30, lam=2.0, random_state=11, name="rgb", layer_index=1, dtype="float64")
+    out = ae.fit_transform(X)
+    A, b = random_hidden_weights(layer_rng(11, "rgb", 1), 12, 30, weights="orthogonal", bias="unit",
+                                 scale=1.0, dtype=np.dtype(np.float64))
+    H = _sigmoid(X @ A + b)
+    beta = np.linalg.solve(np.eye(30) / 2.0 + H.T @ H, H.T @ X)  # eq. (7), T = X
+    np.testing.assert_allclose(ae.W_, beta.T, rtol=1e-8, atol=1e-10)  # eq. (14)
+    np.testing.assert_allclose(out, _sigmoid(X @ beta.T + b), rtol=1e-10)  # "Update"
+    np.testing.assert_array_equal(ae.transform(X), out)
+    assert ae.solver_ == "ridge"
+
+
+def test_ae_procrustes_layer_matches_svd_solution():
+    rng = np.random.default_rng(9)
+    X = rng.random((80, 20))
+    ae = ELMAutoEncoder(n_hidden=20, random_state=3, dtype="float64")
+    out = ae.fit_transform(X)
+    assert ae.solver_ == "procrustes"
+    A, b = random_hidden_weights(layer_rng(3, "input", 0), 20, 20, weights="orthogonal", bias="unit",
+                                 scale=1.0, dtype=np.dtype(np.float64))
+    H = _sigmoid(X @ A + b)
+    U, _s, Vt = np.linalg.svd(H.T @ X)
+    beta = U @ Vt
+    np.testing.assert_allclose(ae.W_, beta.T, atol=1e-10)
+    np.testing.assert_allclose(out, _sigmoid(X @ beta.T + b), atol=1e-10)
+
+
+def test_ae_update_without_bias():
+    rng = np.random.default_rng(10)
+    X = rng.standard_normal((40, 6))
+    ae = ELMAutoEncoder(n_hidden=9, random_state=0, update_bias=False, dtype="float64")
+    out = ae.fit_transform(X)
+    np.testing.assert_allclose(out, _sigmoid(X @ ae.W_), rtol=1e-12)
+
+
+def test_sigmoid_in_place_is_stable():
+    z = np.array([-1000.0, -5.0, 0.0, 5.0, 1000.0], dtype=np.float32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = sigmoid_(z)
+    assert out is z
+    ref = np.array([0.0, 1.0 / (1.0 + np.exp(5.0)), 0.5, 1.0 / (1.0 + np.exp(-5.0)), 1.0])
+    np.testing.assert_allclose(out, ref, atol=1e-7)
