@@ -62,7 +62,7 @@ stages:
   encode:
     matrix:
       input: [rgb, depth, concat]
-    cmd: python -m stages.encode "encode.inputs=[${item.input}]" ${hydra}
+    cmd: python -m stages.encode ${hydra} "encode.inputs=[${item.input}]"
     deps:
       - stages/encode.py
       - src/mmdelm/models

@@ -87,16 +87,12 @@ classify:
 evaluate:
   splits:
   - image
-  - object
 sweep:
   model: mm_delm
   n_hidden:
   - 500
   - 1000
   - 2000
-  - 3000
-  - 4000
-  - 5000
   lam:
   - 1.0
   - 100.0
@@ -107,6 +103,6 @@ sweep:
   lam_scope: all
   split: image
   fixed_lam: 1.0
-  fixed_n_hidden: 4000
+  fixed_n_hidden: 2000
 report:
   n_verdict_images: 4

@@ -1,3 +1,3 @@
-# Which cross-validation splits the pipeline evaluates (both are reported; image-wise is the
-# paper's Table 1 protocol).
-splits: [image, object]
+# Which cross-validation splits the pipeline evaluates. Image-wise is the paper's Table 1
+# protocol; add the object-wise split (unseen objects) with `evaluate.splits=[image,object]`.
+splits: [image]

@@ -1,0 +1,56 @@
+"""Scale-out launchers: the shipped launcher configs run the single-model app for real.
+
+submitit's local executor goes through the same submission path as SLURM; the Ray launcher runs
+on a local Ray instance when the `ray` extra is installed (skipped otherwise).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+from mmdelm.evaluation.splits import make_splits, save_splits
+from tests.test_config import ROOT
+from tests.test_staged import small_patches
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data")
+    patches = small_patches(120)
+    patches.save(path / "patches.npz")
+    save_splits(path / "splits.npz", make_splits(patches.image_id, patches.object_id, patches.label, 3, 0))
+    return path
+
+
+def run_multirun(launcher: str, data_dir, sweep_dir, extra: list[str] = ()) -> pd.DataFrame:
+    cmd = [sys.executable, "-m", "stages.train", "-m", f"hydra/launcher={launcher}", *extra,
+           f"hydra.sweep.dir={sweep_dir}", f"paths.data={data_dir}", "evaluate.splits=[image]",
+           "model.n_hidden=20", "model.lam=1,1e4"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = sweep_dir / "results.csv"
+    subprocess.run([sys.executable, "-m", "stages.collect", str(sweep_dir), "--out", str(out)],
+                   cwd=ROOT, env=env, check=True, capture_output=True, timeout=120)
+    return pd.read_csv(out)
+
+
+@pytest.mark.slow
+def test_submitit_local_executor(data_dir, tmp_path):
+    table = run_multirun("submitit_local_jobs", data_dir, tmp_path / "multirun")
+    assert len(table) == 2 * 3 and sorted(table["lambda"].unique()) == [1.0, 1e4]
+    assert table["accuracy"].between(0, 1).all()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is None,
+                    reason="the `ray` extra is not installed (pip install -e '.[ray]')")
+def test_ray_launcher_on_a_local_instance(data_dir, tmp_path):
+    table = run_multirun("ray_cluster", data_dir, tmp_path / "multirun", ["hydra.launcher.ray.init.num_cpus=2"])
+    assert len(table) == 2 * 3 and table["accuracy"].between(0, 1).all()
