@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
+import warnings
 from pathlib import Path
 
 from omegaconf import DictConfig
@@ -19,6 +20,7 @@ from mmdelm.evaluation.splits import load_splits
 from mmdelm.evaluation.sweep import file_fingerprint, run_sweep
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_path
+from mmdelm.models import NumericalWarning
 from stages._app import hydra_app, to_dict
 
 log = logging.getLogger(__name__)
@@ -35,10 +37,21 @@ def run(cfg: DictConfig) -> None:
     cache = Path(cfg.paths.sweep_cache)
     cache.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    rows, computed = run_sweep(
-        s.model, base, list(s.n_hidden), list(s.lam), s.lam_scope, patches, folds, s.split, cache,
-        fingerprint, progress=lambda jobs: tqdm(jobs, desc="sweep (n_hidden, fold)", unit="job"),
-    )
+    # Large lambdas make float32 ridge systems ill-conditioned; the solver then works in float64
+    # and warns once per layer. Summarise instead of printing hundreds of warnings.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", NumericalWarning)
+        rows, computed = run_sweep(
+            s.model, base, list(s.n_hidden), list(s.lam), s.lam_scope, patches, folds, s.split, cache,
+            fingerprint, progress=lambda jobs: tqdm(jobs, desc="sweep (n_hidden, fold)", unit="job"),
+        )
+    numerical = [w for w in caught if issubclass(w.category, NumericalWarning)]
+    for w in caught:
+        if not issubclass(w.category, NumericalWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if numerical:
+        log.warning("%d ill-conditioned float32 solves were redone in float64 (first: %s)",
+                    len(numerical), numerical[0].message)
     out = Path(cfg.paths.metrics) / "sweep.csv"
     with atomic_path(out) as tmp:
         rows_frame(rows).to_csv(tmp, index=False)
