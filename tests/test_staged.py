@@ -35,7 +35,7 @@ def cfg(tmp_path):
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("config", overrides=[
             f"paths.data={tmp_path}/data", f"paths.metrics={tmp_path}/metrics",
-            f"paths.reports={tmp_path}/reports", "model.n_hidden=40", "model.lam=10", "splits.n_folds=3",
+            f"paths.reports={tmp_path}/reports", "model.n_hidden=40", "model.lam=10", "splits.n_folds=3", "evaluate.splits=[image,object]",
         ], return_hydra_config=False)
     patches = small_patches()
     patches.save(cfg.paths.patches)
