@@ -2,7 +2,7 @@
 
     python -m stages.train model=depth
     python -m stages.train -m model=rgb,depth,shallow_fusion,mm_delm         # Table 1 as a multirun
-    python -m stages.train -m model.n_hidden=range(500,5001,500) 'model.lam=10**0,...'  # a sweep
+    python -m stages.train -m 'model.n_hidden=range(500,5001,500)' model.lam=1,10,100,1e3  # a sweep
 
 Each run writes result.json (tidy per-fold rows: model, n_hidden, lambda, split, fold, accuracy,
 fit and predict seconds, plus the config) into its Hydra output folder;
