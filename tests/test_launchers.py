@@ -52,5 +52,5 @@ def test_submitit_local_executor(data_dir, tmp_path):
 @pytest.mark.skipif(importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is None,
                     reason="the `ray` extra is not installed (pip install -e '.[ray]')")
 def test_ray_launcher_on_a_local_instance(data_dir, tmp_path):
-    table = run_multirun("ray_cluster", data_dir, tmp_path / "multirun", ["hydra.launcher.ray.init.num_cpus=2"])
+    table = run_multirun("ray_cluster", data_dir, tmp_path / "multirun", ["+hydra.launcher.ray.init.num_cpus=2"])
     assert len(table) == 2 * 3 and table["accuracy"].between(0, 1).all()
