@@ -22,10 +22,15 @@ log = logging.getLogger(__name__)
 
 
 def git_revision() -> str:
-    """Short git revision of the working tree ('+dirty' when it has changes), or 'unknown'."""
+    """Short git revision of the working tree ('+dirty' when its sources have uncommitted
+    changes), or 'unknown'."""
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True).stdout.strip()
+        # The pipeline's own outputs (dvc.lock, metrics/, reports/) change during a run.
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+             ":!dvc.lock", ":!metrics", ":!reports"], capture_output=True, text=True,
+        ).stdout.strip()
         return rev + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
