@@ -22,7 +22,7 @@ from ._base import (
     sub_state,
 )
 from .autoencoder import ELMAEStack, _check_int
-from .elm import RidgeReadout, _check_lam, fit_input
+from .elm import ReadoutPredictor, RidgeReadout, _check_lam, fit_input
 from .linalg import float_dtype
 from .preprocessing import Standardizer
 
@@ -47,7 +47,7 @@ def _sizes(n_hidden: Any, count: int, what: str) -> list[int]:
     return [_check_int(n_hidden, what, 1)] * count
 
 
-class _DeepBase(BaseModel):
+class _DeepBase(ReadoutPredictor, BaseModel):
     """Shared readout/prediction/persistence of the deep models."""
 
     _fitted_attr = "readout_"
@@ -94,24 +94,6 @@ class _DeepBase(BaseModel):
         self.classes_ = readout.classes_
         self.seed_ = seed
         self.n_features_code_ = H.shape[1]
-
-    def decision_function(self, X: Any) -> np.ndarray:
-        """Readout scores (``N x n_classes``) of ``X``."""
-        self._check_fitted()
-        return self.readout_.decision_function(self.transform(X))
-
-    def predict_proba(self, X: Any) -> np.ndarray:
-        self._check_fitted()
-        return self.readout_.predict_proba(self.transform(X))
-
-    def predict(self, X: Any) -> np.ndarray:
-        self._check_fitted()
-        return self.readout_.predict(self.transform(X))
-
-    def score(self, X: Any, y: Any) -> float:
-        """Accuracy."""
-        pred = self.predict(X)
-        return float(np.mean(pred == check_labels(y, pred.shape[0])))
 
     # -- persistence helpers ----------------------------------------------------------------
 

@@ -224,7 +224,30 @@ def hidden_layer(X: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return sigmoid_(H)
 
 
-class ELMClassifier(BaseModel):
+class ReadoutPredictor:
+    """Prediction of a model whose last step is ``self.readout_`` (a fitted :class:`RidgeReadout`)
+    applied to ``self.transform(X)``."""
+
+    def decision_function(self, X: Any) -> np.ndarray:
+        """Readout scores (``N x n_classes``) of ``X``."""
+        self._check_fitted()
+        return self.readout_.decision_function(self.transform(X))
+
+    def predict_proba(self, X: Any) -> np.ndarray:
+        self._check_fitted()
+        return self.readout_.predict_proba(self.transform(X))
+
+    def predict(self, X: Any) -> np.ndarray:
+        self._check_fitted()
+        return self.readout_.predict(self.transform(X))
+
+    def score(self, X: Any, y: Any) -> float:
+        """Accuracy."""
+        pred = self.predict(X)
+        return float(np.mean(pred == check_labels(y, pred.shape[0])))
+
+
+class ELMClassifier(ReadoutPredictor, BaseModel):
     """Classic single-hidden-layer ELM classifier (Huang et al.; paper sect. 3, Fig. 2).
 
     ``H = g(X A + b)`` with random ``A``, ``b`` (never trained), then the regularised
@@ -335,22 +358,6 @@ class ELMClassifier(BaseModel):
         if self.standardizer_ is not None:
             Xa = self.standardizer_.transform(Xa)
         return hidden_layer(Xa, self.input_weights_, self.bias_)
-
-    def decision_function(self, X: Any) -> np.ndarray:
-        self._check_fitted()
-        return self.readout_.decision_function(self.transform(X))
-
-    def predict_proba(self, X: Any) -> np.ndarray:
-        self._check_fitted()
-        return self.readout_.predict_proba(self.transform(X))
-
-    def predict(self, X: Any) -> np.ndarray:
-        self._check_fitted()
-        return self.readout_.predict(self.transform(X))
-
-    def score(self, X: Any, y: Any) -> float:
-        pred = self.predict(X)
-        return float(np.mean(pred == check_labels(y, pred.shape[0])))
 
     def _get_state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         meta_r, arr_r = self.readout_._get_state()
