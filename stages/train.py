@@ -13,16 +13,14 @@ splits artifacts of the DVC pipeline (`dvc repro splits` first).
 from __future__ import annotations
 
 import logging
-import time
 from pathlib import Path
 
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from mmdelm.evaluation.splits import fold_indices, load_splits
-from mmdelm.evaluation.staged import build_model, model_inputs
-from mmdelm.evaluation.table1 import accuracy
+from mmdelm.evaluation.splits import load_splits
+from mmdelm.evaluation.sweep import fit_predict_fold
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import write_json
 from stages._app import hydra_app, to_dict
@@ -39,18 +37,7 @@ def cross_validate(cfg: DictConfig) -> list[dict]:
     for split in cfg.evaluate.splits:
         folds = splits[split]
         for f in tqdm(range(int(folds.max()) + 1), desc=f"{params['name']} ({split}-wise)", unit="fold"):
-            train, test = fold_indices(folds, f)
-            model = build_model(params["name"], params)
-            start = time.perf_counter()
-            model.fit(model_inputs(params["name"], patches, train), patches.label[train])
-            fitted = time.perf_counter()
-            predicted = model.predict(model_inputs(params["name"], patches, test))
-            rows.append({
-                "model": params["name"], "n_hidden": params["n_hidden"], "lambda": params["lam"],
-                "lambda_ae": params["lam_ae"], "split": split, "fold": f,
-                "accuracy": accuracy(patches.label[test], predicted),
-                "fit_seconds": fitted - start, "predict_seconds": time.perf_counter() - fitted,
-            })
+            rows.append(fit_predict_fold(params["name"], params, patches, folds, f, split))
     return rows
 
 
