@@ -11,7 +11,7 @@ paths:
   reports: reports
   figures: reports/figures
   metrics: metrics
-  cornell_real: ../shared/cornell-real
+  cornell_real: tests/data/cornell-real
 data:
   source: synthetic
   path: null

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -21,17 +22,26 @@ def _panel(files: SampleFiles, label: str) -> tuple[str, np.ndarray]:
     return title, draw_rectangles(sample.rgb, sample.positives, sample.negatives)
 
 
+def real_samples(real_dir: str | Path, image_ids: Iterable[int]) -> list[SampleFiles]:
+    """The files of each real image in ``image_ids``; a missing image raises FileNotFoundError naming it."""
+    real_dir, image_ids = Path(real_dir), [int(i) for i in image_ids]
+    if not real_dir.is_dir():
+        raise FileNotFoundError(f"{real_dir}: no such folder (paths.cornell_real, the vendored real Cornell files)")
+    real = {s.image_id: s for s in find_samples(real_dir)}
+    missing = [real_dir / f"pcd{i:04d}r.png" for i in image_ids if i not in real]
+    if missing:
+        raise FileNotFoundError(
+            f"real Cornell image(s) of contact_sheet.real_ids not found: {', '.join(map(str, missing))}"
+        )
+    return [real[i] for i in image_ids]
+
+
 def run(cfg: DictConfig) -> None:
+    real = real_samples(cfg.paths.cornell_real, cfg.contact_sheet.real_ids)  # checked first: fails fast
     samples = find_samples(cfg.paths.raw)
     picks = np.linspace(0, len(samples) - 1, min(cfg.contact_sheet.n_synthetic, len(samples)))
     panels = [_panel(samples[int(round(i))], cfg.data.source) for i in picks]
-    real_dir = Path(cfg.paths.cornell_real)
-    real = {s.image_id: s for s in find_samples(real_dir)} if real_dir.is_dir() else {}
-    for image_id in cfg.contact_sheet.real_ids:
-        if image_id in real:
-            panels.append(_panel(real[image_id], "real"))
-        else:
-            log.warning("real Cornell image %04d not found under %s: left out", image_id, real_dir)
+    panels += [_panel(files, "real") for files in real]
     out = Path(cfg.paths.figures) / "contact_sheet.png"
     write_contact_sheet(panels, out, title="Dataset samples (green: graspable, red: not)")
     log.info("contact sheet -> %s", out)

@@ -2,22 +2,29 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-#: Real Cornell files (see their SOURCES.md); MMDELM_CORNELL_REAL points elsewhere.
-DEFAULT_REAL_DIR = REPO.parent / "shared" / "cornell-real"
+#: Real Cornell files vendored in the repository (provenance in their SOURCES.md); the same
+#: folder as ``paths.cornell_real`` in conf/paths/default.yaml.
+REAL_DIR = REPO / "tests" / "data" / "cornell-real"
+#: Every file of REAL_DIR; a test needing one fails (never skips) when any is missing.
+REAL_FILES = (
+    "SOURCES.md", "README.txt", "backgroundMapping.txt", "y.txt", "z.txt",
+    "pcd0100r.png", "pcd0100d.tiff", "pcd0100cpos.txt",
+    "pcd0101r.png", "pcd0101d.tiff",
+    "pcd0116cneg.txt", "pcd0140cneg.txt",
+    "pcd0312r.png", "pcd0312cpos.txt", "pcd0312cneg.txt",
+    "pcd0460r.png",
+)
 
 
 @pytest.fixture(scope="session")
 def real_dir() -> Path:
-    """Folder of the real Cornell sample files; the test is skipped when it is absent."""
-    override = os.environ.get("MMDELM_CORNELL_REAL")
-    path = Path(override) if override else DEFAULT_REAL_DIR
-    if not path.is_dir():
-        source = "MMDELM_CORNELL_REAL" if override else "default location"
-        pytest.skip(f"real Cornell files not found at {path} ({source}); set MMDELM_CORNELL_REAL to their folder")
-    return path
+    """Folder of the vendored real Cornell sample files; fails if any of them is missing."""
+    missing = [name for name in REAL_FILES if not (REAL_DIR / name).is_file()]
+    if missing:
+        pytest.fail(f"vendored real Cornell files missing from {REAL_DIR}: {', '.join(missing)}", pytrace=False)
+    return REAL_DIR

@@ -11,5 +11,6 @@ sweep_cache: ${paths.data}/sweep-cache
 reports: reports
 figures: ${paths.reports}/figures
 metrics: metrics
-# the few real Cornell files used by the contact sheet (optional; skipped with a warning if absent)
-cornell_real: ../shared/cornell-real
+# the few real Cornell files shown by the contact sheet and read by the tests: vendored in the
+# repository (see their SOURCES.md); a missing one is an error
+cornell_real: tests/data/cornell-real
