@@ -1,6 +1,6 @@
-# download -> patches -> splits -> per-modality encoding -> fusion -> classification -> table1
+# download -> patches -> splits -> cross-validation of the Table 1 models -> table1
 # -> sensitivity sweeps -> report. Each stage is `python -m stages.<name>` on params.yaml
-# (the composed conf/), and depends only on its own params group.
+# (conf/ composed by Hydra; `dvc exp run -S` recomposes it) and lists the params it reads.
 vars:
   - hydra: >-
       --config-dir=. --config-name=params hydra.run.dir=. hydra.output_subdir=null
@@ -59,53 +59,27 @@ stages:
       - ${paths.metrics}/splits.json:
           cache: false
 
-  encode:
-    matrix:
-      input: [rgb, depth, concat]
-    cmd: python -m stages.encode ${hydra} "encode.inputs=[${item.input}]"
+  # Every registered Table 1 model (mmdelm.models.registry), fitted together fold by fold so that
+  # shared pieces are computed once. params: the union of the registry entries' `keys`
+  # (tests/test_pipeline_config.py checks it).
+  cv:
+    cmd: python -m stages.cv ${hydra}
     deps:
-      - stages/encode.py
+      - stages/cv.py
       - src/mmdelm/models
       - src/mmdelm/evaluation/staged.py
       - ${paths.patches}
       - ${paths.splits}
     params:
-      - encode.${item.input}
+      - model.n_hidden
+      - model.lam
+      - model.lam_ae
+      - model.k1
+      - model.k2
+      - model.n_layers
+      - model.dtype
+      - model.random_state
       - evaluate
-    outs:
-      - ${paths.encodings}/${item.input}.npz
-
-  fuse:
-    cmd: python -m stages.fuse ${hydra}
-    deps:
-      - stages/fuse.py
-      - src/mmdelm/models
-      - src/mmdelm/evaluation/staged.py
-      - ${paths.encodings}/rgb.npz
-      - ${paths.encodings}/depth.npz
-    params:
-      - fuse
-      - evaluate
-    outs:
-      - ${paths.fused}
-
-  classify:
-    cmd: python -m stages.classify ${hydra}
-    deps:
-      - stages/classify.py
-      - src/mmdelm/models
-      - src/mmdelm/evaluation/staged.py
-      - ${paths.patches}
-      - ${paths.splits}
-      - ${paths.encodings}/rgb.npz
-      - ${paths.encodings}/depth.npz
-      - ${paths.encodings}/concat.npz
-      - ${paths.fused}
-    params:
-      - classify
-      - evaluate
-      - encode.rgb.n_layers
-      - encode.depth.n_layers
     outs:
       - ${paths.predictions}
 
@@ -113,16 +87,13 @@ stages:
     cmd: python -m stages.table1 ${hydra}
     deps:
       - stages/table1.py
-      - src/mmdelm/evaluation
+      - src/mmdelm/evaluation/results.py
+      - src/mmdelm/evaluation/table1.py
+      - src/mmdelm/models/registry.py
       - ${paths.patches}
       - ${paths.splits}
       - ${paths.predictions}
       - ${paths.metrics}/download.json
-    params:
-      - evaluate
-      - classify.n_hidden
-      - classify.lam
-      - classify.lam_ae
     outs:
       - ${paths.reports}/table1.md:
           cache: false
@@ -132,23 +103,29 @@ stages:
       - ${paths.metrics}/table1.json:
           cache: false
 
+  # The grid sets n_hidden and lambda itself, so model.n_hidden and model.lam are not deps.
   sweep:
     cmd: python -m stages.sweep ${hydra}
     deps:
       - stages/sweep.py
       - src/mmdelm/models
-      - src/mmdelm/evaluation/sweep.py
-      - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/evaluation
       - ${paths.patches}
       - ${paths.splits}
     params:
       - sweep
-      - model
+      - model.lam_ae
+      - model.k1
+      - model.k2
+      - model.n_layers
+      - model.dtype
+      - model.random_state
     outs:
-      # one cached row per (grid point, fold); kept between runs so only new points are computed
+      # One row per (grid point, fold), keyed by a hash of everything that determines it. DVC
+      # caches it (and restores it in temporary and queued experiments); persist: the stage adds
+      # to it instead of starting empty, so only new grid points are computed.
       - ${paths.sweep_cache}:
           persist: true
-          cache: false
       - ${paths.metrics}/sweep.csv:
           cache: false
 

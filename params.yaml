@@ -4,8 +4,6 @@ paths:
   download_cache: data/download-cache
   patches: data/patches.npz
   splits: data/splits.npz
-  encodings: data/encode
-  fused: data/fuse.npz
   predictions: data/predictions.npz
   sweep_cache: data/sweep-cache
   reports: reports
@@ -48,42 +46,6 @@ model:
   dtype: float32
   random_state: 0
   name: mm_delm
-encode:
-  inputs:
-  - rgb
-  - depth
-  - concat
-  rgb:
-    n_layers: 2
-    n_hidden: 4000
-    lam: 1.0
-    dtype: float32
-    random_state: 0
-  depth:
-    n_layers: 2
-    n_hidden: 4000
-    lam: 1.0
-    dtype: float32
-    random_state: 0
-  concat:
-    n_layers: 4
-    n_hidden: 4000
-    lam: 1.0
-    dtype: float32
-    random_state: 0
-fuse:
-  n_layers: 2
-  n_hidden: 4000
-  lam: 1.0
-  dtype: float32
-  random_state: 0
-classify:
-  lam: 1.0
-  n_layers: 4
-  n_hidden: 4000
-  lam_ae: 1.0
-  dtype: float32
-  random_state: 0
 evaluate:
   splits:
   - image

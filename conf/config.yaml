@@ -7,9 +7,6 @@ defaults:
   - splits: default
   - contact_sheet: default
   - model: mm_delm
-  - encode: default
-  - fuse: default
-  - classify: default
   - evaluate: default
   - sweep: default
   - report: default

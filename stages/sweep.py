@@ -1,7 +1,7 @@
 """Stage: the n_hidden x lambda sensitivity sweep -> metrics/sweep.csv (Figs. 10-12).
 
 Each (grid point, fold) row is cached in paths.sweep_cache under a hash of its parameters, the
-data artifacts and the model code, so adding a grid point computes only that point. The same
+data artifacts and the library code it ran, so adding a grid point computes only that point. The same
 table comes from a Hydra multirun of stages.train collected with stages.collect.
 """
 
@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from mmdelm.evaluation.results import rows_frame
 from mmdelm.evaluation.splits import load_splits
-from mmdelm.evaluation.sweep import file_fingerprint, run_sweep
+from mmdelm.evaluation.sweep import code_fingerprint, file_fingerprint, run_sweep
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_path
 from mmdelm.models import NumericalWarning
@@ -25,15 +25,12 @@ from stages._app import hydra_app, to_dict
 
 log = logging.getLogger(__name__)
 
-MODEL_SOURCES = sorted((Path(__file__).resolve().parent.parent / "src" / "mmdelm" / "models").glob("*.py"))
-
-
 def run(cfg: DictConfig) -> None:
     s = cfg.sweep
     patches = PatchSet.load(cfg.paths.patches)
     folds = load_splits(cfg.paths.splits)[s.split]
     base = dict(to_dict(cfg.model), name=s.model)
-    fingerprint = file_fingerprint([cfg.paths.patches, cfg.paths.splits, *MODEL_SOURCES])
+    fingerprint = file_fingerprint([cfg.paths.patches, cfg.paths.splits]) + code_fingerprint()
     cache = Path(cfg.paths.sweep_cache)
     cache.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()

@@ -288,10 +288,11 @@ def test_staged_composition_reproduces_mmdelm_exactly():
     np.testing.assert_array_equal(readout.decision_function(Htr), model.decision_function([X1, X2]))
     np.testing.assert_array_equal(Hte, model.transform([X1t, X2t]))
 
-    # the model's own factories build the same parts
-    s0 = model.make_branch_stack(0)
-    assert s0.get_params()["name"] == "rgb" and s0.get_params()["random_state"] == seed
-    np.testing.assert_array_equal(model.make_shared_stack().fit_transform(np.concatenate(train_codes, axis=1)), Htr)
+    # the model's own plan builds the same parts
+    rgb, depth, shared_piece = model.plan()
+    assert rgb.stack.get_params()["name"] == "rgb" and rgb.stack.get_params()["random_state"] == seed
+    assert shared_piece.inputs == ("rgb", "depth") and shared_piece.standardizer is None
+    np.testing.assert_array_equal(shared_piece.stack.fit_transform(np.concatenate(train_codes, axis=1)), Htr)
 
 
 def test_stack_prefix_and_continuation_are_the_same_layers():
@@ -314,19 +315,19 @@ def test_deep_elm_named_rgb_equals_mmdelm_branch():
     mm = MMDELM(n_hidden=18, k1=2, k2=1, random_state=6).fit([X1, X2], y)
     deep = DeepELM(layer_sizes=(18, 18, 18, 18), name="rgb", random_state=6).fit(X1, y)
     for i in range(2):
-        np.testing.assert_array_equal(deep.stack_.layers_[i].W_, mm.branch_stacks_[0].layers_[i].W_)
+        np.testing.assert_array_equal(deep.piece("rgb").stack.layers_[i].W_, mm.piece("rgb").stack.layers_[i].W_)
     np.testing.assert_array_equal(
-        deep.stack_.layers_[0].transform(deep.standardizer_.transform(X1)),
-        mm.branch_stacks_[0].layers_[0].transform(mm.standardizers_[0].transform(X1)),
+        deep.piece("rgb").stack.layers_[0].transform(deep.piece("rgb").standardizer.transform(X1)),
+        mm.piece("rgb").stack.layers_[0].transform(mm.piece("rgb").standardizer.transform(X1)),
     )
 
 
 def test_lam_ae_selects_the_autoencoder_lambda():
     X1, X2, y = _data()
     same = MMDELM(n_hidden=16, lam=7.0, random_state=0).fit([X1, X2], y)
-    assert {l.lam for s in same.branch_stacks_ + [same.shared_stack_] for l in s.layers_} == {7.0}
+    assert {l.lam for p in same.pieces_ for l in p.stack.layers_} == {7.0}
     own = MMDELM(n_hidden=16, lam=7.0, lam_ae=0.01, random_state=0).fit([X1, X2], y)
-    assert {l.lam for s in own.branch_stacks_ + [own.shared_stack_] for l in s.layers_} == {0.01}
+    assert {l.lam for p in own.pieces_ for l in p.stack.layers_} == {0.01}
     assert own.readout_.lam == 7.0
     assert not np.array_equal(same.decision_function([X1, X2]), own.decision_function([X1, X2]))
 
@@ -362,7 +363,7 @@ def test_float64_models_compute_in_float64():
     X1, X2, y = _data()
     model = MMDELM(n_hidden=16, random_state=0, dtype="float64").fit([X1, X2], y)
     assert model.decision_function([X1, X2]).dtype == np.float64
-    assert model.shared_stack_.layers_[0].W_.dtype == np.float64
+    assert model.piece("shared").stack.layers_[0].W_.dtype == np.float64
 
 
 def test_standardizer_handles_constant_features_and_uses_training_statistics():
@@ -396,7 +397,7 @@ def test_standardize_off_and_fit_input_does_not_modify_caller_data():
 def test_zero_depth_variants():
     X1, X2, y = _data()
     m = MMDELM(n_hidden=12, k1=0, k2=1, random_state=0).fit([X1, X2], y)
-    assert m.branch_stacks_ == [None, None] and m.transform([X1, X2]).shape == (160, 12)
+    assert [p.stack for p in m.pieces_[:2]] == [None, None] and m.transform([X1, X2]).shape == (160, 12)
     s = ShallowFusionELM(n_hidden=12, n_layers=0, random_state=0).fit([X1, X2], y)
     assert s.transform([X1, X2]).shape == (160, 20)
 

@@ -4,8 +4,6 @@ raw: ${paths.data}/raw
 download_cache: ${paths.data}/download-cache
 patches: ${paths.data}/patches.npz
 splits: ${paths.data}/splits.npz
-encodings: ${paths.data}/encode
-fused: ${paths.data}/fuse.npz
 predictions: ${paths.data}/predictions.npz
 sweep_cache: ${paths.data}/sweep-cache
 reports: reports

@@ -11,9 +11,13 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
-from mmdelm.evaluation.table1 import MODEL_LABELS, summarise_folds
+from mmdelm.evaluation.table1 import accuracy, summarise_folds
+from mmdelm.evaluation.splits import fold_indices
+from mmdelm.features.dataset import PatchSet
+from mmdelm.models.registry import REGISTRY
 
 COLUMNS = ["model", "n_hidden", "lambda", "lambda_ae", "split", "fold", "accuracy", "fit_seconds", "predict_seconds"]
 
@@ -25,7 +29,7 @@ def rows_frame(rows: Iterable[Mapping[str, Any]]) -> pd.DataFrame:
     if missing:
         raise ValueError(f"result rows lack columns {sorted(missing)}")
     # Table 1's model order (rgb, depth, shallow fusion, MM-DELM), then any other name.
-    order = {m: i for i, m in enumerate(MODEL_LABELS)}
+    order = {m: i for i, m in enumerate(REGISTRY)}
     frame = frame[COLUMNS].assign(_order=frame["model"].map(lambda m: order.get(m, len(order))))
     keys = ["_order", "model", "n_hidden", "lambda", "split", "fold"]
     return frame.sort_values(keys, kind="stable").drop(columns="_order").reset_index(drop=True)
@@ -46,6 +50,26 @@ def table1_results(frame: pd.DataFrame) -> dict[str, dict[str, dict]]:
                 "lambda": float(rows["lambda"].iloc[0]),
             }
     return out
+
+
+def prediction_rows(predictions: str | Path, patches: PatchSet, splits: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
+    """The result rows of the predictions artifact of the ``cv`` stage: every model, split and
+    fold in it, labelled with the hyper-parameters it records."""
+    rows = []
+    with np.load(predictions, allow_pickle=False) as pred:
+        timings = json.loads(str(pred["timings"]))
+        params = json.loads(str(pred["model_params"]))
+        for model, by_split in timings.items():
+            for split, folds in by_split.items():
+                for f, seconds in enumerate(folds):
+                    _, test = fold_indices(splits[split], f)
+                    rows.append({
+                        "model": model, "n_hidden": int(params["n_hidden"]), "lambda": float(params["lam"]),
+                        "lambda_ae": float(params["lam_ae"]), "split": split, "fold": f,
+                        "accuracy": accuracy(patches.label[test], pred[f"{model}/{split}/{f}/predicted"]),
+                        **seconds,
+                    })
+    return rows
 
 
 def collect_multirun(folder: str | Path, filename: str = "result.json") -> pd.DataFrame:

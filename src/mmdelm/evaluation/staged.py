@@ -1,191 +1,164 @@
-"""The four Table 1 models, split into cacheable pieces and cross-validated fold by fold.
+"""Cross-validation of several registered models at once, computing every shared piece once.
 
-The DVC pipeline runs each model as a chain of pieces fitted on a fold's training rectangles:
+Each model's plan (:meth:`mmdelm.models.deep._DeepBase.plan`) is cut into one-layer units
+(:meth:`mmdelm.models.ELMAEStack.layer_stacks`). A unit is identified by its inputs and its
+parameters (name, seed, layer index, sizes, lambda, options), so two models that contain the
+same unit compute the same code, and it is computed once: MM-DELM's RGB branch is the RGB-only
+network's first ``k1`` layers, its depth branch the depth-only network's. Every model still gets
+exactly the predictions it gets when fitted alone (tests/test_staged.py checks it bit for bit),
+because the one-layer units compose into the stacks bit for bit.
 
-- ``encode`` (per input ``rgb``, ``depth``, ``concat``): Standardizer -> ELM-AE stack;
-- ``fuse``: the RGB and depth codes side by side -> MM-DELM's shared ELM-AE stack;
-- ``classify``: the RGB-only / depth-only networks continue their branch stack to ``n_layers``;
-  every model ends in the ridge readout.
-
-The pieces are seeded as the in-memory models seed them (:class:`mmdelm.models.ELMAEStack` by
-stack name and layer index), so a chain predicts exactly what ``DeepELM`` / ``ShallowFusionELM``
-/ ``MMDELM`` fitted on the same fold predict (tests/test_staged.py checks it).
+Memory: a code (train and test rows) is kept only while a unit or readout still needs it.
 """
 
 from __future__ import annotations
 
-import os
+import hashlib
+import json
 import time
-from collections.abc import Mapping
+from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from mmdelm.features.dataset import PatchSet
-from mmdelm.io import write_npz
-from mmdelm.models import MMDELM, DeepELM, ELMAEStack, RidgeReadout, ShallowFusionELM, Standardizer
+from mmdelm.models._base import _jsonable_params
+from mmdelm.models.deep import Piece, input_name, join
+from mmdelm.models.registry import ModelSpec, build_model, get_spec
 
-MODELS = ("rgb", "depth", "shallow_fusion", "mm_delm")
-INPUTS = ("rgb", "depth", "concat")
+
+def modality(patches: PatchSet, name: str) -> np.ndarray:
+    """Feature matrix (N, d) of modality ``rgb`` (1728 YUV) or ``depth`` (576)."""
+    array = getattr(patches, f"x_{name}", None)
+    if array is None:
+        raise ValueError(f"unknown modality {name!r}; the patch set has rgb and depth")
+    return array
+
+
+def model_inputs(spec: ModelSpec, patches: PatchSet, rows: np.ndarray) -> np.ndarray | list[np.ndarray]:
+    """What the model of ``spec`` takes in ``fit`` / ``predict`` for the rectangles ``rows``."""
+    arrays = [modality(patches, m)[rows] for m in spec.inputs]
+    return arrays[0] if len(arrays) == 1 else arrays
 
 
 @dataclass(frozen=True)
-class FoldCodes:
-    """Codes of one fold: train (n_train, L) and test (n_test, L) float, and the seconds spent
-    fitting (train codes included) and transforming the test rows."""
+class Unit:
+    """One layer (or a layer-less join / standardisation) of a model's plan.
+
+    ``key`` identifies what it computes (equal keys: equal codes); ``inputs`` are modality names
+    or keys of earlier units; ``piece`` is the unfitted one-layer step.
+    """
+
+    key: str
+    inputs: tuple[str, ...]
+    piece: Piece
+
+
+def _unit_key(inputs: tuple[str, ...], piece: Piece) -> str:
+    blob = json.dumps({
+        "inputs": inputs,
+        "standardizer": None if piece.standardizer is None else _jsonable_params(piece.standardizer.get_params()),
+        "stack": None if piece.stack is None else _jsonable_params(piece.stack.get_params()),
+    }, sort_keys=True, default=str)
+    return "unit:" + hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def plan_units(pieces: Sequence[Piece], modalities: Sequence[str]) -> list[Unit]:
+    """A plan cut into one-layer units, its inputs resolved to ``modalities`` (the model's
+    inputs in order). The last unit's code is the model's code."""
+    produced = {input_name(j): m for j, m in enumerate(modalities)}
+    units: list[Unit] = []
+    for piece in pieces:
+        inputs = tuple(produced[name] for name in piece.inputs)
+        stacks = piece.stack.layer_stacks() if piece.stack is not None else [None]
+        for i, stack in enumerate(stacks):
+            one = Piece(piece.name, inputs, piece.standardizer if i == 0 else None, stack)
+            key = _unit_key(inputs, one)
+            units.append(Unit(key, inputs, one))
+            inputs = (key,)
+        produced[piece.name] = inputs[0]
+    return units
+
+
+@dataclass(frozen=True)
+class _Code:
+    """A code of the fold's train rows (n_train, d) and test rows (n_test, d)."""
 
     train: np.ndarray
     test: np.ndarray
-    fit_seconds: float
-    predict_seconds: float
-
-
-#: codes[split][fold]
-Codes = dict[str, list[FoldCodes]]
-
-
-def input_features(patches: PatchSet, name: str) -> np.ndarray:
-    """Feature matrix (N, d) of input ``rgb`` (1728), ``depth`` (576) or ``concat`` (2304)."""
-    if name == "rgb":
-        return patches.x_rgb
-    if name == "depth":
-        return patches.x_depth
-    if name == "concat":
-        return ShallowFusionELM.concatenate([patches.x_rgb, patches.x_depth])
-    raise ValueError(f"unknown input {name!r}; expected one of {INPUTS}")
-
-
-def make_stack(params: Mapping[str, Any], name: str, first_layer: int = 0) -> ELMAEStack:
-    """ELM-AE stack of ``params['n_layers']`` layers of ``params['n_hidden']`` nodes, named ``name``."""
-    return ELMAEStack(
-        layer_sizes=(int(params["n_hidden"]),) * int(params["n_layers"]),
-        lam=params["lam"],
-        random_state=int(params["random_state"]),
-        name=name,
-        first_layer=first_layer,
-        dtype=params["dtype"],
-    )
-
-
-def encode_fold(
-    X_train: np.ndarray,
-    X_test: np.ndarray,
-    stack: ELMAEStack | None,
-    standardizer: Standardizer | None = None,
-) -> FoldCodes:
-    """Fit ``standardizer`` and ``stack`` on ``X_train``; codes of train and test rows.
-
-    Train codes come from ``fit_transform`` and test codes from ``transform``, exactly as the
-    in-memory models compute them in ``fit`` and ``predict``.
-    """
-    start = time.perf_counter()
-    Z = standardizer.fit(X_train).transform(X_train) if standardizer is not None else X_train
-    train = stack.fit_transform(Z) if stack is not None else Z
-    fitted = time.perf_counter()
-    Z = standardizer.transform(X_test) if standardizer is not None else X_test
-    test = stack.transform(Z) if stack is not None else Z
-    return FoldCodes(train, test, fitted - start, time.perf_counter() - fitted)
 
 
 @dataclass(frozen=True)
 class FoldPrediction:
-    """Readout of one fold: test scores (n_test, n_classes), predicted labels (n_test,), seconds."""
+    """One model on one fold: test labels (n_test,), readout scores (n_test, n_classes), and the
+    seconds to fit its pieces and readout (train codes included) and to compute the test rows'
+    predictions. Pieces shared with other models are counted in full for each of them: the
+    times are what the model costs alone."""
 
-    scores: np.ndarray
     predicted: np.ndarray
+    scores: np.ndarray
     fit_seconds: float
     predict_seconds: float
 
 
-def readout_fold(codes: FoldCodes, y_train: np.ndarray, lam: float | None, dtype: str) -> FoldPrediction:
-    """Fit the ridge readout on the train codes and classify the test codes."""
-    start = time.perf_counter()
-    readout = RidgeReadout(lam=lam, dtype=dtype).fit(codes.train, y_train)
-    fitted = time.perf_counter()
-    predicted = readout.predict(codes.test)
-    predict_seconds = time.perf_counter() - fitted
-    scores = readout.decision_function(codes.test)
-    return FoldPrediction(scores, predicted, fitted - start, predict_seconds)
-
-
-def concat_codes(parts: list[FoldCodes]) -> FoldCodes:
-    """Branch codes side by side (eq. 10), their times added."""
-    return FoldCodes(
-        np.concatenate([p.train for p in parts], axis=1),
-        np.concatenate([p.test for p in parts], axis=1),
-        sum(p.fit_seconds for p in parts),
-        sum(p.predict_seconds for p in parts),
-    )
-
-
-def chain(first: FoldCodes, second: FoldCodes) -> FoldCodes:
-    """``second`` computed on ``first``: its codes, both pieces' times."""
-    return FoldCodes(
-        second.train, second.test,
-        first.fit_seconds + second.fit_seconds, first.predict_seconds + second.predict_seconds,
-    )
-
-
-# --------------------------------------------------------------------------------------------
-# artifacts
-# --------------------------------------------------------------------------------------------
-
-
-def save_codes(path: str | os.PathLike[str], codes: Codes, meta: Mapping[str, Any]) -> None:
-    """One ``.npz`` with every fold's codes and times, plus ``meta`` (stack parameters)."""
-    arrays: dict[str, np.ndarray] = {"meta": np.array(repr(dict(meta)))}
-    for split, folds in codes.items():
-        for f, c in enumerate(folds):
-            key = f"{split}/{f}"
-            arrays[f"{key}/train"] = c.train
-            arrays[f"{key}/test"] = c.test
-            arrays[f"{key}/seconds"] = np.array([c.fit_seconds, c.predict_seconds])
-    write_npz(path, **arrays)
-
-
-def load_codes(path: str | os.PathLike[str]) -> Codes:
-    """Codes written by :func:`save_codes`."""
-    with np.load(path, allow_pickle=False) as data:
-        keys = [k for k in data.files if k.endswith("/train")]
-        if not keys:
-            raise ValueError(f"{path}: not a codes artifact (no '<split>/<fold>/train' arrays)")
-        codes: Codes = {}
-        for split in sorted({k.split("/")[0] for k in keys}):
-            n_folds = len([k for k in keys if k.startswith(f"{split}/")])
-            folds = []
-            for f in range(n_folds):
-                fit_s, predict_s = data[f"{split}/{f}/seconds"]
-                folds.append(FoldCodes(data[f"{split}/{f}/train"], data[f"{split}/{f}/test"],
-                                       float(fit_s), float(predict_s)))
-            codes[split] = folds
-        return codes
-
-
-# --------------------------------------------------------------------------------------------
-# the in-memory models with the same hyper-parameters (Hydra single-model runs, tests)
-# --------------------------------------------------------------------------------------------
-
-
-def build_model(name: str, params: Mapping[str, Any]) -> DeepELM | ShallowFusionELM | MMDELM:
-    """The Table 1 model ``name`` from the ``model`` config group (n_hidden, lam, lam_ae, k1,
-    k2, n_layers, dtype, random_state)."""
-    common = dict(lam=params["lam"], lam_ae=params["lam_ae"], random_state=int(params["random_state"]),
-                  dtype=params["dtype"])
-    n_hidden = int(params["n_hidden"])
-    if name in ("rgb", "depth"):
-        return DeepELM(layer_sizes=(n_hidden,) * int(params["n_layers"]), name=name, **common)
-    if name == "shallow_fusion":
-        return ShallowFusionELM(n_hidden=n_hidden, n_layers=int(params["n_layers"]), **common)
-    if name == "mm_delm":
-        return MMDELM(n_hidden=n_hidden, k1=int(params["k1"]), k2=int(params["k2"]), **common)
-    raise ValueError(f"unknown model {name!r}; expected one of {MODELS}")
-
-
-def model_inputs(name: str, patches: PatchSet, rows: np.ndarray) -> np.ndarray | list[np.ndarray]:
-    """What ``build_model(name).fit`` takes for the rectangles ``rows``."""
-    if name == "rgb":
-        return patches.x_rgb[rows]
-    if name == "depth":
-        return patches.x_depth[rows]
-    return [patches.x_rgb[rows], patches.x_depth[rows]]
+def cross_validate_fold(
+    names: Sequence[str],
+    params: Mapping[str, Any],
+    patches: PatchSet,
+    train: np.ndarray,
+    test: np.ndarray,
+) -> dict[str, FoldPrediction]:
+    """Fit the registered models ``names`` (hyper-parameters: the ``model`` config group) on the
+    rows ``train`` and predict the rows ``test``, computing each shared unit once."""
+    specs = [get_spec(name) for name in names]
+    units = {spec.name: plan_units(build_model(spec.name, params).plan(), spec.inputs) for spec in specs}
+    # How many readers each code still has: distinct units reading it, and models ending in it.
+    readers: Counter[str] = Counter()
+    for unit in {u.key: u for us in units.values() for u in us}.values():
+        readers.update(unit.inputs)
+    readers.update(us[-1].key for us in units.values())
+    codes: dict[str, _Code] = {}
+    seconds: dict[str, tuple[float, float]] = {}  # unit key -> (fit, predict) seconds
+    for spec in specs:
+        for m in spec.inputs:
+            if m not in codes:
+                X = modality(patches, m)
+                codes[m] = _Code(X[train], X[test])
+    y_train = patches.label[train]
+    out: dict[str, FoldPrediction] = {}
+    for spec in specs:
+        for unit in units[spec.name]:
+            if unit.key in seconds:  # computed already (its code may be released since)
+                continue
+            X_train = join([codes[k].train for k in unit.inputs])
+            X_test = join([codes[k].test for k in unit.inputs])
+            t0 = time.perf_counter()
+            H_train = unit.piece.fit_transform(X_train)
+            t1 = time.perf_counter()
+            H_test = unit.piece.transform(X_test)
+            codes[unit.key] = _Code(H_train, H_test)
+            seconds[unit.key] = (t1 - t0, time.perf_counter() - t1)
+            del X_train, X_test, H_train, H_test
+            for k in unit.inputs:
+                readers[k] -= 1
+                if readers[k] == 0:
+                    del codes[k]
+        last = codes[units[spec.name][-1].key]
+        t0 = time.perf_counter()
+        readout = build_model(spec.name, params).make_readout().fit(last.train, y_train)
+        t1 = time.perf_counter()
+        predicted = readout.predict(last.test)
+        t2 = time.perf_counter()
+        own = [seconds[u.key] for u in units[spec.name]]
+        out[spec.name] = FoldPrediction(
+            predicted, readout.decision_function(last.test),
+            sum(s[0] for s in own) + (t1 - t0), sum(s[1] for s in own) + (t2 - t1),
+        )
+        del last
+        final = units[spec.name][-1].key
+        readers[final] -= 1
+        if readers[final] == 0:
+            del codes[final]
+    return out

@@ -16,18 +16,21 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy
 
 from mmdelm.evaluation.splits import fold_indices
-from mmdelm.evaluation.staged import build_model, model_inputs
+from mmdelm.evaluation.staged import model_inputs
 from mmdelm.evaluation.table1 import accuracy
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import write_json
+from mmdelm.models.registry import build_model, get_spec
 
 LAM_SCOPES = ("all", "classifier")
 
@@ -46,11 +49,12 @@ def fit_predict_fold(
 ) -> dict[str, Any]:
     """Fit model ``name`` on a fold's training rows; the result row of its test rows."""
     train, test = fold_indices(folds, fold)
+    spec = get_spec(name)
     model = build_model(name, params)
     start = time.perf_counter()
-    model.fit(model_inputs(name, patches, train), patches.label[train])
+    model.fit(model_inputs(spec, patches, train), patches.label[train])
     fitted = time.perf_counter()
-    predicted = model.predict(model_inputs(name, patches, test))
+    predicted = model.predict(model_inputs(spec, patches, test))
     return {
         "model": name, "n_hidden": int(params["n_hidden"]), "lambda": float(params["lam"]),
         "lambda_ae": float(params["lam_ae"]), "split": split, "fold": fold,
@@ -70,12 +74,13 @@ def readout_sweep_fold(
     that readout's.
     """
     train, test = fold_indices(folds, fold)
+    spec = get_spec(name)
     model = build_model(name, params)
     start = time.perf_counter()
-    model.fit(model_inputs(name, patches, train), patches.label[train])
-    H_train = model.transform(model_inputs(name, patches, train))
+    model.fit(model_inputs(spec, patches, train), patches.label[train])
+    H_train = model.transform(model_inputs(spec, patches, train))
     encoded = time.perf_counter()
-    H_test = model.transform(model_inputs(name, patches, test))
+    H_test = model.transform(model_inputs(spec, patches, test))
     encode_predict = time.perf_counter() - encoded
     rows = []
     for lam in lams:
@@ -100,12 +105,27 @@ def cache_key(params: Mapping[str, Any], split: str, fold: int, fingerprint: str
 
 
 def file_fingerprint(paths: Iterable[str | Path]) -> str:
-    """sha256 over the contents of ``paths`` (data artifacts and model source files)."""
+    """sha256 over the contents of ``paths`` (data artifacts)."""
     digest = hashlib.sha256()
     for path in paths:
         with open(path, "rb") as fh:
             for chunk in iter(lambda: fh.read(1 << 20), b""):
                 digest.update(chunk)
+    return digest.hexdigest()
+
+
+def code_fingerprint() -> str:
+    """sha256 over the source of every loaded ``mmdelm`` module and the numerical libraries'
+    versions: the code that can change a sweep row (data loading, model building and fitting,
+    evaluation), whatever module it lives in."""
+    sources = sorted(
+        Path(module.__file__) for name, module in list(sys.modules.items())
+        if (name == "mmdelm" or name.startswith("mmdelm.")) and getattr(module, "__file__", None)
+    )
+    root = Path(sys.modules["mmdelm"].__file__).parent
+    digest = hashlib.sha256(f"numpy {np.__version__} scipy {scipy.__version__}".encode())
+    for path in sources:
+        digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
     return digest.hexdigest()
 
 

@@ -1,4 +1,5 @@
-"""Table 1 of the paper: accuracy of the four models, ours (mean +- std over folds) beside the paper's."""
+"""Table 1 of the paper: accuracy of the registered models, ours (mean +- std over folds) beside
+the paper's (labels and paper numbers from :data:`mmdelm.models.registry.REGISTRY`)."""
 
 from __future__ import annotations
 
@@ -7,20 +8,7 @@ from typing import Any
 
 import numpy as np
 
-#: Table 1 of the paper (accuracy %, lambda = 1, n_h = 4000, Cornell, image-wise split).
-PAPER_TABLE1: dict[str, float] = {
-    "rgb": 87.47,
-    "depth": 90.52,
-    "shallow_fusion": 90.39,
-    "mm_delm": 92.58,
-}
-
-MODEL_LABELS: dict[str, str] = {
-    "rgb": "RGB",
-    "depth": "Depth",
-    "shallow_fusion": "Shallow fusion",
-    "mm_delm": "Proposed method (MM-DELM)",
-}
+from mmdelm.models.registry import REGISTRY
 
 
 def accuracy(y_true: np.ndarray, y_pred: np.ndarray) -> float:
@@ -33,10 +21,27 @@ def accuracy(y_true: np.ndarray, y_pred: np.ndarray) -> float:
 
 def summarise_folds(fold_accuracies: Sequence[float]) -> dict[str, Any]:
     """Mean and (population) std over folds and each fold's accuracy (``folds``: fold index ->
-    value, a mapping so that `dvc metrics show` lists every fold), all in percent."""
+    value), all in percent."""
     acc = 100.0 * np.asarray(fold_accuracies, dtype=np.float64)
     return {"mean": float(acc.mean()), "std": float(acc.std()),
             "folds": {str(f): float(a) for f, a in enumerate(acc)}}
+
+
+def table1_metrics(results: Mapping[str, Mapping[str, Mapping]]) -> dict[str, dict[str, dict[str, float]]]:
+    """What `dvc metrics show` lists: per split and model, accuracy mean and std (%) and seconds
+    per fold to fit and to predict. (Per-fold values live in the separate folds table.)"""
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for split, models in results.items():
+        out[split] = {}
+        for model, row in models.items():
+            n = len(row["accuracy"]["folds"])
+            out[split][model] = {
+                "acc": round(row["accuracy"]["mean"], 2),
+                "std": round(row["accuracy"]["std"], 2),
+                "fit_s": round(row["fit_seconds"] / n, 2),
+                "pred_s": round(row["predict_seconds"] / n, 3),
+            }
+    return out
 
 
 def table1_markdown(results: Mapping[str, Mapping[str, Mapping]], title: str = "") -> str:
@@ -58,9 +63,10 @@ def table1_markdown(results: Mapping[str, Mapping[str, Mapping]], title: str = "
             acc = row["accuracy"]
             n = len(acc["folds"])
             folds = ", ".join(f"{a:.2f}" for a in acc["folds"].values())
-            paper = PAPER_TABLE1.get(model)
+            spec = REGISTRY.get(model)
+            paper = spec.paper_accuracy if spec is not None else None
             lines.append(
-                f"| {MODEL_LABELS.get(model, model)} | {acc['mean']:.2f} +- {acc['std']:.2f} | {folds} | "
+                f"| {spec.label if spec is not None else model} | {acc['mean']:.2f} +- {acc['std']:.2f} | {folds} | "
                 f"{'' if paper is None else f'{paper:.2f}'} | {row['fit_seconds'] / n:.2f} | "
                 f"{row['predict_seconds'] / n:.3f} |"
             )

@@ -243,6 +243,15 @@ class ELMAEStack(BaseModel):
             "rcond_min", "dtype")}
         return [dict(n_hidden=s, lam=lams[i], layer_index=first + i, **common) for i, s in enumerate(sizes)]
 
+    def layer_stacks(self) -> list["ELMAEStack"]:
+        """The stack as unfitted one-layer stacks (layer ``i`` with ``first_layer + i``): fitted
+        one after the other on each other's output they compute this stack bit for bit."""
+        params = self.get_params()
+        return [
+            ELMAEStack(**dict(params, layer_sizes=(p["n_hidden"],), lam=p["lam"], first_layer=p["layer_index"]))
+            for p in self._layer_params()
+        ]
+
     def fit(self, X: Any, y: Any = None) -> "ELMAEStack":
         self.fit_transform(X)
         return self

@@ -1,12 +1,17 @@
 """Deep ELM models: single-modality DeepELM, ShallowFusionELM (Fig. 3) and MMDELM (Fig. 4, Algorithm 1).
 
-All three end with :class:`RidgeReadout` on the last code: the paper's final "original ELM"
-uses ``H_{k1+k2}`` itself as its hidden layer (eqs. 12, 15), so no further random layer is drawn.
+Each model is defined once, by its :meth:`~_DeepBase.plan`: an ordered list of :class:`Piece`
+steps (inputs side by side -> optional :class:`Standardizer` -> optional :class:`ELMAEStack`),
+followed by :class:`RidgeReadout` on the last step's code. ``fit`` / ``transform`` run the plan;
+the staged cross-validation (:mod:`mmdelm.evaluation.staged`) runs the same plans of several
+models at once, sharing the pieces they have in common. The paper's final "original ELM" uses
+``H_{k1+k2}`` itself as its hidden layer (eqs. 12, 15), so no further random layer is drawn.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -22,14 +27,67 @@ from ._base import (
     sub_state,
 )
 from .autoencoder import ELMAEStack, _check_int
-from .elm import ReadoutPredictor, RidgeReadout, _check_lam, fit_input
+from .elm import ReadoutPredictor, RidgeReadout, _check_lam
 from .linalg import float_dtype
 from .preprocessing import Standardizer
 
-__all__ = ["DeepELM", "ShallowFusionELM", "MMDELM"]
+__all__ = ["Piece", "DeepELM", "ShallowFusionELM", "MMDELM", "input_name"]
 
 #: ELM-AE options shared by the deep models and passed unchanged to their stacks
 _AE_KEYS = ("solver", "weights", "bias", "weight_scale", "update_bias", "form", "polar", "rcond_min", "dtype")
+
+
+def input_name(j: int) -> str:
+    """Name of a model's ``j``-th input in its plan (``Piece.inputs``)."""
+    return f"input{j}"
+
+
+@dataclass
+class Piece:
+    """One step of a deep model's plan.
+
+    ``inputs`` names the model inputs (:func:`input_name`) or earlier pieces whose outputs are
+    joined side by side (eq. 10, in that order); then ``standardizer`` (if any) and ``stack``
+    (if any) are applied. Unfitted in a plan, fitted in ``model.pieces_``.
+    """
+
+    name: str
+    inputs: tuple[str, ...]
+    standardizer: Standardizer | None
+    stack: ELMAEStack | None
+
+    def fit_transform(self, X: np.ndarray) -> np.ndarray:
+        """Fit on ``X`` (n, d) and return its code (n, d_out)."""
+        if self.standardizer is not None:
+            X = self.standardizer.fit_transform(X)
+        return self.stack.fit_transform(X) if self.stack is not None else X
+
+    def transform(self, X: np.ndarray) -> np.ndarray:
+        if self.standardizer is not None:
+            X = self.standardizer.transform(X)
+        return self.stack.transform(X) if self.stack is not None else X
+
+
+def join(codes: Sequence[np.ndarray]) -> np.ndarray:
+    """Codes side by side (eq. 10); a single code as it is."""
+    return np.concatenate(codes, axis=1) if len(codes) > 1 else codes[0]
+
+
+def run_plan(pieces: Sequence[Piece], inputs: Sequence[np.ndarray], fit: bool) -> np.ndarray:
+    """The last piece's code of ``inputs``, fitting each piece first if ``fit``.
+
+    A code is released as soon as no later piece reads it (the n x n_h codes dominate memory).
+    """
+    codes: dict[str, np.ndarray] = {input_name(j): X for j, X in enumerate(inputs)}
+    last_use = {name: i for i, piece in enumerate(pieces) for name in piece.inputs}
+    for i, piece in enumerate(pieces):
+        X = join([codes[name] for name in piece.inputs])
+        for name in piece.inputs:
+            if last_use[name] == i:
+                del codes[name]
+        codes[piece.name] = piece.fit_transform(X) if fit else piece.transform(X)
+        del X
+    return codes[pieces[-1].name]
 
 
 def _labels(y: Any, n: int) -> np.ndarray:
@@ -48,17 +106,34 @@ def _sizes(n_hidden: Any, count: int, what: str) -> list[int]:
 
 
 class _DeepBase(ReadoutPredictor, BaseModel):
-    """Shared readout/prediction/persistence of the deep models."""
+    """Everything but the plan: validation, fit/transform by the plan, readout, persistence.
+
+    Subclasses define :meth:`plan` and :meth:`_inputs` (``X`` -> list of 2-D arrays).
+    """
 
     _fitted_attr = "readout_"
 
-    # subclasses define: _encode(list_of_arrays) -> code, _n_modalities, _fit_encoder
+    def plan(self, seed: int | None = None) -> list[Piece]:
+        """The model's unfitted steps, seeded with ``seed`` (default: ``random_state``)."""
+        raise NotImplementedError
+
+    def _inputs(self, X: Any) -> list[Any]:
+        raise NotImplementedError
 
     def _ae_lam(self) -> Any:
         return self.lam if self.lam_ae is None else self.lam_ae
 
-    def _ae_options(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in _AE_KEYS}
+    def _stack(self, sizes: Sequence[int], seed: int, name: str) -> ELMAEStack | None:
+        """The ELM-AE stack of ``sizes`` named ``name`` (None for no layers)."""
+        if not sizes:
+            return None
+        stack = ELMAEStack(layer_sizes=tuple(sizes), lam=self._ae_lam(), random_state=seed, name=name,
+                           **{k: getattr(self, k) for k in _AE_KEYS})
+        stack._layer_params()  # validate before any work
+        return stack
+
+    def _standardizer(self) -> Standardizer | None:
+        return Standardizer(dtype=float_dtype(self.dtype).name) if self.standardize else None
 
     def make_readout(self) -> RidgeReadout:
         """The (unfitted) readout exactly as ``fit`` builds it."""
@@ -75,7 +150,7 @@ class _DeepBase(ReadoutPredictor, BaseModel):
         if seed is not None:
             return resolve_seed(seed)
         if self.random_state is None:
-            raise ValueError("random_state is None: pass seed= (or set random_state) to build composable parts")
+            raise ValueError("random_state is None: pass seed= (or set random_state) to build a plan")
         return resolve_seed(self.random_state)
 
     def _validate_common(self) -> None:
@@ -85,17 +160,64 @@ class _DeepBase(ReadoutPredictor, BaseModel):
             _check_lam(self.lam_ae, "lam_ae")
         self.make_readout()._validate()
 
-    def _standardize_fit(self, X: Any) -> tuple[Standardizer | None, np.ndarray]:
-        return fit_input(X, float_dtype(self.dtype), self.standardize)
+    def _checked_inputs(self, X: Any, n_expected: int | None) -> list[Any]:
+        mods = self._inputs(X)
+        if n_expected is not None and len(mods) != n_expected:
+            raise ValueError(f"expected {n_expected} modalities, got {len(mods)}")
+        n = None
+        for j, M in enumerate(mods):
+            shape = np.shape(M)
+            if len(shape) != 2:
+                raise ValueError(f"modality {j} must be a 2-D array, got shape {shape}")
+            if n is None:
+                n = shape[0]
+            elif shape[0] != n:
+                raise ValueError(f"modalities have different numbers of samples: {n} and {shape[0]} (modality {j})")
+        return mods
 
-    def _finish_fit(self, H: np.ndarray, y: np.ndarray, seed: int) -> None:
+    def _as_dtype(self, mods: list[Any]) -> list[np.ndarray]:
+        # With standardisation the standardiser reads the input as given (see fit_input);
+        # without, every input is checked and cast to the model's dtype here.
+        if self.standardize:
+            return mods
+        dtype = float_dtype(self.dtype)
+        return [check_array(M, dtype) for M in mods]
+
+    def fit(self, X: Any, y: Any) -> "_DeepBase":
+        """Fit the plan's pieces in order on ``X``, then the readout on the last code."""
+        self._validate_common()
+        seed = resolve_seed(self.random_state)
+        pieces = self.plan(seed)
+        mods = self._checked_inputs(X, None)
+        y = _labels(y, np.shape(mods[0])[0])
+        H = run_plan(pieces, self._as_dtype(mods), fit=True)
+        self.pieces_ = pieces
+        self.n_features_in_ = [int(np.shape(M)[1]) for M in mods]
         readout = self.make_readout().fit(H, y)
         self.readout_ = readout
         self.classes_ = readout.classes_
         self.seed_ = seed
         self.n_features_code_ = H.shape[1]
+        return self
 
-    # -- persistence helpers ----------------------------------------------------------------
+    def transform(self, X: Any) -> np.ndarray:
+        """The last code of ``X`` (the readout's input), (n, n_features_code_)."""
+        self._check_fitted()
+        mods = self._checked_inputs(X, len(self.n_features_in_))
+        for j, (M, d) in enumerate(zip(mods, self.n_features_in_)):
+            if np.shape(M)[1] != d:
+                raise ValueError(f"modality {j} has {np.shape(M)[1]} features, but the model was fitted with {d}")
+        return run_plan(self.pieces_, self._as_dtype(mods), fit=False)
+
+    def piece(self, name: str) -> Piece:
+        """The fitted piece ``name``."""
+        self._check_fitted()
+        for p in self.pieces_:
+            if p.name == name:
+                return p
+        raise KeyError(f"no piece {name!r}; pieces: {[p.name for p in self.pieces_]}")
+
+    # -- persistence --------------------------------------------------------------------------
 
     @staticmethod
     def _put(meta: dict[str, Any], arrays: dict[str, np.ndarray], key: str, part: BaseModel | None) -> None:
@@ -116,6 +238,30 @@ class _DeepBase(ReadoutPredictor, BaseModel):
         part = cls(**params)
         part._set_state(entry["state"], sub_state(key, arrays))
         return part
+
+    def _get_state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        meta: dict[str, Any] = {"seed": self.seed_, "n_features_in": list(self.n_features_in_),
+                                "n_features_code": self.n_features_code_, "pieces": []}
+        arrays: dict[str, np.ndarray] = {}
+        for i, p in enumerate(self.pieces_):
+            entry: dict[str, Any] = {"name": p.name, "inputs": list(p.inputs)}
+            self._put(entry, arrays, f"piece{i}.standardizer", p.standardizer)
+            self._put(entry, arrays, f"piece{i}.stack", p.stack)
+            meta["pieces"].append(entry)
+        self._put(meta, arrays, "readout", self.readout_)
+        return meta, arrays
+
+    def _set_state(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        self.seed_ = int(meta["seed"])
+        self.n_features_in_ = [int(d) for d in meta["n_features_in"]]
+        self.n_features_code_ = int(meta["n_features_code"])
+        self.pieces_ = [
+            Piece(e["name"], tuple(e["inputs"]), self._get(e, arrays, f"piece{i}.standardizer"),
+                  self._get(e, arrays, f"piece{i}.stack"))
+            for i, e in enumerate(meta["pieces"])
+        ]
+        self.readout_ = self._get(meta, arrays, "readout")
+        self.classes_ = self.readout_.classes_
 
 
 class DeepELM(_DeepBase):
@@ -184,79 +330,16 @@ class DeepELM(_DeepBase):
         self.rcond_min = rcond_min
         self.dtype = dtype
 
-    def make_stack(self, seed: int | None = None) -> ELMAEStack:
-        """The (unfitted) ELM-AE stack exactly as ``fit`` builds it."""
-        return ELMAEStack(
-            layer_sizes=tuple(self.layer_sizes), lam=self._ae_lam(), random_state=self._seed(seed),
-            name=self.name, **self._ae_options(),
-        )
+    def plan(self, seed: int | None = None) -> list[Piece]:
+        seed = self._seed(seed)
+        sizes = [_check_int(s, "every size in layer_sizes", 1) for s in self.layer_sizes]
+        return [Piece(self.name, (input_name(0),), self._standardizer(), self._stack(sizes, seed, self.name))]
 
-    def fit(self, X: Any, y: Any) -> "DeepELM":
-        self._validate_common()
-        seed = resolve_seed(self.random_state)
-        stack = self.make_stack(seed)
-        stack._layer_params()  # validate sizes before any work
-        std, Z = self._standardize_fit(X)
-        y = _labels(y, Z.shape[0])
-        H = stack.fit_transform(Z)
-        del Z
-        self.standardizer_ = std
-        self.stack_ = stack
-        self.n_features_in_ = stack.n_features_in_
-        self._finish_fit(H, y, seed)
-        return self
-
-    def transform(self, X: Any) -> np.ndarray:
-        """The last ELM-AE code of ``X`` (the readout's input)."""
-        self._check_fitted()
-        if self.standardizer_ is not None:
-            Z = self.standardizer_.transform(X)
-        else:
-            Z = check_array(X, float_dtype(self.dtype), n_features=self.n_features_in_)
-        return self.stack_.transform(Z)
-
-    def _get_state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        meta: dict[str, Any] = {"seed": self.seed_, "n_features_in": self.n_features_in_,
-                                "n_features_code": self.n_features_code_}
-        arrays: dict[str, np.ndarray] = {}
-        self._put(meta, arrays, "standardizer", self.standardizer_)
-        self._put(meta, arrays, "stack", self.stack_)
-        self._put(meta, arrays, "readout", self.readout_)
-        return meta, arrays
-
-    def _set_state(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
-        self.seed_ = int(meta["seed"])
-        self.n_features_in_ = int(meta["n_features_in"])
-        self.n_features_code_ = int(meta["n_features_code"])
-        self.standardizer_ = self._get(meta, arrays, "standardizer")
-        self.stack_ = self._get(meta, arrays, "stack")
-        self.readout_ = self._get(meta, arrays, "readout")
-        self.classes_ = self.readout_.classes_
+    def _inputs(self, X: Any) -> list[Any]:
+        return [X]
 
 
-class _MultiModalBase(_DeepBase):
-    def _check_modalities(self, Xs: Any, n_expected: int | None) -> list[Any]:
-        mods = as_modalities(Xs)
-        if n_expected is not None and len(mods) != n_expected:
-            raise ValueError(f"expected {n_expected} modalities, got {len(mods)}")
-        n = None
-        for j, X in enumerate(mods):
-            shape = np.shape(X)
-            if len(shape) != 2:
-                raise ValueError(f"modality {j} must be a 2-D array, got shape {shape}")
-            if n is None:
-                n = shape[0]
-            elif shape[0] != n:
-                raise ValueError(f"modalities have different numbers of samples: {n} and {shape[0]} (modality {j})")
-        return mods
-
-    def _check_features(self, mods: list[Any]) -> None:
-        for j, (X, d) in enumerate(zip(mods, self.n_features_in_)):
-            if np.shape(X)[1] != d:
-                raise ValueError(f"modality {j} has {np.shape(X)[1]} features, but the model was fitted with {d}")
-
-
-class ShallowFusionELM(_MultiModalBase):
+class ShallowFusionELM(_DeepBase):
     """Shallow fusion (Fig. 3): the modalities are concatenated, standardised together, encoded by
     ``n_layers`` ELM-AE layers (stack name ``name``, default "concat"), then the ridge readout.
 
@@ -304,64 +387,22 @@ class ShallowFusionELM(_MultiModalBase):
         self.rcond_min = rcond_min
         self.dtype = dtype
 
-    def make_stack(self, seed: int | None = None) -> ELMAEStack:
+    def plan(self, seed: int | None = None) -> list[Piece]:
+        seed = self._seed(seed)
         n_layers = _check_int(self.n_layers, "n_layers", 0)
-        return ELMAEStack(
-            layer_sizes=tuple(_sizes(self.n_hidden, n_layers, "n_hidden")), lam=self._ae_lam(),
-            random_state=self._seed(seed), name=self.name, **self._ae_options(),
-        )
+        sizes = _sizes(self.n_hidden, n_layers, "n_hidden")
+        # The inputs are joined before standardising: one standardiser over all features.
+        return [Piece(self.name, (input_name(0), input_name(1)), self._standardizer(),
+                      self._stack(sizes, seed, self.name))]
 
-    @staticmethod
-    def concatenate(Xs: Sequence[Any], dtype: Any = None) -> np.ndarray:
-        """The modalities side by side (as given, or cast to ``dtype``)."""
-        return np.concatenate([np.asarray(X, dtype=dtype) for X in Xs], axis=1)
-
-    def fit(self, Xs: Any, y: Any) -> "ShallowFusionELM":
-        self._validate_common()
-        seed = resolve_seed(self.random_state)
-        stack = self.make_stack(seed)
-        stack._layer_params()
-        mods = self._check_modalities(Xs, None)
-        X = self.concatenate(mods)
-        std, Z = self._standardize_fit(X)
-        del X
-        y = _labels(y, Z.shape[0])
-        H = stack.fit_transform(Z) if stack.layer_sizes else Z
-        del Z
-        self.standardizer_ = std
-        self.stack_ = stack if stack.layer_sizes else None
-        self.n_features_in_ = [int(np.shape(X)[1]) for X in mods]
-        self._finish_fit(H, y, seed)
-        return self
-
-    def transform(self, Xs: Any) -> np.ndarray:
-        self._check_fitted()
-        mods = self._check_modalities(Xs, len(self.n_features_in_))
-        self._check_features(mods)
-        X = self.concatenate(mods)
-        Z = self.standardizer_.transform(X) if self.standardizer_ is not None else check_array(X, float_dtype(self.dtype))
-        return self.stack_.transform(Z) if self.stack_ is not None else Z
-
-    def _get_state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        meta: dict[str, Any] = {"seed": self.seed_, "n_features_in": list(self.n_features_in_),
-                                "n_features_code": self.n_features_code_}
-        arrays: dict[str, np.ndarray] = {}
-        self._put(meta, arrays, "standardizer", self.standardizer_)
-        self._put(meta, arrays, "stack", self.stack_)
-        self._put(meta, arrays, "readout", self.readout_)
-        return meta, arrays
-
-    def _set_state(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
-        self.seed_ = int(meta["seed"])
-        self.n_features_in_ = [int(d) for d in meta["n_features_in"]]
-        self.n_features_code_ = int(meta["n_features_code"])
-        self.standardizer_ = self._get(meta, arrays, "standardizer")
-        self.stack_ = self._get(meta, arrays, "stack")
-        self.readout_ = self._get(meta, arrays, "readout")
-        self.classes_ = self.readout_.classes_
+    def _inputs(self, X: Any) -> list[Any]:
+        mods = as_modalities(X)
+        if len(mods) != 2:
+            raise ValueError(f"shallow fusion takes 2 modalities, got {len(mods)}")
+        return mods
 
 
-class MMDELM(_MultiModalBase):
+class MMDELM(_DeepBase):
     """Multi-modal deep ELM-AE (Fig. 4, Algorithm 1).
 
     ``fit([X_1, ..., X_m], y)``:
@@ -372,9 +413,7 @@ class MMDELM(_MultiModalBase):
        ``ELMAEStack(name=shared_name, first_layer=0)`` (eq. 11);
     3. :class:`RidgeReadout` on the last code (eqs. 12, 15).
 
-    The parts are available unfitted through :meth:`make_branch_stack`, :meth:`make_shared_stack`
-    and :meth:`make_readout`; fitting them in that order on the same data reproduces ``fit`` /
-    ``predict`` bit for bit (the staged pipeline relies on it).
+    :meth:`plan` gives these steps unfitted (one :class:`Piece` per branch, then the shared one).
 
     Parameters
     ----------
@@ -439,12 +478,6 @@ class MMDELM(_MultiModalBase):
         self.rcond_min = rcond_min
         self.dtype = dtype
 
-    def _all_sizes(self) -> tuple[list[int], list[int]]:
-        k1 = _check_int(self.k1, "k1", 0)
-        k2 = _check_int(self.k2, "k2", 0)
-        sizes = _sizes(self.n_hidden, k1 + k2, "n_hidden")
-        return sizes[:k1], sizes[k1:]
-
     def _names(self) -> list[str]:
         names = self.modality_names
         if isinstance(names, str) or not isinstance(names, Sequence) or len(names) == 0:
@@ -454,101 +487,19 @@ class MMDELM(_MultiModalBase):
             raise ValueError(f"modality_names {names} and shared_name {self.shared_name!r} must all differ")
         return names
 
-    def make_standardizer(self) -> Standardizer | None:
-        """The (unfitted) per-modality standardiser ``fit`` uses (None if ``standardize`` is off)."""
-        return Standardizer(dtype=float_dtype(self.dtype).name) if self.standardize else None
-
-    def make_branch_stack(self, j: int, seed: int | None = None) -> ELMAEStack:
-        """The (unfitted) ``k1``-layer stack of modality ``j``, named ``modality_names[j]``."""
-        branch, _shared = self._all_sizes()
-        return ELMAEStack(
-            layer_sizes=tuple(branch), lam=self._ae_lam(), random_state=self._seed(seed),
-            name=self._names()[j], **self._ae_options(),
-        )
-
-    def make_shared_stack(self, seed: int | None = None) -> ELMAEStack:
-        """The (unfitted) ``k2``-layer fusion stack, named ``shared_name``."""
-        _branch, shared = self._all_sizes()
-        return ELMAEStack(
-            layer_sizes=tuple(shared), lam=self._ae_lam(), random_state=self._seed(seed),
-            name=self.shared_name, **self._ae_options(),
-        )
-
-    def fit(self, Xs: Any, y: Any) -> "MMDELM":
-        self._validate_common()
-        branch_sizes, shared_sizes = self._all_sizes()
+    def plan(self, seed: int | None = None) -> list[Piece]:
+        seed = self._seed(seed)
+        k1 = _check_int(self.k1, "k1", 0)
+        k2 = _check_int(self.k2, "k2", 0)
+        sizes = _sizes(self.n_hidden, k1 + k2, "n_hidden")
         names = self._names()
-        mods = self._check_modalities(Xs, len(names))
-        n = np.shape(mods[0])[0]
-        y = _labels(y, n)
-        seed = resolve_seed(self.random_state)
-        dtype = float_dtype(self.dtype)
-        stds, stacks, codes = [], [], []
-        for j, X in enumerate(mods):
-            stack = self.make_branch_stack(j, seed)
-            stack._layer_params()
-            std, Z = self._standardize_fit(X)
-            C = stack.fit_transform(Z) if branch_sizes else Z
-            del Z
-            stds.append(std)
-            stacks.append(stack if branch_sizes else None)
-            codes.append(C)
-            del C
-        self.n_features_in_ = [int(np.shape(X)[1]) for X in mods]
-        H = np.concatenate(codes, axis=1) if len(codes) > 1 else codes[0]
-        del codes
-        shared = self.make_shared_stack(seed)
-        if shared_sizes:
-            H = shared.fit_transform(H)
-        self.standardizers_ = stds
-        self.branch_stacks_ = stacks
-        self.shared_stack_ = shared if shared_sizes else None
-        self.n_features_fused_ = sum(s.n_features_out_ if s is not None else d
-                                     for s, d in zip(stacks, self.n_features_in_))
-        assert H.dtype == dtype
-        self._finish_fit(H, y, seed)
-        return self
+        branches = [Piece(name, (input_name(j),), self._standardizer(), self._stack(sizes[:k1], seed, name))
+                    for j, name in enumerate(names)]
+        shared = Piece(self.shared_name, tuple(names), None, self._stack(sizes[k1:], seed, self.shared_name))
+        return branches + [shared]
 
-    def transform_branches(self, Xs: Any) -> list[np.ndarray]:
-        """The per-modality codes ``H_{k1, j}`` of ``Xs``."""
-        self._check_fitted()
-        mods = self._check_modalities(Xs, len(self.n_features_in_))
-        self._check_features(mods)
-        dtype = float_dtype(self.dtype)
-        codes = []
-        for X, std, stack in zip(mods, self.standardizers_, self.branch_stacks_):
-            Z = std.transform(X) if std is not None else check_array(X, dtype)
-            codes.append(stack.transform(Z) if stack is not None else Z)
-        return codes
-
-    def transform(self, Xs: Any) -> np.ndarray:
-        """The joint code ``H_{k1+k2}`` of ``Xs`` (the readout's input)."""
-        codes = self.transform_branches(Xs)
-        H = np.concatenate(codes, axis=1) if len(codes) > 1 else codes[0]
-        del codes
-        return self.shared_stack_.transform(H) if self.shared_stack_ is not None else H
-
-    def _get_state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        meta: dict[str, Any] = {"seed": self.seed_, "n_features_in": list(self.n_features_in_),
-                                "n_features_fused": self.n_features_fused_,
-                                "n_features_code": self.n_features_code_,
-                                "n_modalities": len(self.n_features_in_)}
-        arrays: dict[str, np.ndarray] = {}
-        for j, (std, stack) in enumerate(zip(self.standardizers_, self.branch_stacks_)):
-            self._put(meta, arrays, f"standardizer{j}", std)
-            self._put(meta, arrays, f"branch{j}", stack)
-        self._put(meta, arrays, "shared", self.shared_stack_)
-        self._put(meta, arrays, "readout", self.readout_)
-        return meta, arrays
-
-    def _set_state(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
-        self.seed_ = int(meta["seed"])
-        self.n_features_in_ = [int(d) for d in meta["n_features_in"]]
-        self.n_features_fused_ = int(meta["n_features_fused"])
-        self.n_features_code_ = int(meta["n_features_code"])
-        m = int(meta["n_modalities"])
-        self.standardizers_ = [self._get(meta, arrays, f"standardizer{j}") for j in range(m)]
-        self.branch_stacks_ = [self._get(meta, arrays, f"branch{j}") for j in range(m)]
-        self.shared_stack_ = self._get(meta, arrays, "shared")
-        self.readout_ = self._get(meta, arrays, "readout")
-        self.classes_ = self.readout_.classes_
+    def _inputs(self, X: Any) -> list[Any]:
+        mods = as_modalities(X)
+        if len(mods) != len(self._names()):
+            raise ValueError(f"expected {len(self._names())} modalities ({self._names()}), got {len(mods)}")
+        return mods

@@ -1,0 +1,52 @@
+"""Stage: cross-validate every registered Table 1 model, fold by fold -> data/predictions.npz.
+
+All models are fitted together on each fold's training rectangles, so a piece two models share
+(MM-DELM's branches are the first k1 layers of the RGB-only and depth-only networks) is computed
+once; each model predicts exactly what it predicts when fitted alone.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+
+import numpy as np
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from mmdelm.evaluation.splits import fold_indices, load_splits
+from mmdelm.evaluation.staged import cross_validate_fold
+from mmdelm.features.dataset import PatchSet
+from mmdelm.io import write_npz
+from mmdelm.models.registry import REGISTRY
+from stages._app import hydra_app, to_dict
+
+log = logging.getLogger(__name__)
+
+
+def run(cfg: DictConfig) -> None:
+    patches = PatchSet.load(cfg.paths.patches)
+    splits = load_splits(cfg.paths.splits)
+    params = to_dict(cfg.model)
+    arrays: dict[str, np.ndarray] = {}
+    timings: dict[str, dict[str, list[dict[str, float]]]] = {name: {} for name in REGISTRY}
+    for split in cfg.evaluate.splits:
+        folds = splits[split]
+        for f in tqdm(range(int(folds.max()) + 1), desc=f"Table 1 models ({split}-wise)", unit="fold"):
+            train, test = fold_indices(folds, f)
+            for name, pred in cross_validate_fold(list(REGISTRY), params, patches, train, test).items():
+                arrays[f"{name}/{split}/{f}/predicted"] = pred.predicted
+                arrays[f"{name}/{split}/{f}/scores"] = pred.scores
+                timings[name].setdefault(split, []).append(
+                    {"fit_seconds": pred.fit_seconds, "predict_seconds": pred.predict_seconds})
+    arrays["timings"] = np.array(json.dumps(timings))
+    # The hyper-parameters the predictions were made with (Table 1 is labelled from here).
+    arrays["model_params"] = np.array(json.dumps(params))
+    write_npz(cfg.paths.predictions, **arrays)
+    log.info("%d models x %s -> %s", len(REGISTRY), list(cfg.evaluate.splits), cfg.paths.predictions)
+
+
+main = hydra_app(run)
+
+if __name__ == "__main__":
+    main()
