@@ -6,6 +6,7 @@ import hashlib
 import io
 import json
 import os
+import posixpath
 import stat
 import struct
 import tarfile
@@ -19,9 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from mmdelm.data import download as dl
 from mmdelm.data.download import (
-    CORNELL_URLS,
     DownloadError,
     UnsafeArchiveError,
     build_manifest,
@@ -31,6 +30,7 @@ from mmdelm.data.download import (
     prepare_raw,
     safe_extract,
 )
+from mmdelm.data.download import http as dl_http
 
 # --------------------------------------------------------------------------------------------
 # tiny fake Cornell files
@@ -241,7 +241,7 @@ class _Handler(BaseHTTPRequestHandler):
 
 @pytest.fixture
 def no_backoff(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(dl, "RETRY_BACKOFF_S", 0.0)
+    monkeypatch.setattr(dl_http, "RETRY_BACKOFF_S", 0.0)
 
 
 @pytest.fixture
@@ -283,14 +283,6 @@ def release_targz(tmp_path_factory: pytest.TempPathFactory) -> bytes:
 # --------------------------------------------------------------------------------------------
 # fetch
 # --------------------------------------------------------------------------------------------
-
-
-def test_cornell_urls_constant() -> None:
-    urls = [u["url"] for u in CORNELL_URLS]
-    assert urls[0] == "http://pr.cs.cornell.edu/grasping/rect_data/temp/data01.tar.gz"
-    assert urls[9].endswith("/temp/data10.tar.gz")
-    assert any(u.endswith("processedData.zip") for u in urls)
-    assert all(u["sha256"] is None for u in CORNELL_URLS)
 
 
 def test_fetch_full_download_verified(server: Served, release_targz: bytes, tmp_path: Path) -> None:
@@ -525,6 +517,32 @@ def test_safe_extract_refuses_unsafe_zip(tmp_path: Path, kind: str, bad: str) ->
     assert list(work.iterdir()) == []
 
 
+def test_safe_extract_refuses_symlink_chain_past_path_max(tmp_path: Path) -> None:
+    """Symlinks chained past PATH_MAX, where os.path.realpath stops resolving: tarfile's data
+    filter (before Python 3.11.13, CVE-2025-4517) would let ``escape`` point outside."""
+    comp, steps = "d" * 247, "abcdefghijklmnop"
+    members: list[tarfile.TarInfo] = []
+    path = ""
+    for step in steps:  # a -> d..d, d..d/b -> d..d, ...: 16 folders of 247 characters
+        folder = tarfile.TarInfo(posixpath.join(path, comp))
+        folder.type = tarfile.DIRTYPE
+        members += [folder, _link(posixpath.join(path, step), comp, tarfile.SYMTYPE)]
+        path = posixpath.join(path, comp)
+    deep = "/".join(steps) + "/" + "l" * 254
+    members += [
+        _link(deep, "../" * len(steps), tarfile.SYMTYPE),  # back to the root: inside
+        _link("escape", deep + "/../outside", tarfile.SYMTYPE),  # the root's parent
+        _reg("escape/pwned.txt"),
+    ]
+    work = tmp_path / "work"
+    (work / "outside").mkdir(parents=True)
+    archive = _tar_with(tmp_path / "chain.tar.gz", members)
+    with pytest.raises(UnsafeArchiveError, match="member 'escape' is a symlink"):
+        safe_extract(archive, work / "out")
+    assert [p.name for p in work.iterdir()] == ["outside"]
+    assert list((work / "outside").iterdir()) == []
+
+
 def test_safe_extract_ok_tar_zip_and_inside_symlink(tmp_path: Path) -> None:
     files = original_release()
     archive = make_targz(tmp_path / "data01.tar.gz", files)
@@ -541,10 +559,10 @@ def test_safe_extract_ok_tar_zip_and_inside_symlink(tmp_path: Path) -> None:
     alias = tmp_path / "z/01/alias.txt"
     assert alias.is_symlink() and alias.read_bytes() == CPOS
 
-    # extracting into an existing folder: a clash is refused before anything moves
-    with pytest.raises(DownloadError, match="already exist"):
+    # an existing target is refused, and nothing is left beside it
+    with pytest.raises(DownloadError, match="x: it already exists"):
         safe_extract(archive, tmp_path / "x")
-    assert not any(p.name.endswith(".extract") for p in tmp_path.iterdir())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data01.tar.gz", "l.zip", "x", "z"]
 
 
 def test_safe_extract_tar_links_inside_are_kept(tmp_path: Path) -> None:
@@ -620,7 +638,7 @@ def test_locate_and_normalise(tmp_path: Path, layout, expected: set[str]) -> Non
     assert len(located) == len(expected)
     assert all(p.is_file() for p in located)
     out = tmp_path / "out"
-    normalise_layout(src, out)
+    normalise_layout(located, out)
     assert tree(out) == expected
     by_name = {Path(k).name: v for k, v in files.items() if not k.startswith("__MACOSX")}
     for rel in expected:
@@ -632,7 +650,7 @@ def test_normalise_link_and_duplicates(tmp_path: Path) -> None:
     files["copy/pcd0100r.png"] = files["01/pcd0100r.png"]  # identical duplicate: merged
     src = write_tree(tmp_path / "src", files)
     out = tmp_path / "out"
-    normalise_layout(src, out, link=True)
+    normalise_layout(locate_cornell_root(src), out, link_ok=lambda _: True)
     assert tree(out) == ORIGINAL_NORMALISED
     assert (out / "01/pcd0101r.png").stat().st_ino == (src / "01/pcd0101r.png").stat().st_ino
 
@@ -642,7 +660,7 @@ def test_normalise_conflict_names_both(tmp_path: Path) -> None:
     files["other/pcd0100r.png"] = png_1x1((99, 99, 99))  # different content, same name
     src = write_tree(tmp_path / "src", files)
     with pytest.raises(DownloadError) as err:
-        normalise_layout(src, tmp_path / "out")
+        normalise_layout(locate_cornell_root(src), tmp_path / "out")
     assert str(src / "01/pcd0100r.png") in str(err.value)
     assert str(src / "other/pcd0100r.png") in str(err.value)
     assert not (tmp_path / "out").exists()
@@ -663,10 +681,12 @@ def test_build_manifest_counts_and_hashes(tmp_path: Path) -> None:
     del files["10/README"]
     src = write_tree(tmp_path / "src", files)
     root = tmp_path / "root"
-    normalise_layout(src, root)
+    normalise_layout(locate_cornell_root(src), root)
     (root / "manifest.json").write_text("{}")  # an old manifest is not listed
-    m = build_manifest(root, "local", {"note": "x"})
-    assert m["source"] == "local" and m["note"] == "x"
+    archives = [{"file": "cornell.zip", "size": 1, "sha256": "ab" * 32}]
+    m = build_manifest(root, "local", archives)
+    assert m["source"] == "local" and m["archives"] == archives
+    assert "archives" not in build_manifest(root, "local")
     assert m["counts"] == {
         "images": 3, "depth_tiff": 1, "point_clouds": 1, "cpos": 3, "cneg": 1, "backgrounds": 1,
     }
@@ -823,6 +843,10 @@ def test_prepare_raw_argument_errors(tmp_path: Path) -> None:
         prepare_raw(tmp_path / "raw", "local")
     with pytest.raises(ValueError, match="populate"):
         prepare_raw(tmp_path / "raw", "synthetic")
+    with pytest.raises(ValueError, match="urls"):
+        prepare_raw(tmp_path / "raw", "cornell", cache_dir=tmp_path / "cache")
+    with pytest.raises(ValueError, match="cache_dir"):
+        prepare_raw(tmp_path / "raw", "cornell", urls=[{"url": "http://x/a.zip", "sha256": None}])
     with pytest.raises(DownloadError, match="does not exist"):
         prepare_raw(tmp_path / "raw", "local", local_path=tmp_path / "missing.zip")
     assert list(tmp_path.iterdir()) == []

@@ -1,5 +1,7 @@
-# The real Cornell Grasping Dataset, downloaded from the original release. Add a sha256 to each
-# entry to have the download verified.
+# The real Cornell Grasping Dataset, downloaded from the original release (these URLs are the only
+# copy of the list): ten dataNN.tar.gz archives (folders 01..10) and processedData.zip (z.txt,
+# backgroundMapping.txt). Add a sha256 to an entry to have its download verified; each run records
+# the archives' sha256 in data/raw/manifest.json under "archives".
 source: cornell
 path: null
 urls:
