@@ -1,36 +1,48 @@
-"""Result figures (Table 1, timings, Figs. 9-12) and the sweep summaries behind them."""
+"""Result figures (Table 1, timings, Figs. 9-12), the sweep analysis behind them, and the
+report's index page with its provenance."""
 
 from __future__ import annotations
 
 import itertools
+import json
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 
 import cv2  # noqa: E402
+import matplotlib.colors as mcolors  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.text import Text  # noqa: E402
 
-from mmdelm.evaluation.table1 import MODEL_LABELS, PAPER_TABLE1  # noqa: E402
-from mmdelm.report import figures  # noqa: E402
-from mmdelm.report.figures import (  # noqa: E402
-    MODEL_COLOURS,
+from mmdelm.data.cornell import write_rgb  # noqa: E402
+from mmdelm.evaluation.sweep_analysis import (  # noqa: E402
     best_point,
-    plot_fig10,
-    plot_fig11,
-    plot_fig12,
-    plot_table1,
-    plot_timings,
-    plot_verdicts,
-    pow10_label,
+    fixed_slice,
+    model_order,
+    nearest,
     sweep_summary,
 )
+from mmdelm.features.dataset import PatchSet  # noqa: E402
+from mmdelm.io import write_npz  # noqa: E402
+from mmdelm.models.registry import REGISTRY  # noqa: E402
+from mmdelm.report import index  # noqa: E402
+from mmdelm.report.figures import fig9_verdicts, fig10, fig11_12, style, table1, timings  # noqa: E402
+from mmdelm.report.figures.fig9_verdicts import plot_verdicts  # noqa: E402
+from mmdelm.report.figures.fig10 import plot_fig10  # noqa: E402
+from mmdelm.report.figures.fig11_12 import plot_fig11, plot_fig12, slice_tables  # noqa: E402
+from mmdelm.report.figures.style import model_colour, model_label, pow10_label  # noqa: E402
+from mmdelm.report.figures.table1 import plot_table1  # noqa: E402
+from mmdelm.report.figures.timings import plot_timings  # noqa: E402
+from mmdelm.report.provenance import Provenance, git_revision  # noqa: E402
 
-MODELS = ["rgb", "depth", "shallow_fusion", "mm_delm"]
+MODELS = list(REGISTRY)
 
 
 # --------------------------------------------------------------------------------------------
@@ -63,7 +75,7 @@ def make_results(splits=("image", "object"), n_folds=5, seed=0):
     for k, split in enumerate(splits):
         results[split] = {}
         for model in MODELS:
-            folds = PAPER_TABLE1[model] - 1.0 - 3.0 * k + rng.normal(0, 1.0, n_folds)
+            folds = REGISTRY[model].paper_accuracy - 1.0 - 3.0 * k + rng.normal(0, 1.0, n_folds)
             results[split][model] = {
                 "accuracy": {"mean": float(folds.mean()), "std": float(folds.std()),
                              "folds": {str(i): float(a) for i, a in enumerate(folds)}},
@@ -217,6 +229,38 @@ def test_best_point_ties_prefer_smaller_std_then_smaller_model():
     assert best_point(sweep)["n_hidden"] == 1000
 
 
+def test_model_order_is_the_registry_order_then_others():
+    assert model_order(["svm", "mm_delm", "rgb", "svm", "knn"]) == ["rgb", "mm_delm", "svm", "knn"]
+    assert model_order(reversed(MODELS)) == MODELS
+
+
+def test_nearest_log_and_linear_distance():
+    assert nearest([1.0, 1e2, 1e4], 3e3, log=True) == 1e4  # log10: 3.48 is nearer 4 than 2
+    assert nearest([1.0, 1e2, 1e4], 3e3, log=False) == 1e2  # linear: 2900 < 7000
+    assert nearest([1000, 2000, 3000], 2400, log=False) == 2000
+    assert nearest([2000, 1000], 1500, log=False) == 1000  # a tie goes to the smaller value
+
+
+def test_fixed_slice_exact_and_nearest(sweep):
+    summary = sweep_summary(sweep)
+    rows, lam = fixed_slice(summary, "lambda", 1e2)
+    assert lam == 1e2 and set(rows["lambda"]) == {1e2} and sorted(rows["n_hidden"]) == [1000, 2000, 3000]
+    rows, lam = fixed_slice(summary, "lambda", 3e3)
+    assert lam == 1e4 and set(rows["lambda"]) == {1e4}
+    rows, nh = fixed_slice(summary, "n_hidden", 2400)
+    assert nh == 2000 and set(rows["n_hidden"]) == {2000} and len(rows) == 4
+    with pytest.raises(ValueError, match="fixed must be"):
+        fixed_slice(summary, "fold", 0)
+
+
+def test_evaluation_does_not_import_the_report():
+    # data -> features -> models -> evaluation -> report: the analysis must load without drawing code.
+    code = ("import sys, mmdelm.evaluation.sweep_analysis; "
+            "print(sorted(m for m in sys.modules if m.startswith(('mmdelm.report', 'matplotlib'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
 # --------------------------------------------------------------------------------------------
 # Table 1 and timings
 # --------------------------------------------------------------------------------------------
@@ -229,11 +273,11 @@ def test_plot_table1(tmp_path):
     svg = svg_text(check_written(paths, stem))
     assert "accuracy (%)" in svg and "not 0" in svg  # zoomed axis, and it says so
     for model in MODELS:
-        assert MODEL_LABELS[model].split()[0] in svg
-        assert f"{PAPER_TABLE1[model]:.2f}" in svg  # the paper's value labelled on its bar
+        assert REGISTRY[model].label.split()[0] in svg
+        assert f"{REGISTRY[model].paper_accuracy:.2f}" in svg  # the paper's value labelled on its bar
         assert f"{results['image'][model]['accuracy']['mean']:.2f}" in svg
     assert "image-wise" in svg and "object-wise" in svg and "paper" in svg
-    fig = figures.figure_table1(results)
+    fig = table1.figure_table1(results)
     assert_legible_and_no_overlap(fig)
     assert fig.axes[0].get_ylim()[0] > 50
 
@@ -245,7 +289,7 @@ def test_plot_table1_single_split_and_low_values_start_at_zero(tmp_path):
     paths = plot_table1(results, tmp_path / "t1")
     svg = svg_text(check_written(paths, tmp_path / "t1"))
     assert "object-wise" not in svg and "not 0" not in svg
-    assert figures.figure_table1(results).axes[0].get_ylim()[0] == 0
+    assert table1.figure_table1(results).axes[0].get_ylim()[0] == 0
 
 
 def test_plot_timings(tmp_path):
@@ -253,7 +297,7 @@ def test_plot_timings(tmp_path):
     stem = tmp_path / "timings"
     svg = svg_text(check_written(plot_timings(results, stem), stem))
     assert "training time per fold (s)" in svg and "prediction time per fold (s)" in svg
-    fig = figures.figure_timings(results)
+    fig = timings.figure_timings(results)
     train_ax, predict_ax = fig.axes[:2]
     assert train_ax.get_yscale() == "linear"  # 20..95 s: narrow range
     assert predict_ax.get_yscale() == "log"  # 4 ms..0.6 s: wide range
@@ -261,10 +305,29 @@ def test_plot_timings(tmp_path):
     assert_legible_and_no_overlap(fig)
 
 
-def test_model_colours_fixed_and_distinct():
-    assert set(MODEL_COLOURS) == set(MODELS)
-    assert len(set(MODEL_COLOURS.values())) == len(MODELS)
-    assert figures.model_colour("something_else") == figures.model_colour("something_else")
+def test_model_colours_and_labels_come_from_the_registry():
+    registry_colours = {spec.colour for spec in REGISTRY.values()}
+    for name, spec in REGISTRY.items():
+        assert model_colour(name) == spec.colour and model_label(name) == spec.label
+    assert len(registry_colours) == len(REGISTRY)
+    # An unknown model keeps its name as label and gets a stable colour no registered model has.
+    assert model_label("something_else") == "something_else"
+    assert model_colour("something_else") == model_colour("something_else") in style.EXTRA_COLOURS
+    assert not set(style.EXTRA_COLOURS) & registry_colours
+
+
+def test_table1_bars_and_tick_labels_in_registry_colours():
+    results = make_results(splits=("image",))
+    results["image"]["svm"] = dict(results["image"]["rgb"])  # a model the registry does not know
+    ax = table1.figure_table1(results).axes[0]
+    models = MODELS + ["svm"]
+    ours = ax.patches[:len(models)]  # our bars first (Table 1's order, the unknown model last)
+    assert [mcolors.to_hex(bar.get_facecolor()) for bar in ours] == [model_colour(m).lower() for m in models]
+    assert [mcolors.to_hex(t.get_color()) for t in ax.get_xticklabels()] == [model_colour(m).lower() for m in models]
+    labels = [t.get_text().replace("\n", " ") for t in ax.get_xticklabels()]
+    assert labels == [REGISTRY[m].label for m in MODELS] + ["svm"]
+    # The paper's bars: one per registered model with a paper accuracy, none for "svm".
+    assert len(ax.patches) == len(models) + sum(REGISTRY[m].paper_accuracy is not None for m in MODELS)
 
 
 # --------------------------------------------------------------------------------------------
@@ -288,9 +351,9 @@ def test_plot_fig10(tmp_path, sweep):
 
 def test_fig10_full_paper_grid_ticks_do_not_collide():
     sweep = make_sweep([500 * k for k in range(1, 11)], [10.0**k for k in range(11)], n_folds=2)
-    for fig in (figures.figure_fig10_heatmap(sweep), figures.figure_fig10_surface(sweep)):
+    for fig in (fig10.figure_fig10_heatmap(sweep), fig10.figure_fig10_surface(sweep)):
         assert_legible_and_no_overlap(fig)
-    heat = figures.figure_fig10_heatmap(sweep).axes[0]
+    heat = fig10.figure_fig10_heatmap(sweep).axes[0]
     assert [t.get_text() for t in heat.get_yticklabels()] == [pow10_label(10.0**k) for k in range(11)]
     assert len(heat.get_xticklabels()) == 10
 
@@ -302,7 +365,7 @@ def test_fig10_incomplete_grid(tmp_path):
     heatmap = svg_text(check_written(paths, tmp_path / "h"))
     assert "not computed" in heatmap
     check_written(paths, tmp_path / "s")
-    image = figures.figure_fig10_heatmap(sweep).axes[0].images[0].get_array()
+    image = fig10.figure_fig10_heatmap(sweep).axes[0].images[0].get_array()
     assert np.ma.getmaskarray(image).sum() == len(drop)
 
 
@@ -319,13 +382,13 @@ def test_fig10_degenerate_grids(tmp_path, shape):
 def test_fig10_picks_mm_delm_and_image_split():
     sweep = pd.concat([make_sweep([1000, 2000], [1.0, 10.0], models=("rgb", "mm_delm")),
                        make_sweep([1000, 2000], [1.0, 10.0], split="object", seed=1)])
-    fig = figures.figure_fig10_heatmap(sweep)
+    fig = fig10.figure_fig10_heatmap(sweep)
     title = fig.axes[0].get_title()
-    assert MODEL_LABELS["mm_delm"] in title and "image-wise" in title
-    fig = figures.figure_fig10_heatmap(sweep, model="rgb", split="image")
+    assert REGISTRY["mm_delm"].label in title and "image-wise" in title
+    fig = fig10.figure_fig10_heatmap(sweep, model="rgb", split="image")
     assert "RGB" in fig.axes[0].get_title()
     with pytest.raises(ValueError, match="split"):
-        figures.figure_fig10_heatmap(sweep, split="nope")
+        fig10.figure_fig10_heatmap(sweep, split="nope")
 
 
 # --------------------------------------------------------------------------------------------
@@ -338,7 +401,7 @@ def test_plot_fig11(tmp_path, sweep):
     svg = svg_text(check_written(plot_fig11(sweep, 1e2, stem), stem))
     assert "number of hidden nodes" in svg and "test accuracy (%)" in svg and "best" in svg
     assert "nearest" not in svg
-    fig = figures.figure_fig11(sweep, 1e2)
+    fig = fig11_12.figure_fig11(sweep, 1e2)
     assert_legible_and_no_overlap(fig)
     ax = fig.axes[0]
     # The plotted means are those of lambda = 100.
@@ -349,7 +412,7 @@ def test_plot_fig11(tmp_path, sweep):
 
 def test_fig11_nearest_lambda_fallback(tmp_path, sweep):
     # 3e3 is nearest (in log distance) to 1e4 among {1, 1e2, 1e4, 1e6}.
-    fig = figures.figure_fig11(sweep, 3e3)
+    fig = fig11_12.figure_fig11(sweep, 3e3)
     title = fig.axes[0].get_title()
     assert "nearest" in title and pow10_label(1e4) in title and pow10_label(3e3) in title
     expected = sweep_summary(sweep).query("`lambda` == 1e4").sort_values("n_hidden")["accuracy_mean"]
@@ -363,29 +426,47 @@ def test_plot_fig12(tmp_path, sweep):
     stem = tmp_path / "fig12"
     svg = svg_text(check_written(plot_fig12(sweep, 2000, stem), stem))
     assert "test accuracy (%)" in svg and "log scale" in svg and "best" in svg
-    fig = figures.figure_fig12(sweep, 2000)
+    fig = fig11_12.figure_fig12(sweep, 2000)
     ax = fig.axes[0]
     assert ax.get_xscale() == "log"
     assert [t.get_text() for t in ax.get_xticklabels()] == [pow10_label(10.0**k) for k in range(7)]
     assert "nearest" not in ax.get_title()
-    fig = figures.figure_fig12(sweep, 2400)
+    fig = fig11_12.figure_fig12(sweep, 2400)
     assert "nearest" in fig.axes[0].get_title() and "2000" in fig.axes[0].get_title()
 
 
 def test_fig11_fig12_full_grid_ticks_and_several_models():
     sweep = make_sweep([500 * k for k in range(1, 11)], [10.0**k for k in range(11)], n_folds=2,
                        models=("rgb", "mm_delm"))
-    for fig in (figures.figure_fig11(sweep, 1.0), figures.figure_fig12(sweep, 4000)):
+    for fig in (fig11_12.figure_fig11(sweep, 1.0), fig11_12.figure_fig12(sweep, 4000)):
         assert_legible_and_no_overlap(fig)
         labels = [t.get_text() for t in fig.legends[0].get_texts()]
         assert any("RGB" in s for s in labels) and any("MM-DELM" in s for s in labels)
-    assert len(figures.figure_fig12(sweep, 4000).axes[0].get_xticklabels()) == 11
+    assert len(fig11_12.figure_fig12(sweep, 4000).axes[0].get_xticklabels()) == 11
+    # One line per model, in the model's registry colour.
+    lines = [line for line in fig11_12.figure_fig11(sweep, 1.0).axes[0].get_lines() if line.get_marker() == "o"]
+    expected = [REGISTRY[m].colour.lower() for m in ("rgb", "mm_delm")]
+    assert [mcolors.to_hex(line.get_color()) for line in lines] == expected
 
 
 def test_fig11_fig12_single_point(tmp_path):
     sweep = make_sweep([2000], [1.0])
     check_written(plot_fig11(sweep, 1.0, tmp_path / "a"), tmp_path / "a", min_side=200)
     check_written(plot_fig12(sweep, 2000, tmp_path / "b"), tmp_path / "b", min_side=200)
+
+
+def test_slice_tables_hold_every_model_and_split_at_the_fixed_values():
+    sweep = pd.concat([make_sweep([1000, 2000], [1.0, 1e2, 1e4], models=("rgb", "mm_delm")),
+                       make_sweep([1000, 2000], [1.0, 1e2, 1e4], split="object", seed=1)])
+    tables = slice_tables(sweep, 3e3, 2000)  # 3e3 is not in the sweep: its nearest, 1e4
+    assert set(tables) == {"fig11_accuracy_vs_n_hidden", "fig12_accuracy_vs_lambda"}
+    fig11, fig12 = tables["fig11_accuracy_vs_n_hidden"], tables["fig12_accuracy_vs_lambda"]
+    assert set(fig11["lambda"]) == {1e4} and sorted(fig11["n_hidden"].unique()) == [1000, 2000]
+    assert set(fig12["n_hidden"]) == {2000} and sorted(fig12["lambda"].unique()) == [1.0, 1e2, 1e4]
+    for table in (fig11, fig12):
+        assert set(zip(table["model"], table["split"])) == {("rgb", "image"), ("mm_delm", "image"),
+                                                            ("mm_delm", "object")}
+        np.testing.assert_allclose(table["log10_lambda"], np.log10(table["lambda"]))
 
 
 # --------------------------------------------------------------------------------------------
@@ -414,11 +495,11 @@ def test_plot_verdicts(tmp_path):
     stem = tmp_path / "fig9"
     svg = svg_text(check_written(plot_verdicts(panels, stem), stem))
     for model in MODELS:  # column headers (long labels wrap onto two lines)
-        assert MODEL_LABELS[model].split(" (")[0] in svg
+        assert REGISTRY[model].label.split(" (")[0] in svg
     assert "(MM-DELM)" in svg
     assert "Ground truth" in svg and "2/3 correct" in svg and "1/3 correct" in svg and "3/3 correct" in svg
     assert "image 100" in svg and "image 312" in svg and "wrong verdict" in svg
-    fig = figures.figure_verdicts(panels)
+    fig = fig9_verdicts.figure_verdicts(panels)
     assert len(fig.axes) == 2 * (1 + len(MODELS))
     assert_legible_and_no_overlap(fig)
     # Wrong verdicts get an X marker at the rectangle's centre (crop coordinates).
@@ -427,12 +508,12 @@ def test_plot_verdicts(tmp_path):
 
 
 def test_verdicts_crop_is_around_rectangles():
-    x0, y0, x1, y1 = figures._crop_box(np.array([[[300, 200], [340, 200], [340, 230], [300, 230]]], float),
+    x0, y0, x1, y1 = fig9_verdicts.crop_box(np.array([[[300, 200], [340, 200], [340, 230], [300, 230]]], float),
                                        (480, 640, 3))
     assert x0 < 300 and x1 > 340 and y0 < 200 and y1 > 230
     assert x1 - x0 < 200 and y1 - y0 < 200  # cropped, not the whole image
     # Near the border the crop stays inside the image.
-    x0, y0, x1, y1 = figures._crop_box(np.array([[[0, 0], [30, 0], [30, 20], [0, 20]]], float), (480, 640, 3))
+    x0, y0, x1, y1 = fig9_verdicts.crop_box(np.array([[[0, 0], [30, 0], [30, 20], [0, 20]]], float), (480, 640, 3))
     assert x0 == 0 and y0 == 0 and x1 <= 640 and y1 <= 480
 
 
@@ -440,7 +521,7 @@ def test_verdicts_validate_shapes():
     panel = synthetic_panel(1, None)
     panel["predicted"]["rgb"] = np.array([1, 0])
     with pytest.raises(ValueError, match="rgb"):
-        figures.figure_verdicts([panel])
+        fig9_verdicts.figure_verdicts([panel])
 
 
 def test_verdicts_on_real_image(tmp_path, real_dir):
@@ -477,3 +558,158 @@ def test_svg_output_is_reproducible(tmp_path, sweep):
     plot_fig12(sweep, 2000, tmp_path / "a")
     plot_fig12(sweep, 2000, tmp_path / "b")
     assert (tmp_path / "a.svg").read_text() == (tmp_path / "b.svg").read_text()
+
+
+# --------------------------------------------------------------------------------------------
+# The report's index page, its Fig. 9 panels and provenance
+# --------------------------------------------------------------------------------------------
+
+
+def report_config() -> dict:
+    """The resolved default config as plain containers (what the report stage passes)."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from tests.test_config import ROOT
+
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        return OmegaConf.to_container(compose("config"), resolve=True)
+
+
+PROVENANCE = Provenance(source="synthetic", counts={"images": 12}, rectangles=345, revision="abc1234")
+
+
+def test_index_markdown(sweep):
+    results = make_results()
+    results["image"]["svm"] = dict(results["image"]["rgb"])
+    config = report_config()
+    text = index.index_markdown(config, results, sweep, PROVENANCE, "figs")
+    assert "**synthetic** (345 rectangles; counts {'images': 12})" in text and "`abc1234`" in text
+    for model in MODELS:
+        row = results["object"][model]["accuracy"]
+        assert (f"| {REGISTRY[model].label} | object | {row['mean']:.2f} +- {row['std']:.2f} | "
+                f"{REGISTRY[model].paper_accuracy:.2f} |") in text
+    svm = results["image"]["svm"]["accuracy"]
+    assert f"| svm | image | {svm['mean']:.2f} +- {svm['std']:.2f} |  |" in text  # no paper number
+    best = best_point(sweep)
+    assert (f"Best mean accuracy {best['accuracy_mean']:.2f} +- {best['accuracy_std']:.2f} % at "
+            f"n_h = {best['n_hidden']}") in text
+    for name in ("table1", "timings", "fig10_surface", "fig10_heatmap", "fig11", "fig12", "fig9_verdicts",
+                 "contact_sheet"):
+        assert f"(figs/{name}.png)" in text
+    assert f"lambda scope `{config['sweep']['lam_scope']}`" in text
+    yaml_block = text.split("```yaml\n")[1].split("```")[0]
+    assert [line for line in yaml_block.splitlines() if not line.startswith(" ")] == [
+        f"{group}:" for group in index.CONFIG_GROUPS]
+
+
+def tiny_patches(rectangles_per_image=(2, 5, 3, 4)) -> PatchSet:
+    """Rectangles of a few images, each at its own place, with alternating labels."""
+    image_id = np.repeat(np.arange(len(rectangles_per_image)), rectangles_per_image).astype(np.int32)
+    n = len(image_id)
+    offsets = np.arange(n, dtype=np.float32)[:, None, None]
+    square = np.array([[100, 100], [140, 100], [140, 120], [100, 120]], np.float32)
+    return PatchSet(np.zeros((n, 1728), np.float32), np.zeros((n, 576), np.float32), np.ones((n, 576), bool),
+                    (np.arange(n) % 2).astype(np.int8), image_id, image_id, square + 10 * offsets)
+
+
+def write_images(folder, ids) -> dict:
+    """A plain PNG per image id; id -> path."""
+    files = {}
+    for image_id in ids:
+        files[int(image_id)] = folder / f"pcd{int(image_id):04d}r.png"
+        write_rgb(files[int(image_id)], np.full((240, 320, 3), 40 * int(image_id) % 256, np.uint8))
+    return files
+
+
+def test_verdict_panels_pick_the_images_with_most_rectangles(tmp_path):
+    patches = tiny_patches()
+    test = np.flatnonzero(patches.image_id != 0)  # images 1 (5 rectangles), 2 (3) and 3 (4)
+    predicted = {m: 1 - patches.label[test] for m in MODELS}
+    panels = index.verdict_panels(patches, test, write_images(tmp_path, range(4)), predicted, n_images=2)
+    assert [p["image_id"] for p in panels] == [1, 3]
+    for panel in panels:
+        rows = test[patches.image_id[test] == panel["image_id"]]
+        assert panel["rgb"].shape == (240, 320, 3) and panel["rgb"].dtype == np.uint8
+        np.testing.assert_array_equal(panel["corners"], patches.corners[rows])
+        np.testing.assert_array_equal(panel["truth"], patches.label[rows])
+        assert set(panel["predicted"]) == set(MODELS)
+        for verdicts in panel["predicted"].values():
+            np.testing.assert_array_equal(verdicts, 1 - patches.label[rows])
+
+
+def test_fold_predictions_reads_every_registered_model(tmp_path):
+    arrays = {f"{m}/image/0/predicted": np.full(3, i, np.int8) for i, m in enumerate(MODELS)}
+    arrays["rgb/image/1/predicted"] = np.zeros(2, np.int8)
+    write_npz(tmp_path / "p.npz", **arrays)
+    predicted = index.fold_predictions(tmp_path / "p.npz", "image", 0)
+    assert list(predicted) == MODELS
+    for i, model in enumerate(MODELS):
+        np.testing.assert_array_equal(predicted[model], np.full(3, i))
+    with pytest.raises(ValueError, match="fold 1 predictions of"):
+        index.fold_predictions(tmp_path / "p.npz", "image", 1)
+
+
+def test_provenance_from_the_download_manifest(tmp_path):
+    manifest = tmp_path / "download.json"
+    manifest.write_text(json.dumps({"source": "cornell", "counts": {"images": 1035}, "generated": {}}))
+    provenance = Provenance.collect(manifest, 8019)
+    assert (provenance.source, dict(provenance.counts), provenance.rectangles) == ("cornell", {"images": 1035}, 8019)
+    assert provenance.revision == git_revision()
+
+
+def test_git_revision_in_and_outside_a_checkout(tmp_path, monkeypatch):
+    from tests.test_config import ROOT
+
+    monkeypatch.chdir(ROOT)
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                          check=True).stdout.strip()
+    assert git_revision() in (head, head + "+dirty")
+    monkeypatch.chdir(tmp_path)
+    assert git_revision() == "unknown"
+
+
+def test_report_stage_writes_its_declared_outputs(tmp_path):
+    """stages.report on tiny artifacts writes every output dvc.yaml declares for it, and Table 1
+    from the per-fold CSV."""
+    import yaml
+    from hydra import compose, initialize_config_dir
+
+    from mmdelm.evaluation.splits import fold_indices, make_splits, save_splits
+    from stages import report as report_stage
+    from tests.test_config import ROOT
+
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=[f"paths.data={tmp_path}/data", f"paths.metrics={tmp_path}/metrics",
+                                           f"paths.reports={tmp_path}/reports", "splits.n_folds=2",
+                                           "report.n_verdict_images=2"])
+    patches = tiny_patches((3, 4, 2, 5, 3, 2))
+    patches.save(cfg.paths.patches)
+    write_images(tmp_path / "data" / "raw", np.unique(patches.image_id))
+    splits = make_splits(patches.image_id, patches.object_id, patches.label, 2, 0)
+    save_splits(cfg.paths.splits, splits)
+    arrays, rows = {}, []
+    for model, fold in itertools.product(MODELS, range(2)):
+        _, test = fold_indices(splits["image"], fold)
+        arrays[f"{model}/image/{fold}/predicted"] = patches.label[test]
+        rows.append({"model": model, "n_hidden": 40, "lambda": 1.0, "lambda_ae": 1.0, "split": "image", "fold": fold,
+                     "accuracy": 0.8 + 0.05 * fold, "fit_seconds": 2.0, "predict_seconds": 0.01})
+    write_npz(cfg.paths.predictions, **arrays)
+    metrics = tmp_path / "metrics"
+    metrics.mkdir()
+    pd.DataFrame(rows).to_csv(metrics / "table1_folds.csv", index=False)
+    make_sweep([500, 1000], [1.0, 1e2], n_folds=2).to_csv(metrics / "sweep.csv", index=False)
+    (metrics / "download.json").write_text(json.dumps({"source": "synthetic", "counts": {"images": 6}}))
+
+    report_stage.run(cfg)
+
+    paths = {"${paths.reports}": str(tmp_path / "reports"), "${paths.figures}": str(tmp_path / "reports/figures")}
+    outs = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]["report"]["outs"]
+    for out in outs:
+        name = next(iter(out)) if isinstance(out, dict) else out
+        for key, value in paths.items():
+            name = name.replace(key, value)
+        assert Path(name).exists(), name
+    text = (tmp_path / "reports" / "index.md").read_text()
+    assert "| RGB | image | 82.50 +- 2.50 |" in text and f"({len(patches)} rectangles;" in text
+    assert not (metrics / "table1.json").exists()
