@@ -26,6 +26,7 @@ patches:
   size: 24
   depth_source: auto
   on_missing_depth: skip
+  on_invalid_rectangle: skip
   depth_outlier_sigma: 4.0
   depth_std_floor: 0.005
 splits:

@@ -1,4 +1,4 @@
-"""Generation speed of the synthetic Cornell stand-in (:func:`mmdelm.data.synthetic.generate_dataset`).
+"""Generation speed of the synthetic Cornell stand-in (:func:`mmdelm.synthetic.generate_dataset`).
 
 Generates the same small set (default 5 objects x 4 images) once per depth format into a
 temporary folder and prints seconds per image, total and for rendering alone (render + label,
@@ -17,14 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from mmdelm.data.synthetic import (
-    SyntheticConfig,
-    generate_dataset,
-    make_backdrop,
-    make_object_model,
-    plan_dataset,
-    render_image,
-)
+from mmdelm.synthetic import SyntheticConfig, generate_dataset
+from mmdelm.synthetic.dataset import make_backdrop, make_object_model, plan_dataset, render_image
 
 
 def render_only(config: SyntheticConfig) -> tuple[int, float]:

@@ -13,7 +13,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from mmdelm.data.download import prepare_raw
-from mmdelm.data.synthetic import SyntheticConfig, generate_dataset
+from mmdelm.synthetic import SyntheticConfig, generate_dataset
 from mmdelm.io import write_json
 from stages._app import hydra_app, to_dict
 

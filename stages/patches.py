@@ -21,13 +21,18 @@ def run(cfg: DictConfig) -> None:
         size=p.size, depth_outlier_sigma=p.depth_outlier_sigma, depth_std_floor=p.depth_std_floor
     )
     patches, summary = extract_patches(
-        cfg.paths.raw, settings, depth_source=p.depth_source, on_missing_depth=p.on_missing_depth
+        cfg.paths.raw,
+        settings,
+        depth_source=p.depth_source,
+        on_missing_depth=p.on_missing_depth,
+        on_invalid_rectangle=p.on_invalid_rectangle,
     )
     patches.save(cfg.paths.patches)
     summary["config"] = to_dict(p)
     write_json(Path(cfg.paths.metrics) / "patches.json", summary)
-    log.info("%d rectangles (%d positive) from %d images -> %s", summary["rectangles"],
-             summary["positives"], summary["images"], cfg.paths.patches)
+    log.info("%d rectangles (%d positive) from %d images -> %s; %d invalid rectangle(s) skipped",
+             summary["rectangles"], summary["positives"], summary["images"], cfg.paths.patches,
+             summary["invalid_rectangles"])
 
 
 main = hydra_app(run)

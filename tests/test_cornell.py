@@ -1,4 +1,4 @@
-"""Cornell readers: real files (shared/cornell-real), malformed inputs, round trips."""
+"""Cornell readers: real files (tests/data/cornell-real), malformed inputs, round trips."""
 
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ from mmdelm.data.cornell import (
     read_depth_tiff,
     read_point_cloud,
     read_rectangles,
+    read_rectangles_with_lines,
     read_rgb,
     read_z_txt,
     write_point_cloud,
@@ -103,6 +104,7 @@ def test_real_pcd0100_sample(real_dir):
     assert not np.isnan(sample.depth).any()
     assert sample.positives.shape == (4, 4, 2) and sample.positives.dtype == np.float64
     np.testing.assert_allclose(sample.positives[0, 0], [253.0, 319.7])
+    assert sample.positive_lines.tolist() == [1, 5, 9, 13] and sample.negative_lines.shape == (0,)
     assert not (real_dir / "pcd0100cneg.txt").exists()
     assert sample.negatives.shape == (0, 4, 2)
 
@@ -283,15 +285,15 @@ def test_rectangles_missing_file(tmp_path):
     assert str(path) in error_of(FileNotFoundError, read_rectangles, path)
 
 
-def test_rectangles_nan_skipped_with_one_warning(tmp_path, caplog):
+def test_rectangles_are_returned_as_written_with_their_lines(tmp_path):
+    # NaN rectangles are kept: the validity rule, not the reader, decides (features.patches).
     nan_rect = "NaN NaN\nNaN NaN\nNaN NaN\nNaN NaN\n"
-    path = write(tmp_path / "pcd0001cpos.txt", SQUARE + nan_rect + SQUARE + "5 NaN\n1 1\n2 2\n3 3\n")
-    with caplog.at_level(logging.WARNING, logger="mmdelm.data.cornell"):
-        rects = read_rectangles(path)
-    assert rects.shape == (2, 4, 2) and np.isfinite(rects).all()
-    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
-    assert len(warnings) == 1
-    assert str(path) in warnings[0].getMessage() and "skipped 2 rectangle(s)" in warnings[0].getMessage()
+    text = SQUARE + nan_rect + "\n  \n" + SQUARE + "5 NaN\n1 1\n2 2\n3 3\n"
+    path = write(tmp_path / "pcd0001cpos.txt", text)
+    corners, lines = read_rectangles_with_lines(path)
+    assert corners.shape == (4, 4, 2) and lines.tolist() == [1, 5, 11, 15]
+    assert np.isnan(corners[1]).all() and np.isnan(corners[3, 0, 1]) and np.isfinite(corners[[0, 2]]).all()
+    np.testing.assert_array_equal(read_rectangles(path), corners)
 
 
 def test_rectangles_round_trip(tmp_path):

@@ -13,7 +13,9 @@ from mmdelm.features.patches import (
     extract_patch,
     fit_to_square,
     normalise_depth,
+    rectangle_corners,
     rectangle_geometry,
+    rectangle_problem,
     rgb_to_yuv,
 )
 
@@ -40,6 +42,59 @@ def test_crop_affine_puts_p0_top_left_and_p1_top_right(order):
 def test_degenerate_rectangle_is_refused():
     with pytest.raises(ValueError, match="degenerate"):
         rectangle_geometry(np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="non-finite"):
+        rectangle_geometry(np.full((4, 2), np.nan))
+
+
+def test_corners_of_a_hand_computed_rectangle():
+    # angle 90 degrees: p0->p1 points down the image; p1->p2 turns clockwise on screen, to -x.
+    corners = rectangle_corners((100.0, 50.0), np.pi / 2, 40.0, 10.0)
+    np.testing.assert_allclose(corners, [[105, 30], [105, 70], [95, 70], [95, 30]], atol=1e-12)
+    mirrored = rectangle_corners((100.0, 50.0), np.pi / 2, 40.0, 10.0, mirrored=True)
+    np.testing.assert_allclose(mirrored, [[95, 30], [95, 70], [105, 70], [105, 30]], atol=1e-12)
+
+
+@pytest.mark.parametrize("mirrored", [False, True])
+@pytest.mark.parametrize("angle", [-2.8, -0.3, 0.0, 1.2, 3.0])
+def test_geometry_inverts_corners(angle, mirrored):
+    g = rectangle_geometry(rectangle_corners((210.5, 99.0), angle, 55.0, 22.0, mirrored))
+    assert g.centre == pytest.approx((210.5, 99.0)) and g.angle == pytest.approx(angle)
+    assert g.opening == pytest.approx(55.0) and g.plate_length == pytest.approx(22.0)
+    assert g.mirrored is mirrored
+
+
+# The rule: finite corners; sides >= 1 px and area >= 1 px^2; corners within half a pixel of the
+# outermost pixel centres, i.e. x in [-0.5, W - 0.5], y in [-0.5, H - 0.5].
+@pytest.mark.parametrize(
+    ("corners", "kind"),
+    [
+        (axis_rectangle(10, 20, 60, 30), None),
+        (axis_rectangle(-0.5, -0.5, 640.0, 480.0), None),  # exactly the whole image
+        (axis_rectangle(10, 20, 1.0, 1.0), None),  # the smallest valid square: 1 px sides, 1 px^2
+        (np.array([[10, 20], [np.nan, 20], [70, 50], [10, 50]]), "non_finite"),
+        (np.array([[10, 20], [np.inf, 20], [70, 50], [10, 50]]), "non_finite"),
+        (axis_rectangle(10, 20, 0.9, 30), "degenerate"),  # opening under 1 px
+        (axis_rectangle(10, 20, 60, 0.0), "degenerate"),  # plate length 0
+        (np.array([[0, 0], [10, 0], [20, 0], [30, 0]]), "degenerate"),  # 10 px sides, on one line
+        (axis_rectangle(-0.51, 20, 60, 30), "outside_image"),
+        (axis_rectangle(580, 20, 60, 30), "outside_image"),  # right edge at x = 640 > 639.5
+        (axis_rectangle(10, 450, 60, 29.6), "outside_image"),  # bottom at y = 479.6 > 479.5
+    ],
+)
+def test_rectangle_validity_rule(corners, kind):
+    problem = rectangle_problem(corners, (480, 640))
+    assert (problem and problem.kind) == kind
+
+
+def test_validity_rule_messages_and_no_image_bounds():
+    outside = axis_rectangle(580, 20, 60, 30)
+    assert rectangle_problem(outside, None) is None  # without an image size only shape counts
+    detail = rectangle_problem(outside, (480, 640)).detail
+    assert "corner p1 (640, 20) outside the 640 x 480 image" in detail
+    detail = rectangle_problem(axis_rectangle(10, 20, 60, 0.0), (480, 640)).detail
+    assert "|p1p2| = 0 px" in detail
+    with pytest.raises(ValueError, match="shape"):
+        rectangle_problem(np.zeros((3, 2)), (480, 640))
 
 
 def test_fit_to_square_keeps_aspect_ratio_and_masks_padding():

@@ -15,17 +15,12 @@ import numpy as np
 import pytest
 import tifffile
 
-from mmdelm.data.synthetic import (
-    SyntheticConfig,
-    generate_dataset,
-    make_backdrop,
-    plan_dataset,
-    render_image,
-    make_object_model,
-)
-from mmdelm.data.synthetic_grasps import GraspRules, label_grasp, rectangle_corners, rectangle_params
-from mmdelm.data.synthetic_objects import CATALOGUE, FAMILIES, VARIANTS_BY_FAMILY, make_object
-from mmdelm.data.synthetic_scene import Lighting, Pose, render_scene
+from mmdelm.features.patches import rectangle_corners, rectangle_geometry, rectangle_problem
+from mmdelm.synthetic import SyntheticConfig, generate_dataset
+from mmdelm.synthetic.dataset import make_backdrop, make_object_model, plan_dataset, render_image
+from mmdelm.synthetic.grasps import GraspRules, label_grasp
+from mmdelm.synthetic.objects import CATALOGUE, FAMILIES, VARIANTS_BY_FAMILY, make_object
+from mmdelm.synthetic.scene import Lighting, Pose, render_scene
 
 TINY = SyntheticConfig(n_objects=3, images_per_object=2.0, seed=11)
 
@@ -155,6 +150,36 @@ def test_point_cloud_option(tmp_path: Path) -> None:
     assert (only_pcd / "00/pcd0000.txt").exists() and not (only_pcd / "00/pcd0000d.tiff").exists()
 
 
+def test_every_rectangle_passes_the_patch_validity_rule(tiny) -> None:
+    out, summary = tiny
+    rects = [r for p in sorted(out.glob("00/pcd*c*.txt")) for r in _rects(p)]
+    assert len(rects) == summary["rectangles"]
+    assert all(rectangle_problem(r, (480, 640)) is None for r in rects)
+
+
+# Spheres are at least 30 px wide, so a 20 px opening cannot grasp one: a draw asked for
+# positives only finds no rectangle at all.
+UNGRASPABLE = dict(family_weights={"sphere": 1.0}, opening_min_px=20.0, opening_max_px=20.0,
+                   label_noise=0.0, images_per_object=2.0, tries_per_rectangle=5)
+
+
+def test_an_image_whose_draw_finds_no_rectangle_is_redrawn(tmp_path: Path) -> None:
+    # 1..3 rectangles, 80 % asked positive: about half the draws ask for positives only.
+    cfg = SyntheticConfig(n_objects=3, seed=1, positive_fraction=0.8, rectangles_per_image=2.0, **UNGRASPABLE)
+    summary = generate_dataset(tmp_path, cfg, progress=False)
+    assert summary["redrawn_images"] > 0 and summary["positives"] == 0
+    z_images = Counter(int(line[:4]) for line in (tmp_path / "z.txt").read_text().splitlines())
+    assert sorted(z_images) == list(range(summary["images"]))  # every image has a z.txt line
+    for i in range(summary["images"]):
+        assert _rects(tmp_path / f"00/pcd{i:04d}cneg.txt").shape[0] == z_images[i]
+
+
+def test_a_config_that_cannot_give_an_image_a_rectangle_is_refused(tmp_path: Path) -> None:
+    cfg = SyntheticConfig(n_objects=1, positive_fraction=1.0, rectangles_per_image=1.0, **UNGRASPABLE)
+    with pytest.raises(ValueError, match=r"image 0000 \(object 0, \w+\): no grasp rectangle found in 10 draws"):
+        generate_dataset(tmp_path / "raw", cfg, progress=False)
+
+
 def test_refuses_a_non_empty_folder_and_bad_config(tmp_path: Path) -> None:
     (tmp_path / "keep.txt").write_text("mine")
     with pytest.raises(ValueError, match="not empty"):
@@ -202,7 +227,7 @@ def _label_stats(cfg: SyntheticConfig, n_images: int) -> tuple[float, float, lis
         pos += len(r.positives)
         neg += len(r.negatives)
         for label, rects in ((True, r.positives), (False, r.negatives)):
-            widths[label] += [rectangle_params(c)[2] for c in rects]
+            widths[label] += [rectangle_geometry(c).opening for c in rects]
     return pos / (pos + neg), (pos + neg) / n_images, widths
 
 
@@ -261,7 +286,7 @@ def test_wrong_orientation_and_corner_order() -> None:
     assert not along.positive
     # corner order matters: rolling the corners makes p0->p1 the 20 px plate edge
     rolled = np.roll(rectangle_corners((320, 240), 0.0, 60, 20), -1, axis=0)
-    assert rectangle_params(rolled)[2] == pytest.approx(20)
+    assert rectangle_geometry(rolled).opening == pytest.approx(20)
     assert not label_grasp(height, mask, rolled).positive
 
 
@@ -290,11 +315,6 @@ def test_rules_thresholds() -> None:
     assert not label_grasp(height, mask, rectangle_corners((320, 240), 0.0, 60, 20), strict).positive
 
 
-def test_rectangle_round_trip() -> None:
-    c = rectangle_corners((100.0, 50.0), 0.3, 55.0, 22.0)
-    centre, angle, opening, plate = rectangle_params(c)
-    assert np.allclose(centre, (100, 50)) and angle == pytest.approx(0.3)
-    assert opening == pytest.approx(55) and plate == pytest.approx(22)
 
 
 # --------------------------------------------------------------------------------------------

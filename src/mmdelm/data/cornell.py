@@ -1,6 +1,6 @@
 """Cornell Grasping Dataset file formats: writers (used by the synthetic generator) and readers.
 
-Conventions (checked on the real files in shared/cornell-real, see its SOURCES.md):
+Conventions (checked on the real files vendored in tests/data/cornell-real, see its SOURCES.md):
 - images are 640 x 480; pixel coordinates are ``x`` to the right, ``y`` down;
 - a rectangle is 4 corners ``p0..p3``; the edge p0->p1 runs along the gripper's closing
   direction, the plates sit on p1->p2 and p3->p0;
@@ -13,7 +13,9 @@ Conventions (checked on the real files in shared/cornell-real, see its SOURCES.m
   a depth (it is about -0.12 m at the top right of pcd0100).
 
 Readers raise :class:`CornellFormatError` (a ValueError) whose message begins with the
-offending file's path; a missing file is a FileNotFoundError naming it.
+offending file's path; a missing file is a FileNotFoundError naming it. Rectangles are returned
+as written; which of them can be used is the validity rule of
+:func:`mmdelm.features.patches.rectangle_problem`.
 """
 
 from __future__ import annotations
@@ -195,16 +197,20 @@ def _read_text(path: Path) -> str:
 # --------------------------------------------------------------------------------------------
 
 
-def read_rectangles(path: PathLike) -> np.ndarray:
-    """Read a ``cpos``/``cneg`` file: (R, 4, 2) float64 corners, ``x, y`` in pixels.
+def read_rectangles_with_lines(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a ``cpos``/``cneg`` file: (R, 4, 2) float64 corners ``x, y`` in pixels, as written,
+    and (R,) int64 the 1-based line number of each rectangle's first corner.
 
     Accepts LF, CRLF and mixed line endings (the real pcd0312cpos.txt mixes them), trailing
-    spaces and blank lines. Rectangles with a non-finite coordinate (the ``NaN`` rectangles of
-    some releases) are skipped and counted in one warning. An existing file whose only
-    rectangles were NaN gives (0, 4, 2); a file with no numeric line at all is an error.
+    spaces and blank lines. Every rectangle is returned as written, the ``NaN`` rectangles of
+    some releases included: whether a rectangle can be used is the validity rule of
+    :func:`mmdelm.features.patches.rectangle_problem`, applied where patches are cut, and the
+    line numbers let its warnings and errors point at the rectangle. A file with no numeric
+    line at all is an error.
     """
     path = _require_file(path)
     values: list[tuple[float, float]] = []
+    numbers: list[int] = []
     # splitlines() treats \n, \r\n and a lone \r alike, so mixed endings need no special case.
     for number, line in enumerate(_read_text(path).splitlines(), start=1):
         tokens = line.split()
@@ -216,6 +222,7 @@ def read_rectangles(path: PathLike) -> np.ndarray:
             values.append((float(tokens[0]), float(tokens[1])))
         except ValueError:
             raise _fail(path, f"line {number}: non-numeric value in {line.strip()!r}") from None
+        numbers.append(number)
     if not values:
         raise _fail(path, "empty rectangle file (no 'x y' line)")
     if len(values) % 4:
@@ -225,15 +232,12 @@ def read_rectangles(path: PathLike) -> np.ndarray:
             f"(each rectangle is 4 corner lines; {len(values) % 4} left over)",
         )
     corners = np.asarray(values, dtype=np.float64).reshape(-1, 4, 2)
-    finite = np.isfinite(corners).all(axis=(1, 2))
-    if not finite.all():
-        log.warning(
-            "%s: skipped %d rectangle(s) with NaN/non-finite corners (of %d)",
-            path,
-            int((~finite).sum()),
-            len(corners),
-        )
-    return corners[finite]
+    return corners, np.asarray(numbers[::4], dtype=np.int64)
+
+
+def read_rectangles(path: PathLike) -> np.ndarray:
+    """The (R, 4, 2) float64 corners of :func:`read_rectangles_with_lines`, without line numbers."""
+    return read_rectangles_with_lines(path)[0]
 
 
 # --------------------------------------------------------------------------------------------
@@ -521,7 +525,9 @@ class Sample:
 
     rgb (H, W, 3) uint8; depth (H, W) float32 metres (missing pixels filled unless
     ``fill_depth=False``, None when the sample has no depth); positives (P, 4, 2) and
-    negatives (Q, 4, 2) float64 corners in pixels.
+    negatives (Q, 4, 2) float64 corners in pixels, as written (see
+    :func:`read_rectangles_with_lines`); positive_lines (P,) and negative_lines (Q,) the line of
+    each rectangle's first corner in its ``cpos``/``cneg`` file.
     """
 
     image_id: int
@@ -529,6 +535,8 @@ class Sample:
     depth: np.ndarray | None
     positives: np.ndarray
     negatives: np.ndarray
+    positive_lines: np.ndarray
+    negative_lines: np.ndarray
 
 
 def _companion(rgb: Path, suffix: str) -> Path:
@@ -589,8 +597,11 @@ def _expected_depth_files(files: SampleFiles, depth_source: str) -> list[Path]:
     return [_companion(files.rgb, suffix) for suffix in names]
 
 
-def _no_rectangles() -> np.ndarray:
-    return np.zeros((0, 4, 2), dtype=np.float64)
+def _rectangles_of(path: Path | None) -> tuple[np.ndarray, np.ndarray]:
+    """Corners and line numbers of a rectangle file; an absent file (None) has none."""
+    if path is None:
+        return np.zeros((0, 4, 2), dtype=np.float64), np.zeros(0, dtype=np.int64)
+    return read_rectangles_with_lines(path)
 
 
 def load_sample(
@@ -631,9 +642,9 @@ def load_sample(
                 depth = fill_missing_depth(depth)
             except ValueError:
                 raise _fail(depth_path, "depth map has no valid pixel") from None
-    positives = read_rectangles(files.cpos) if files.cpos is not None else _no_rectangles()
-    negatives = read_rectangles(files.cneg) if files.cneg is not None else _no_rectangles()
-    return Sample(files.image_id, rgb, depth, positives, negatives)
+    positives, positive_lines = _rectangles_of(files.cpos)
+    negatives, negative_lines = _rectangles_of(files.cneg)
+    return Sample(files.image_id, rgb, depth, positives, negatives, positive_lines, negative_lines)
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,23 +1,27 @@
-"""The patch artifact: every labelled rectangle of a Cornell-layout folder as feature rows."""
+"""The patch artifact: every valid labelled rectangle of a Cornell-layout folder as feature rows."""
 
 from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass, fields
+from collections import Counter
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from mmdelm.data.cornell import (
+    CornellFormatError,
     MissingDepthError,
+    Sample,
+    SampleFiles,
     find_samples,
     image_objects,
     load_sample,
     read_z_txt,
 )
-from mmdelm.features.patches import PatchSettings, extract_patch, rgb_to_yuv
+from mmdelm.features.patches import PROBLEM_KINDS, PatchSettings, extract_patch, rectangle_problem, rgb_to_yuv
 from mmdelm.io import write_npz
 
 log = logging.getLogger(__name__)
@@ -57,21 +61,74 @@ class PatchSet:
             return cls(**{f.name: data[f.name] for f in fields(cls)})
 
 
+#: What to do with an image without the requested depth file, and with an invalid rectangle:
+#: ``skip`` (warn, leave it out, count it in the summary) or ``error`` (raise).
+ON_PROBLEM = ("skip", "error")
+
+
+@dataclass
+class _Tally:
+    """What :func:`extract_patches` left out, for its summary."""
+
+    without_depth: list[int] = field(default_factory=list)
+    without_rectangles: list[int] = field(default_factory=list)
+    invalid: Counter = field(default_factory=Counter)
+
+
+def _valid_rectangles(
+    files: SampleFiles, sample: Sample, on_invalid_rectangle: str, tally: _Tally
+) -> list[tuple[int, np.ndarray]]:
+    """(label, (4, 2) corners) of the sample's rectangles that pass the validity rule of
+    :func:`mmdelm.features.patches.rectangle_problem`, positives first.
+
+    A failing rectangle raises CornellFormatError naming its file and line
+    (``on_invalid_rectangle="error"``) or is skipped with a warning saying the same and counted
+    in ``tally`` by kind (``"skip"``).
+    """
+    kept = []
+    classes = ((1, files.cpos, sample.positives, sample.positive_lines),
+               (0, files.cneg, sample.negatives, sample.negative_lines))
+    for label, path, rectangles, lines in classes:
+        for corners, line in zip(rectangles, lines):
+            problem = rectangle_problem(corners, sample.rgb.shape[:2])
+            if problem is None:
+                kept.append((label, corners))
+                continue
+            message = f"{path}: line {line}: {problem.detail}"
+            if on_invalid_rectangle == "error":
+                raise CornellFormatError(message)
+            log.warning("%s; rectangle skipped", message)
+            tally.invalid[problem.kind] += 1
+    return kept
+
+
+def _check_option(name: str, value: str) -> None:
+    """ValueError unless ``value`` is one of :data:`ON_PROBLEM`."""
+    if value not in ON_PROBLEM:
+        raise ValueError(f"{name} must be one of {ON_PROBLEM}, got {value!r}")
+
+
 def extract_patches(
     root: str | os.PathLike[str],
     settings: PatchSettings = PatchSettings(),
     depth_source: str = "auto",
     on_missing_depth: str = "skip",
+    on_invalid_rectangle: str = "skip",
     progress: bool = True,
 ) -> tuple[PatchSet, dict]:
-    """Cut every labelled rectangle of the Cornell-layout folder ``root`` into patches.
+    """Cut every valid labelled rectangle of the Cornell-layout folder ``root`` into patches.
 
-    Object ids come from ``root/z.txt``. Images without depth are skipped with a warning
-    (``on_missing_depth="skip"``) or raise :class:`MissingDepthError` (``"error"``).
-    Returns the patch set and a summary (counts, skipped images).
+    Object ids come from ``root/z.txt``; an image that contributes a patch must have one there.
+    An image without rectangles (no ``cpos``/``cneg`` file: it has no ``z.txt`` line either)
+    contributes nothing and is counted. Images without depth are skipped with a warning
+    (``on_missing_depth="skip"``) or raise :class:`MissingDepthError` (``"error"``). Every
+    rectangle is checked by :func:`mmdelm.features.patches.rectangle_problem` before its patch is
+    cut; a failing one is skipped with a warning naming its file and line and counted
+    (``on_invalid_rectangle="skip"``), or raises CornellFormatError saying the same (``"error"``).
+    Returns the patch set and a summary: counts of what was cut and of what was left out.
     """
-    if on_missing_depth not in ("skip", "error"):
-        raise ValueError(f"on_missing_depth must be 'skip' or 'error', got {on_missing_depth!r}")
+    _check_option("on_missing_depth", on_missing_depth)
+    _check_option("on_invalid_rectangle", on_invalid_rectangle)
     root = Path(root)
     z_path = root / "z.txt"
     if not z_path.exists():
@@ -81,35 +138,37 @@ def extract_patches(
     if not samples:
         raise FileNotFoundError(f"{root}: no pcdXXXXr.png images found")
 
-    s = settings.size
     rows: dict[str, list] = {k: [] for k in ("rgb", "depth", "mask", "label", "image", "corners")}
-    skipped: list[int] = []
+    tally = _Tally()
     for files in tqdm(samples, desc="patches", unit="image", disable=not progress):
-        if files.image_id not in objects:
-            raise ValueError(f"{z_path}: image {files.image_id:04d} has no object id")
+        if files.cpos is None and files.cneg is None:
+            tally.without_rectangles.append(files.image_id)
+            continue  # nothing to cut: not even its depth is read
         try:
             sample = load_sample(files, depth_source=depth_source, require_depth=True)
         except MissingDepthError:
             if on_missing_depth == "error":
                 raise
-            skipped.append(files.image_id)
+            tally.without_depth.append(files.image_id)
             continue
+        rectangles = _valid_rectangles(files, sample, on_invalid_rectangle, tally)
+        if rectangles and files.image_id not in objects:
+            raise CornellFormatError(
+                f"{z_path}: image {files.image_id:04d} has no object id, "
+                f"but rectangles in {files.cpos or files.cneg}"
+            )
         yuv = rgb_to_yuv(sample.rgb)
-        for label, rects in ((1, sample.positives), (0, sample.negatives)):
-            for corners in rects:
-                colour, depth, mask = extract_patch(yuv, sample.depth, corners, settings)
-                rows["rgb"].append(colour)
-                rows["depth"].append(depth)
-                rows["mask"].append(mask)
-                rows["label"].append(label)
-                rows["image"].append(files.image_id)
-                rows["corners"].append(corners)
-    if skipped:
-        log.warning(
-            "%d image(s) without depth skipped: %s", len(skipped), ", ".join(f"{i:04d}" for i in skipped)
-        )
+        for label, corners in rectangles:
+            colour, depth, mask = extract_patch(yuv, sample.depth, corners, settings)
+            rows["rgb"].append(colour)
+            rows["depth"].append(depth)
+            rows["mask"].append(mask)
+            rows["label"].append(label)
+            rows["image"].append(files.image_id)
+            rows["corners"].append(corners)
+    _log_left_out(tally)
     if not rows["label"]:
-        raise ValueError(f"{root}: no labelled rectangle with depth found")
+        raise ValueError(f"{root}: no valid labelled rectangle with depth found")
     image_id = np.asarray(rows["image"], dtype=np.int32)
     patches = PatchSet(
         x_rgb=np.stack(rows["rgb"]).astype(np.float32),
@@ -120,15 +179,35 @@ def extract_patches(
         object_id=np.asarray([objects[i] for i in image_id], dtype=np.int32),
         corners=np.asarray(rows["corners"], dtype=np.float32).reshape(-1, 4, 2),
     )
-    summary = {
+    return patches, _summary(patches, settings, len(samples), tally)
+
+
+def _log_left_out(tally: _Tally) -> None:
+    """One warning per kind of image left out, listing their ids."""
+    for ids, what in ((tally.without_depth, "without depth skipped"),
+                      (tally.without_rectangles, "without rectangles contribute nothing")):
+        if ids:
+            log.warning("%d image(s) %s: %s", len(ids), what, ", ".join(f"{i:04d}" for i in ids))
+
+
+def _summary(patches: PatchSet, settings: PatchSettings, n_found: int, tally: _Tally) -> dict:
+    """Counts of the patch set and of what was left out (the stage's metrics/patches.json).
+
+    ``images_found`` = ``images`` (contributing a patch) + ``images_without_rectangles`` + the
+    ``skipped_images_without_depth`` + images whose every rectangle was invalid.
+    """
+    return {
         "rectangles": len(patches),
         "positives": int(patches.label.sum()),
         "negatives": int(len(patches) - patches.label.sum()),
-        "images": int(np.unique(image_id).size),
+        "images": int(np.unique(patches.image_id).size),
         "objects": int(np.unique(patches.object_id).size),
-        "skipped_images_without_depth": skipped,
+        "images_found": n_found,
+        "images_without_rectangles": len(tally.without_rectangles),
+        "skipped_images_without_depth": tally.without_depth,
+        "invalid_rectangles": int(sum(tally.invalid.values())),
+        "invalid_rectangles_by_kind": {kind: int(tally.invalid[kind]) for kind in PROBLEM_KINDS},
         "features_rgb": int(patches.x_rgb.shape[1]),
         "features_depth": int(patches.x_depth.shape[1]),
-        "patch_size": s,
+        "patch_size": settings.size,
     }
-    return patches, summary

@@ -1,22 +1,8 @@
-"""Synthetic stand-in for the Cornell Grasping Dataset, written in the exact Cornell file format.
+"""Plan, render and write a synthetic dataset in the original Cornell layout.
 
-Until the real data is brought in, this is what the pipeline trains on, so it imitates the real
-set where it matters for grasp recognition from 24x24 gripper-aligned RGB-D patches:
-
-- scenes like Cornell's: one object near the middle of a white foam board (sometimes cloth or
-  wood), a board behind the table and carpet beyond it, seen by a Kinect-like camera
-  (640 x 480, f = 525 px) 0.6-0.8 m above the table, looking down with a slight tilt;
-- 8 object families (boxes, standing and lying cylinders, fruit-like ellipsoids, bowls and cups
-  with rims, tools with handles, flat objects), several images per object (new pose, position,
-  light), Cornell-like descriptions, one object id per physical object in ``z.txt``;
-- Lambertian shading from the height-map normals, soft cast shadows, sensor noise in both
-  modalities, depth holes at edges / in the projector's shadow / at random;
-- both modalities matter: some objects are nearly the colour of the table (visible mostly in
-  depth), some are dark, shiny or transparent (depth lost or very noisy over them);
-- labels from geometry (:mod:`mmdelm.data.synthetic_grasps`), with some label noise.
-
-Modules: ``synthetic_objects`` (shapes, colours, textures), ``synthetic_scene`` (camera,
-backdrop, ray casting, shading, sensors), ``synthetic_grasps`` (rectangles and labels).
+:func:`plan_dataset` fixes the objects (family, variant, material, session) and the image ids;
+:func:`render_image` renders one image and draws its labelled rectangles;
+:func:`generate_dataset` writes every file.
 
 Randomness: every object, background and image draws from its own generator
 ``default_rng(SeedSequence(seed, spawn_key=(kind, index...)))``, so the files are a pure function
@@ -28,7 +14,6 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,16 +31,9 @@ from mmdelm.data.cornell import (
     write_rgb,
     write_z_txt,
 )
-from mmdelm.data.synthetic_grasps import (
-    GraspRules,
-    GraspVerdict,
-    RectangleSampling,
-    label_grasp,
-    rectangle_corners,
-    rectangle_params,
-    sample_rectangles,
-)
-from mmdelm.data.synthetic_objects import (
+from mmdelm.synthetic.config import SyntheticConfig
+from mmdelm.synthetic.grasps import sample_rectangles
+from mmdelm.synthetic.objects import (
     FAMILIES,
     MATERIALS,
     VARIANTS_BY_FAMILY,
@@ -63,7 +41,7 @@ from mmdelm.data.synthetic_objects import (
     choose_material,
     make_object,
 )
-from mmdelm.data.synthetic_scene import (
+from mmdelm.synthetic.scene import (
     CX,
     CY,
     FX,
@@ -72,7 +50,6 @@ from mmdelm.data.synthetic_scene import (
     Lighting,
     Pose,
     Scene,
-    SensorNoise,
     build_backdrop,
     render_backdrop_rgb,
     render_scene,
@@ -80,167 +57,24 @@ from mmdelm.data.synthetic_scene import (
     sample_pose,
 )
 
-__all__ = [
-    "DEFAULT_FAMILY_WEIGHTS",
-    "GraspRules",
-    "GraspVerdict",
-    "ImagePlan",
-    "ObjectPlan",
-    "SyntheticConfig",
-    "generate_dataset",
-    "label_grasp",
-    "plan_dataset",
-    "rectangle_corners",
-    "rectangle_params",
-    "render_image",
-    "render_scene",
-]
-
-DEPTH_FORMATS = ("tiff", "pcd", "both")
-
-#: Relative frequency of the object families (Cornell has many boxes, bottles and tools).
-DEFAULT_FAMILY_WEIGHTS: dict[str, float] = {
-    "box": 1.5,
-    "cylinder_standing": 1.2,
-    "cylinder_lying": 1.0,
-    "sphere": 1.0,
-    "bowl": 0.6,
-    "cup": 0.8,
-    "tool": 1.2,
-    "flat": 0.7,
-}
-
 # spawn-key tags of the random generators
 _PLAN, _OBJECT, _BACKDROP, _IMAGE, _BACKGROUND_IMAGE, _MATERIALS = 0, 1, 2, 3, 4, 5
 _GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
 
 
-@dataclass(frozen=True)
-class SyntheticConfig:
-    """What to generate. Defaults give a small set for a fast ``make repro``."""
-
-    n_objects: int = 60
-    """Number of distinct objects (the real set: 282 objects, 1035 images)."""
-    images_per_object: float = 4.0
-    """Mean images per object; each object gets 2..6 (the real set: ~3.7)."""
-    seed: int = 0
-    """Seed of everything: the same seed writes byte-identical files."""
-    depth_format: str = "tiff"
-    """``tiff`` (Kaggle ``pcdXXXXd.tiff``, metres), ``pcd`` (original ``pcdXXXX.txt``, mm) or ``both``."""
-    rectangles_per_image: float = 8.0
-    """Mean labelled rectangles per image (each image gets 4..12 for the default)."""
-    positive_fraction: float = 0.64
-    """Expected fraction of positive rectangles (before label noise)."""
-    label_noise: float = 0.03
-    """Fraction of rectangle labels flipped after the geometric labelling."""
-    table_coloured_fraction: float = 0.2
-    """Objects nearly the colour of the table, untextured: their shape is mostly in depth."""
-    bad_depth_fraction: float = 0.2
-    """Dark, shiny or transparent objects: depth mostly missing or very noisy over them."""
-    objects_per_background: int = 25
-    """Objects recorded per session; a session has one background id, camera pose and table."""
-    camera_height_min_m: float = 0.62
-    """Lowest camera height above the table (m)."""
-    camera_height_max_m: float = 0.76
-    """Highest camera height above the table (m)."""
-    camera_tilt_max_deg: float = 14.0
-    """Largest forward tilt of the camera from straight down (degrees)."""
-    foam_table_fraction: float = 0.65
-    """Sessions on a white foam board (as in most Cornell images); the rest: cloth or wood."""
-    rgb_noise: float = 2.0
-    """Standard deviation of the RGB sensor noise (grey levels)."""
-    depth_noise: float = 1.0
-    """Multiplier of the Kinect depth-noise model (about 1.4 mm at 0.7 m)."""
-    dropout_fraction: float = 0.002
-    """Fraction of the frame lost to random blob-shaped depth holes."""
-    edge_hole_probability: float = 0.7
-    """Chance that a pixel at a depth discontinuity (or in the projector's shadow) is missing."""
-    bad_depth_severity: float = 1.0
-    """Scales how much depth dark / shiny / transparent objects lose (0: none)."""
-    family_weights: Mapping[str, float] | None = None
-    """Relative frequency of each family; ``None``: :data:`DEFAULT_FAMILY_WEIGHTS`."""
-    grasp_margin_px: float = 3.0
-    """Clearance a positive grasp needs between the object and each plate (px)."""
-    grasp_depth_m: float = 0.015
-    """A plate zone this far below the section's top counts as reachable (m)."""
-    opening_min_px: float = 20.0
-    """Smallest rectangle opening |p0p1| (px); real ones are typically 30-80."""
-    opening_max_px: float = 110.0
-    """Largest rectangle opening (px)."""
-    plate_length_min_px: float = 12.0
-    """Shortest plate edge |p1p2| (px); real ones are ~15-30."""
-    plate_length_max_px: float = 32.0
-    """Longest plate edge (px)."""
-    tries_per_rectangle: int = 40
-    """Candidate budget per wanted rectangle before an image settles for fewer."""
-    inpaint_tiff: bool = False
-    """Write the TIFFs already inpainted (no NaN), as the Kaggle files are; False keeps the
-    sensor's holes as NaN (point clouds never have points there either way)."""
-
-    def __post_init__(self) -> None:
-        if self.depth_format not in DEPTH_FORMATS:
-            raise ValueError(f"depth_format must be one of {DEPTH_FORMATS}, got {self.depth_format!r}")
-        if self.n_objects < 1:
-            raise ValueError("n_objects must be >= 1")
-        if not 1.0 <= self.images_per_object <= 6.0:
-            raise ValueError("images_per_object must be in [1, 6]")
-        if self.rectangles_per_image < 1:
-            raise ValueError("rectangles_per_image must be >= 1")
-        for name in ("positive_fraction", "label_noise", "table_coloured_fraction",
-                     "bad_depth_fraction", "foam_table_fraction", "dropout_fraction",
-                     "edge_hole_probability"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1]")
-        if self.table_coloured_fraction + self.bad_depth_fraction > 1.0:
-            raise ValueError("table_coloured_fraction + bad_depth_fraction must be <= 1")
-        if self.objects_per_background < 1:
-            raise ValueError("objects_per_background must be >= 1")
-        if not 0 < self.camera_height_min_m <= self.camera_height_max_m:
-            raise ValueError("need 0 < camera_height_min_m <= camera_height_max_m")
-        if not 0 < self.opening_min_px <= self.opening_max_px:
-            raise ValueError("need 0 < opening_min_px <= opening_max_px")
-        if not 0 < self.plate_length_min_px <= self.plate_length_max_px:
-            raise ValueError("need 0 < plate_length_min_px <= plate_length_max_px")
-        weights = self.weights()
-        unknown = set(weights) - set(FAMILIES)
-        if unknown:
-            raise ValueError(f"unknown families {sorted(unknown)}; known: {FAMILIES}")
-        if sum(weights.values()) <= 0 or any(w < 0 for w in weights.values()):
-            raise ValueError("family_weights must be >= 0 and not all 0")
-
-    def weights(self) -> dict[str, float]:
-        w = dict(DEFAULT_FAMILY_WEIGHTS if self.family_weights is None else self.family_weights)
-        return {f: float(w.get(f, 0.0)) for f in FAMILIES} | {k: float(v) for k, v in w.items()}
-
-    @property
-    def rules(self) -> GraspRules:
-        return GraspRules(margin_px=self.grasp_margin_px, grasp_depth_m=self.grasp_depth_m)
-
-    @property
-    def sampling(self) -> RectangleSampling:
-        return RectangleSampling(
-            opening_px=(self.opening_min_px, self.opening_max_px),
-            plate_length_px=(self.plate_length_min_px, self.plate_length_max_px),
-            tries_per_rectangle=self.tries_per_rectangle,
-        )
-
-    @property
-    def sensor_noise(self) -> SensorNoise:
-        return SensorNoise(
-            rgb_sigma=self.rgb_noise,
-            depth_scale=self.depth_noise,
-            dropout_fraction=self.dropout_fraction,
-            edge_hole_probability=self.edge_hole_probability,
-            bad_depth_severity=self.bad_depth_severity,
-        )
+#: Draws of one image (pose, light, rectangles) before the generator gives up on finding a rectangle.
+MAX_DRAWS_PER_IMAGE = 10
 
 
 def _rng(seed: int, *key: int) -> np.random.Generator:
+    """The generator of spawn key ``key`` under ``seed``: independent of every other key."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=tuple(int(k) for k in key)))
 
 
 @dataclass(frozen=True)
 class ObjectPlan:
+    """One physical object: its family, catalogue variant, material, session and image count."""
+
     object_id: int
     family: str
     variant_index: int
@@ -251,6 +85,8 @@ class ObjectPlan:
 
 @dataclass(frozen=True)
 class ImagePlan:
+    """One image: its id, object, index among that object's images and session."""
+
     image_id: int
     object_id: int
     index: int  # j-th image of its object
@@ -258,6 +94,7 @@ class ImagePlan:
 
 
 def background_id(session: int) -> str:
+    """Background id of a session, as in ``backgroundMapping.txt``: 2 -> ``pcdb_0002``."""
     return f"pcdb_{session:04d}"
 
 
@@ -269,6 +106,7 @@ def _images_for(rng: np.random.Generator, mean: float) -> int:
 
 
 def _rectangle_count(rng: np.random.Generator, mean: float) -> int:
+    """Poisson count with the given mean, clipped to [mean / 2, 1.5 mean] and at least 1."""
     lo, hi = max(1, int(round(mean / 2))), max(1, int(round(1.5 * mean)))
     return int(np.clip(rng.poisson(mean), lo, hi))
 
@@ -307,6 +145,7 @@ def table_style(config: SyntheticConfig, session: int) -> str:
 
 
 def make_backdrop(config: SyntheticConfig, session: int) -> Backdrop:
+    """The static scene (camera, table, floor, wall) of one session."""
     return build_backdrop(
         _rng(config.seed, _BACKDROP, session),
         background_id(session),
@@ -317,6 +156,7 @@ def make_backdrop(config: SyntheticConfig, session: int) -> Backdrop:
 
 
 def make_object_model(config: SyntheticConfig, plan: ObjectPlan, backdrop: Backdrop) -> ObjectModel:
+    """The object of ``plan``, built once and reused for all its images."""
     variant = VARIANTS_BY_FAMILY[plan.family][plan.variant_index]
     return make_object(_rng(config.seed, _OBJECT, plan.object_id), plan.object_id, variant,
                        plan.material, backdrop.table_colour)
@@ -324,6 +164,8 @@ def make_object_model(config: SyntheticConfig, plan: ObjectPlan, backdrop: Backd
 
 @dataclass(frozen=True, eq=False)
 class RenderedImage:
+    """One rendered image, its labelled rectangles and how they were drawn."""
+
     scene: Scene
     positives: np.ndarray  # (P, 4, 2) after label noise
     negatives: np.ndarray  # (N, 4, 2)
@@ -332,11 +174,42 @@ class RenderedImage:
     reasons: list[str]  # reasons of the geometric negatives
     pose: Pose
     light: Lighting
+    draws: int = 1  # draws it took to find at least one rectangle
 
 
-def render_image(config: SyntheticConfig, image: ImagePlan, backdrop: Backdrop, obj: ObjectModel) -> RenderedImage:
-    """Render one image of ``obj`` and draw its labelled rectangles."""
-    rng = _rng(config.seed, _IMAGE, image.object_id, image.index)
+def _as_corners(rectangles: list[np.ndarray]) -> np.ndarray:
+    """(R, 4, 2) float64 corners of a list of (4, 2) rectangles; (0, 4, 2) for none."""
+    return np.asarray(rectangles, np.float64).reshape(-1, 4, 2)
+
+
+def render_image(
+    config: SyntheticConfig, image: ImagePlan, backdrop: Backdrop, obj: ObjectModel
+) -> RenderedImage:
+    """Render one image of ``obj`` and draw its labelled rectangles, at least one.
+
+    A draw can find none: a Frisbee wider than the largest opening, asked for positives only,
+    gets neither. Such an image is drawn again (new light, pose and rectangles) from the next
+    generator, because an image without rectangles has no line in ``z.txt`` and teaches
+    nothing. After :data:`MAX_DRAWS_PER_IMAGE` empty draws the config cannot fit this object:
+    ValueError naming the image and object.
+    """
+    for draw in range(MAX_DRAWS_PER_IMAGE):
+        # The first draw uses the image's own key; a redraw appends its number to it.
+        key = (image.object_id, image.index) + ((draw,) if draw else ())
+        rendered = _draw_image(config, _rng(config.seed, _IMAGE, *key), backdrop, obj, draw + 1)
+        if len(rendered.positives) + len(rendered.negatives):
+            return rendered
+    raise ValueError(
+        f"image {image.image_id:04d} (object {obj.object_id}, {obj.description}): no grasp rectangle found "
+        f"in {MAX_DRAWS_PER_IMAGE} draws; widen opening_min_px..opening_max_px or "
+        "plate_length_min_px..plate_length_max_px, or raise tries_per_rectangle"
+    )
+
+
+def _draw_image(
+    config: SyntheticConfig, rng: np.random.Generator, backdrop: Backdrop, obj: ObjectModel, draws: int
+) -> RenderedImage:
+    """One draw of :func:`render_image` from ``rng``; ``draws`` is recorded in the result."""
     light = sample_lighting(rng)
     pose = sample_pose(rng, backdrop, obj)
     scene = render_scene(backdrop, obj, pose, light, rng, config.sensor_noise)
@@ -348,12 +221,12 @@ def render_image(config: SyntheticConfig, image: ImagePlan, backdrop: Backdrop, 
     flip_n = rng.random(len(neg)) < config.label_noise
     final_pos = [r for r, f in zip(pos, flip_p) if not f] + [r for r, f in zip(neg, flip_n) if f]
     final_neg = [r for r, f in zip(neg, flip_n) if not f] + [r for r, f in zip(pos, flip_p) if f]
-    as_array = lambda rs: np.asarray(rs, np.float64).reshape(-1, 4, 2)  # noqa: E731
-    return RenderedImage(scene, as_array(final_pos), as_array(final_neg),
-                         int(flip_p.sum() + flip_n.sum()), n, reasons, pose, light)
+    return RenderedImage(scene, _as_corners(final_pos), _as_corners(final_neg),
+                         int(flip_p.sum() + flip_n.sum()), n, reasons, pose, light, draws)
 
 
 def _write_image(out: Path, config: SyntheticConfig, image_id: int, r: RenderedImage) -> None:
+    """Write one image's RGB, depth and rectangle files into its Cornell folder under ``out``."""
     folder = out / image_folder(image_id)
     name = stem(image_id)
     write_rgb(folder / f"{name}r.png", r.scene.rgb)
@@ -419,6 +292,7 @@ def generate_dataset(out_dir: Path, config: SyntheticConfig = SyntheticConfig(),
         totals["negatives"] += len(r.negatives)
         totals["noisy"] += r.noisy
         totals["shortfall"] += r.wanted - (len(r.positives) + len(r.negatives))
+        totals["redrawn"] += r.draws > 1
     sessions = sorted({i.session for i in images})
     for s in sessions:
         backdrop = make_backdrop(config, s)
@@ -439,6 +313,7 @@ def generate_dataset(out_dir: Path, config: SyntheticConfig = SyntheticConfig(),
         "rectangles_per_image": round(n_rect / len(images), 3) if images else 0.0,
         "noisy_labels": totals["noisy"],
         "rectangle_shortfall": totals["shortfall"],
+        "redrawn_images": totals["redrawn"],
         "families": {f: {k: int(c[k]) for k in ("objects", "images", "positives", "negatives")}
                      for f, c in fam.items() if c["objects"]},
         "materials": {m: int(materials[m]) for m in MATERIALS if materials[m]},

@@ -1,16 +1,17 @@
 """Rendering of one synthetic Cornell scene: camera, table backdrop, object, light, sensors.
 
 World frame: ``X`` to the right, ``Y`` away from the robot (up in the image), ``Z`` up, the
-table top is the plane ``Z = 0``. The camera (Kinect-like pinhole, 640 x 480, f = 525 px) hangs
-0.6-0.8 m above the table, looking down with a slight forward tilt. Rendering works in camera
-``z`` (distance along the optical axis); the depth a :class:`Scene` returns, and the files get,
-is each pixel's Euclidean distance from the sensor in metres, which is what the Kaggle TIFFs
-hold and what ``mmdelm.data.cornell.write_point_cloud`` expects.
+table top is the plane ``Z = 0``. The camera (Kinect-like pinhole, Cornell's image size of
+:mod:`mmdelm.data.cornell`, f = 525 px) hangs 0.6-0.8 m above the table, looking down with a
+slight forward tilt. Rendering works in camera ``z`` (distance along the optical axis); the
+depth a :class:`Scene` returns, and the files get, is each pixel's Euclidean distance from the
+sensor in metres, which is what the Kaggle TIFFs hold and what
+``mmdelm.data.cornell.write_point_cloud`` expects.
 
 A *backdrop* (one per background id, i.e. per recording session) holds everything static: the
 camera, the table (foam board, cloth or wood) with its texture and uneven lighting, the floor
-and a board behind the table. An object is a 2.5-D height map (see ``synthetic_objects``); it is
-rotated onto a world-aligned grid and ray cast per pixel: for a stack of heights ``z_k`` the
+and a board behind the table. An object is a 2.5-D height map (:mod:`mmdelm.synthetic.objects`);
+it is rotated onto a world-aligned grid and ray cast per pixel: for a stack of heights ``z_k`` the
 plane ``Z = z_k`` maps to the image by a homography, so each level is one ``cv2.warpPerspective``
 of the height grid; the first level where the grid is at least that high is the hit, refined by
 bisection. Shading is Lambertian from the height-map normals plus ambient light, soft cast
@@ -29,11 +30,12 @@ from statistics import NormalDist
 import cv2
 import numpy as np
 
-from mmdelm.data.synthetic_objects import ObjectModel, hsv, smooth_noise
+from mmdelm.data.cornell import IMAGE_HEIGHT, IMAGE_WIDTH
+from mmdelm.synthetic.objects import ObjectModel, hsv, smooth_noise
 
-WIDTH, HEIGHT = 640, 480
-FX = FY = 525.0
-CX, CY = 319.5, 239.5
+FX = FY = 525.0  # Kinect v1 focal length (px)
+# Principal point at the image centre; pixel centres are integers, so the centre is (W - 1) / 2.
+CX, CY = (IMAGE_WIDTH - 1) / 2, (IMAGE_HEIGHT - 1) / 2
 BASELINE_M = 0.075  # Kinect projector - IR camera baseline
 DISPARITY_FB = BASELINE_M * FX  # disparity (px) = DISPARITY_FB / depth (m)
 DISPARITY_STEP = 1.0 / 8.0  # Kinect sub-pixel disparity quantisation
@@ -57,8 +59,8 @@ class Camera:
     fy: float = FY
     cx: float = CX
     cy: float = CY
-    width: int = WIDTH
-    height: int = HEIGHT
+    width: int = IMAGE_WIDTH
+    height: int = IMAGE_HEIGHT
 
     @property
     def k_inv(self) -> np.ndarray:

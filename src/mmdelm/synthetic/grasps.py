@@ -3,7 +3,8 @@
 A rectangle has 4 corners ``p0..p3`` in pixels (x right, y down). As in the real Cornell
 files, p0->p1 (and p2->p3) runs along the gripper's closing direction, across the object; its
 length is the *opening*. The plates sit on p1->p2 and p3->p0; their length is the *plate
-length*.
+length*. Corners and geometry convert with :func:`mmdelm.features.patches.rectangle_corners`
+and :func:`~mmdelm.features.patches.rectangle_geometry`, the patch extractor's own.
 
 Labels come from the true (noise-free) height of the seen surface above the table, per pixel,
 and the object mask (:func:`label_grasp`): a rectangle is positive when
@@ -35,6 +36,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from mmdelm.features.patches import rectangle_corners, rectangle_geometry
+
 
 @dataclass(frozen=True)
 class GraspRules:
@@ -50,26 +53,12 @@ class GraspRules:
 
 @dataclass(frozen=True)
 class GraspVerdict:
+    """The label of one rectangle, the reason for it and the heights it was decided on (m)."""
+
     positive: bool
     reason: str  # "ok" or the failure
     top_m: float = 0.0  # highest point inside the opening
     plate_m: float = 0.0  # highest point in the two plate zones
-
-
-def rectangle_corners(centre, angle: float, opening: float, plate_length: float) -> np.ndarray:
-    """Corners (4, 2) of a grasp: ``angle`` (radians) of the closing direction p0->p1."""
-    c = np.asarray(centre, np.float64)
-    a = np.array([np.cos(angle), np.sin(angle)])
-    b = np.array([-a[1], a[0]])
-    hw, hl = opening / 2, plate_length / 2
-    return np.stack([c - hw * a - hl * b, c + hw * a - hl * b, c + hw * a + hl * b, c - hw * a + hl * b])
-
-
-def rectangle_params(corners: np.ndarray) -> tuple[np.ndarray, float, float, float]:
-    """(centre, angle of p0->p1, opening |p0p1|, plate length |p1p2|) of a rectangle."""
-    p = np.asarray(corners, np.float64).reshape(4, 2)
-    d01, d12 = p[1] - p[0], p[2] - p[1]
-    return p.mean(axis=0), float(np.arctan2(d01[1], d01[0])), float(np.hypot(*d01)), float(np.hypot(*d12))
 
 
 def _lookup(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -85,8 +74,9 @@ def label_grasp(
     height: np.ndarray, mask: np.ndarray, corners: np.ndarray, rules: GraspRules = GraspRules()
 ) -> GraspVerdict:
     """Label one rectangle from the true surface height above the table (m) and object mask."""
-    centre, angle, opening, plate_length = rectangle_params(corners)
-    a = np.array([np.cos(angle), np.sin(angle)])
+    geometry = rectangle_geometry(corners)
+    centre, opening, plate_length = geometry.centre, geometry.opening, geometry.plate_length
+    a = np.array([np.cos(geometry.angle), np.sin(geometry.angle)])
     p = np.asarray(corners, np.float64).reshape(4, 2)
     # plate direction as drawn (p1->p2), whichever handedness the rectangle has
     b = (p[2] - p[1]) / max(plate_length, 1e-9)
@@ -153,6 +143,8 @@ def _stable_contacts(high, interior, s, q, plate_length, rules: GraspRules) -> b
 
 @dataclass(frozen=True)
 class RectangleSampling:
+    """Ranges (px) of the candidate rectangles, and how many candidates each wanted one may take."""
+
     opening_px: tuple[float, float] = (20.0, 110.0)
     plate_length_px: tuple[float, float] = (12.0, 32.0)
     tries_per_rectangle: int = 40
@@ -279,7 +271,8 @@ def sample_rectangles(
         corners = np.round(corners, 2)  # as written to the files
         if not _inside(corners, mask.shape, sampling.border_px):
             continue
-        c, ang, op, _ = rectangle_params(corners)
+        geometry = rectangle_geometry(corners)
+        c, ang, op = np.asarray(geometry.centre), geometry.angle, geometry.opening
         if any(np.hypot(*(c - c2)) < 4 and abs(op - op2) < 6 and
                abs(((ang - ang2 + np.pi / 2) % np.pi) - np.pi / 2) < np.radians(12)
                for c2, ang2, op2 in accepted):

@@ -1,0 +1,13 @@
+# A small synthetic dataset in the exact Cornell file format (60 objects, ~240 images, ~1900
+# rectangles): for tests and quick looks. The real set's size: data=synthetic_full.
+source: synthetic
+path: null
+urls: []
+synthetic:
+  seed: 0
+  n_objects: 60            # the real set: 282 objects, 1035 images (data=synthetic_full)
+  images_per_object: 4.0
+  depth_format: tiff       # tiff (Kaggle re-release), pcd (original point clouds) or both
+  rectangles_per_image: 8.0
+  positive_fraction: 0.64
+  label_noise: 0.03
