@@ -12,6 +12,8 @@ stages:
     deps:
       - stages/download.py
       - src/mmdelm/data
+      - src/mmdelm/synthetic
+      - src/mmdelm/features/patches.py   # the generator labels rectangles with its geometry
     params:
       - data
     outs:
@@ -24,9 +26,12 @@ stages:
     deps:
       - stages/contact_sheet.py
       - src/mmdelm/report/contact_sheet.py
+      - src/mmdelm/data/cornell.py
       - ${paths.raw}
+      - ${paths.cornell_real}
     params:
       - contact_sheet
+      - paths.cornell_real
     outs:
       - ${paths.figures}/contact_sheet.png:
           cache: false
@@ -42,7 +47,7 @@ stages:
       - patches
     outs:
       - ${paths.patches}
-    metrics:
+      # counts (images, rectangles, skipped); not a metric of the experiment
       - ${paths.metrics}/patches.json:
           cache: false
 
@@ -82,6 +87,9 @@ stages:
       - evaluate
     outs:
       - ${paths.predictions}
+    metrics:
+      - ${paths.metrics}/cv.json:
+          cache: false
 
   table1:
     cmd: python -m stages.table1 ${hydra}
@@ -128,13 +136,24 @@ stages:
           persist: true
       - ${paths.metrics}/sweep.csv:
           cache: false
+    metrics:
+      - ${paths.metrics}/sweep.json:
+          cache: false
 
   report:
     cmd: python -m stages.report ${hydra}
     deps:
       - stages/report.py
-      - src/mmdelm/report/figures.py
-      - ${paths.metrics}/table1.json
+      - src/mmdelm/report/figures
+      - src/mmdelm/report/index.py
+      - src/mmdelm/report/provenance.py
+      - src/mmdelm/report/contact_sheet.py
+      - src/mmdelm/evaluation/sweep_analysis.py
+      - src/mmdelm/evaluation/results.py
+      - src/mmdelm/evaluation/table1.py
+      - src/mmdelm/models/registry.py
+      - ${paths.metrics}/table1_folds.csv
+      - ${paths.metrics}/download.json
       - ${paths.metrics}/sweep.csv
       - ${paths.predictions}
       - ${paths.patches}

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import logging
+import time
+from pathlib import Path
 
 import numpy as np
 from omegaconf import DictConfig
@@ -17,7 +19,7 @@ from tqdm import tqdm
 from mmdelm.evaluation.splits import fold_indices, load_splits
 from mmdelm.evaluation.staged import cross_validate_fold
 from mmdelm.features.dataset import PatchSet
-from mmdelm.io import write_npz
+from mmdelm.io import write_json, write_npz
 from mmdelm.models.registry import REGISTRY
 from stages._app import hydra_app, to_dict
 
@@ -28,6 +30,7 @@ def run(cfg: DictConfig) -> None:
     patches = PatchSet.load(cfg.paths.patches)
     splits = load_splits(cfg.paths.splits)
     params = to_dict(cfg.model)
+    start = time.perf_counter()
     arrays: dict[str, np.ndarray] = {}
     timings: dict[str, dict[str, list[dict[str, float]]]] = {name: {} for name in REGISTRY}
     for split in cfg.evaluate.splits:
@@ -43,6 +46,7 @@ def run(cfg: DictConfig) -> None:
     # The hyper-parameters the predictions were made with (Table 1 is labelled from here).
     arrays["model_params"] = np.array(json.dumps(params))
     write_npz(cfg.paths.predictions, **arrays)
+    write_json(Path(cfg.paths.metrics) / "cv.json", {"cv_s": round(time.perf_counter() - start, 1)})
     log.info("%d models x %s -> %s", len(REGISTRY), list(cfg.evaluate.splits), cfg.paths.predictions)
 
 

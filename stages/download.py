@@ -40,7 +40,7 @@ def run(cfg: DictConfig) -> None:
     )
     write_json(
         Path(cfg.paths.metrics) / "download.json",
-        {"source": data["source"], "counts": manifest["counts"], "generated": generated, "config": data},
+        {"source": data["source"], "counts": manifest["counts"], "generated": generated},
     )
     log.info("data/raw ready from %s: %s", data["source"], manifest["counts"])
 

@@ -10,7 +10,7 @@ from omegaconf import DictConfig
 from mmdelm.features.dataset import extract_patches
 from mmdelm.features.patches import PatchSettings
 from mmdelm.io import write_json
-from stages._app import hydra_app, to_dict
+from stages._app import hydra_app
 
 log = logging.getLogger(__name__)
 
@@ -28,7 +28,6 @@ def run(cfg: DictConfig) -> None:
         on_invalid_rectangle=p.on_invalid_rectangle,
     )
     patches.save(cfg.paths.patches)
-    summary["config"] = to_dict(p)
     write_json(Path(cfg.paths.metrics) / "patches.json", summary)
     log.info("%d rectangles (%d positive) from %d images -> %s; %d invalid rectangle(s) skipped",
              summary["rectangles"], summary["positives"], summary["images"], cfg.paths.patches,

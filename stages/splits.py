@@ -11,7 +11,7 @@ from omegaconf import DictConfig
 from mmdelm.evaluation.splits import make_splits, save_splits
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import write_json
-from stages._app import hydra_app, to_dict
+from stages._app import hydra_app
 
 log = logging.getLogger(__name__)
 
@@ -22,7 +22,7 @@ def run(cfg: DictConfig) -> None:
         patches.image_id, patches.object_id, patches.label, cfg.splits.n_folds, cfg.splits.seed
     )
     save_splits(cfg.paths.splits, splits)
-    summary = {"config": to_dict(cfg.splits)}
+    summary: dict = {}
     for kind, folds in splits.items():
         summary[kind] = [
             {"fold": f, "rectangles": int((folds == f).sum()),

@@ -19,7 +19,7 @@ from mmdelm.evaluation.results import rows_frame
 from mmdelm.evaluation.splits import load_splits
 from mmdelm.evaluation.sweep import code_fingerprint, file_fingerprint, run_sweep
 from mmdelm.features.dataset import PatchSet
-from mmdelm.io import atomic_path
+from mmdelm.io import atomic_path, write_json
 from mmdelm.models import NumericalWarning
 from stages._app import hydra_app, to_dict
 
@@ -52,8 +52,10 @@ def run(cfg: DictConfig) -> None:
     out = Path(cfg.paths.metrics) / "sweep.csv"
     with atomic_path(out) as tmp:
         rows_frame(rows).to_csv(tmp, index=False)
-    log.info("%d rows (%d computed now, %d cached) in %.1f s -> %s",
-             len(rows), computed, len(rows) - computed, time.perf_counter() - start, out)
+    seconds = time.perf_counter() - start
+    write_json(Path(cfg.paths.metrics) / "sweep.json",
+               {"sweep_s": round(seconds, 1), "rows_computed": computed, "rows_cached": len(rows) - computed})
+    log.info("%d rows (%d computed now, %d cached) in %.1f s -> %s", len(rows), computed, len(rows) - computed, seconds, out)
 
 
 main = hydra_app(run)

@@ -89,8 +89,8 @@ def test_cv_and_table1_stages_record_the_alone_fitted_models(cfg, tmp_path):
             rows = folds[(folds["model"] == name) & (folds["split"] == split)].sort_values("fold")
             np.testing.assert_allclose(100 * rows["accuracy"], accuracies, rtol=0, atol=1e-12)
             assert (rows["n_hidden"] == 40).all() and (rows["lambda"] == 10).all()
-            assert metrics[split][name]["acc"] == round(float(np.mean(accuracies)), 2)
-            assert metrics[split][name]["std"] == round(float(np.std(accuracies)), 2)
+            assert metrics[split][name] == round(float(np.mean(accuracies)), 2)
+            assert metrics[f"{split}_std"][name] == round(float(np.std(accuracies)), 2)
     text = (tmp_path / "reports" / "table1.md").read_text()
     assert "lambda = 10, n_h = 40" in text and all(spec.label in text for spec in REGISTRY.values())
 

@@ -29,7 +29,7 @@ from mmdelm.evaluation.splits import fold_indices
 from mmdelm.evaluation.staged import model_inputs
 from mmdelm.evaluation.table1 import accuracy
 from mmdelm.features.dataset import PatchSet
-from mmdelm.io import write_json
+from mmdelm.io import sha256_file, write_json
 from mmdelm.models.registry import build_model, get_spec
 
 LAM_SCOPES = ("all", "classifier")
@@ -105,13 +105,8 @@ def cache_key(params: Mapping[str, Any], split: str, fold: int, fingerprint: str
 
 
 def file_fingerprint(paths: Iterable[str | Path]) -> str:
-    """sha256 over the contents of ``paths`` (data artifacts)."""
-    digest = hashlib.sha256()
-    for path in paths:
-        with open(path, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(chunk)
-    return digest.hexdigest()
+    """sha256 over the files' sha256 hashes (data artifacts), in order."""
+    return hashlib.sha256("".join(sha256_file(p) for p in paths).encode()).hexdigest()
 
 
 def code_fingerprint() -> str:

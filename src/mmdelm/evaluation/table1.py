@@ -27,20 +27,14 @@ def summarise_folds(fold_accuracies: Sequence[float]) -> dict[str, Any]:
             "folds": {str(f): float(a) for f, a in enumerate(acc)}}
 
 
-def table1_metrics(results: Mapping[str, Mapping[str, Mapping]]) -> dict[str, dict[str, dict[str, float]]]:
-    """What `dvc metrics show` lists: per split and model, accuracy mean and std (%) and seconds
-    per fold to fit and to predict. (Per-fold values live in the separate folds table.)"""
-    out: dict[str, dict[str, dict[str, float]]] = {}
+def table1_metrics(results: Mapping[str, Mapping[str, Mapping]]) -> dict[str, dict[str, float]]:
+    """What `dvc metrics show` and `dvc exp show` list: per split, each model's mean accuracy
+    (``<split>.<model>``, %) and its std over folds (``<split>_std.<model>``). Short keys keep
+    the tables within 120 columns; per-fold values and times live in the folds table."""
+    out: dict[str, dict[str, float]] = {}
     for split, models in results.items():
-        out[split] = {}
-        for model, row in models.items():
-            n = len(row["accuracy"]["folds"])
-            out[split][model] = {
-                "acc": round(row["accuracy"]["mean"], 2),
-                "std": round(row["accuracy"]["std"], 2),
-                "fit_s": round(row["fit_seconds"] / n, 2),
-                "pred_s": round(row["predict_seconds"] / n, 3),
-            }
+        out[split] = {m: round(r["accuracy"]["mean"], 2) for m, r in models.items()}
+        out[f"{split}_std"] = {m: round(r["accuracy"]["std"], 2) for m, r in models.items()}
     return out
 
 

@@ -5,7 +5,6 @@ Only the standard library's ``urllib`` is used for HTTP.
 
 from __future__ import annotations
 
-import hashlib
 import http.client
 import logging
 import os
@@ -19,6 +18,7 @@ from typing import IO
 from tqdm import tqdm
 
 from mmdelm.data.download.errors import DownloadError
+from mmdelm.io import sha256_file
 
 logger = logging.getLogger(__name__)
 
@@ -35,15 +35,6 @@ _USER_AGENT = "mmdelm-download/0.1 (+urllib)"
 
 class _Transient(Exception):
     """A failure worth retrying (connection dropped, short read, 5xx, timeout)."""
-
-
-def sha256_file(path: Path) -> str:
-    """Hex SHA-256 of the file at ``path``, streamed in :data:`CHUNK_BYTES` chunks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while block := fh.read(CHUNK_BYTES):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _size(path: Path) -> int:

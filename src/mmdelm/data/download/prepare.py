@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from mmdelm.data.download.archive import is_archive_name, safe_extract
 from mmdelm.data.download.errors import DownloadError
-from mmdelm.data.download.http import fetch, sha256_file
+from mmdelm.data.download.http import fetch
 from mmdelm.data.download.layout import (
     BACKGROUND_RE,
     PCD_RE,
@@ -36,7 +36,7 @@ from mmdelm.data.download.layout import (
     normalise_layout,
     walk_files,
 )
-from mmdelm.io import atomic_dir, write_json
+from mmdelm.io import atomic_dir, sha256_file, write_json
 
 logger = logging.getLogger(__name__)
 

@@ -1,0 +1,189 @@
+"""DVC experiments on a tiny copy of this repository, as a user runs them.
+
+`dvc exp run -S` reruns exactly the stages that read the changed key; queued experiments run in
+their own copy of the repository with their own library code, reuse the sweep rows they share
+with the baseline, and an experiment equal to the baseline reruns nothing; a local-folder remote
+round-trips the cache. (Slow: a few pipeline runs of a few seconds each.)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.test_config import ROOT
+
+pytestmark = pytest.mark.slow
+
+#: Appended to conf/config.yaml of the copy: a few images, tiny models, a 2 x 2 sweep.
+TINY = """
+# tiny run (tests/test_experiments.py)
+data:
+  synthetic:
+    n_objects: 6
+    images_per_object: 2.0
+model:
+  n_hidden: 20
+splits:
+  n_folds: 3
+sweep:
+  n_hidden: [10, 20]
+  lam: [1.0, 100.0]
+  fixed_n_hidden: 20
+"""
+
+STAGE_RAN = re.compile(r"Running stage '([^']+)'")
+
+
+def env() -> dict[str, str]:
+    # dvc.yaml's commands call `python`: the interpreter running the tests must come first.
+    bin_dir = str(Path(sys.executable).parent)
+    return dict(os.environ, PATH=bin_dir + os.pathsep + os.environ.get("PATH", ""), DVC_NO_ANALYTICS="1")
+
+
+def sh(repo: Path, *args: str, timeout: float = 300) -> str:
+    """Run a command in ``repo``; its stdout and stderr (fails the test on a non-zero exit)."""
+    done = subprocess.run(args, cwd=repo, env=env(), capture_output=True, text=True, timeout=timeout)
+    out = done.stdout + done.stderr
+    assert done.returncode == 0, f"{' '.join(args)} failed:\n{out[-4000:]}"
+    return out
+
+
+def dvc(repo: Path, *args: str, timeout: float = 300) -> str:
+    return sh(repo, str(Path(sys.executable).parent / "dvc"), *args, timeout=timeout)
+
+
+def commit(repo: Path, message: str) -> None:
+    sh(repo, "git", "add", "-A")
+    sh(repo, "git", "commit", "-q", "-m", message)
+
+
+def copy_checkout(dest: Path) -> None:
+    """The working tree's tracked and not-ignored files (so uncommitted work is tested too)."""
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=ROOT,
+                           capture_output=True, check=True).stdout.decode().split("\0")
+    for name in filter(None, files):
+        if (ROOT / name).is_file():
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, dest / name)
+
+
+@pytest.fixture(scope="module")
+def repo(tmp_path_factory) -> Path:
+    """A git repository of this project at the tiny config, `dvc repro`-ed and committed."""
+    repo = tmp_path_factory.mktemp("exp") / "repo"
+    repo.mkdir()
+    copy_checkout(repo)
+    with open(repo / "conf" / "config.yaml", "a") as fh:
+        fh.write(TINY)
+    sh(repo, sys.executable, "-m", "stages.params")
+    sh(repo, "git", "init", "-q", "-b", "main")
+    sh(repo, "git", "config", "user.email", "test@example.com")
+    sh(repo, "git", "config", "user.name", "test")
+    commit(repo, "tiny project")
+    ran = STAGE_RAN.findall(dvc(repo, "repro"))
+    assert "report" in ran
+    commit(repo, "baseline results")
+    return repo
+
+
+def restore_baseline(repo: Path) -> None:
+    sh(repo, "git", "checkout", "-q", "--", ".")
+    dvc(repo, "checkout", "-q")
+    assert "up to date" in dvc(repo, "status")
+
+
+def run_queue(repo: Path, timeout: float = 600) -> dict[str, str]:
+    """Start one worker, wait for the queue to drain; each experiment's log by name."""
+    subprocess.run([str(Path(sys.executable).parent / "dvc"), "queue", "start", "-j", "1"], cwd=repo, env=env(),
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, timeout=60)
+    deadline = time.monotonic() + timeout
+    try:
+        while True:
+            status = dvc(repo, "queue", "status")
+            if not re.search(r"\b(Queued|Running)\b", status):
+                break
+            assert time.monotonic() < deadline, status
+            time.sleep(2)
+    finally:
+        dvc(repo, "queue", "stop")
+    rows = [line.split() for line in status.splitlines() if line.strip() and not line.startswith(("Task", "Worker"))]
+    assert all(row[-1] == "Success" for row in rows), status
+    return {row[1]: dvc(repo, "queue", "logs", row[1]) for row in rows}
+
+
+def experiments(repo: Path) -> dict[str, dict]:
+    """name -> {"rev", "params", "metrics"} of every experiment `dvc exp show` lists."""
+    shown = json.loads(dvc(repo, "exp", "show", "--json"))
+    out = {}
+    for baseline in shown:
+        for exp in baseline.get("experiments") or []:
+            rev = exp["revs"][0]
+            data = rev["data"]
+            out[exp["name"]] = {
+                "rev": rev["rev"],
+                "params": data["params"]["params.yaml"]["data"],
+                "metrics": {path: m["data"] for path, m in data["metrics"].items()},
+            }
+    return out
+
+
+def test_a_model_key_reruns_exactly_the_stages_that_read_it(repo):
+    ran = STAGE_RAN.findall(dvc(repo, "exp", "run", "-S", "model.n_hidden=30"))
+    # the sweep sets n_hidden itself, so it does not depend on model.n_hidden
+    assert ran == ["cv", "table1", "report"]
+    restore_baseline(repo)
+
+
+def test_queued_experiments_reuse_the_baseline_and_shared_sweep_rows(repo):
+    dvc(repo, "exp", "run", "--queue", "-S", "model.lam=1,10,100")
+    logs = run_queue(repo)
+    assert len(logs) == 3
+    exps = experiments(repo)
+    by_lam = {float(exps[name]["params"]["model"]["lam"]): name for name in logs}
+    assert sorted(by_lam) == [1.0, 10.0, 100.0]
+    # lambda = 1 is the baseline: nothing to run
+    assert STAGE_RAN.findall(logs[by_lam[1.0]]) == []
+    for lam in (10.0, 100.0):
+        # with lam_scope=all the sweep grid sets every lambda: all its rows are the baseline's
+        assert re.search(r"\b0 computed now, 12 cached", logs[by_lam[lam]]), logs[by_lam[lam]]
+    # `dvc exp show` lists Table 1's accuracies per experiment
+    for name in logs:
+        table1 = exps[name]["metrics"]["metrics/table1.json"]
+        assert set(table1["image"]) == {"rgb", "depth", "shallow_fusion", "mm_delm"}
+        assert all(0 <= v <= 100 for v in table1["image"].values())
+
+
+def test_a_queued_experiment_runs_its_own_library_code(repo):
+    library = repo / "src" / "mmdelm" / "evaluation" / "table1.py"
+    original = library.read_text()
+    marker = "<!-- library of the queued experiment -->"
+    library.write_text(original.replace('    lines = [f"# {title}"', f'    lines = ["{marker}"] + [f"# {{title}}"', 1))
+    assert marker in library.read_text()
+    dvc(repo, "exp", "run", "--queue", "-n", "own-code")
+    library.write_text(original)  # the workspace no longer has the change; the experiment does
+    run_queue(repo)
+    rev = experiments(repo)["own-code"]["rev"]
+    assert sh(repo, "git", "show", f"{rev}:reports/table1.md").startswith(marker)
+    assert marker not in library.read_text()
+
+
+def test_local_remote_round_trip(repo, tmp_path):
+    remote = tmp_path / "remote"
+    dvc(repo, "remote", "add", "--local", "-f", "-d", "tmp", str(remote))
+    dvc(repo, "push", "--run-cache")
+    clone = tmp_path / "clone"
+    sh(tmp_path, "git", "clone", "-q", str(repo), str(clone))
+    dvc(clone, "remote", "add", "--local", "-d", "tmp", str(remote))
+    # a fresh clone pulls what it lacks and reruns nothing
+    assert STAGE_RAN.findall(dvc(clone, "exp", "run", "--pull")) == []
+    assert (clone / "data" / "predictions.npz").is_file()
+    assert "up to date" in dvc(clone, "status")
