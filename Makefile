@@ -1,4 +1,4 @@
-# Everything a fresh clone needs: Python 3.11 and git. `make repro` and `make test` create .venv.
+# Everything a fresh clone needs: git and Python 3.11.4-3.14. `make repro` and `make test` create .venv.
 PYTHON ?= $(shell for p in python3 python3.14 python3.13 python3.12 python3.11; do $$p -c 'import sys; sys.exit(not (3, 11) <= sys.version_info < (3, 15))' 2>/dev/null && { command -v $$p; exit; }; done; echo python3)
 VENV := .venv
 PY := $(VENV)/bin/python

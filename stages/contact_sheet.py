@@ -10,16 +10,25 @@ import numpy as np
 from omegaconf import DictConfig
 
 from mmdelm.data.cornell import SampleFiles, find_samples, load_sample
+from mmdelm.features.patches import rectangle_problem
 from mmdelm.report.contact_sheet import draw_rectangles, write_contact_sheet
 from stages._app import hydra_app
 
 log = logging.getLogger(__name__)
 
 
+def _valid(rectangles: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """The rectangles (R, 4, 2) that pass the patch stage's validity rule (the ones it cuts)."""
+    keep = [rectangle_problem(r, image_size) is None for r in rectangles]
+    return rectangles[np.asarray(keep, dtype=bool)] if len(rectangles) else rectangles
+
+
 def _panel(files: SampleFiles, label: str) -> tuple[str, np.ndarray]:
     sample = load_sample(files, fill_depth=False)
-    title = f"{label} pcd{files.image_id:04d}: {len(sample.positives)} pos, {len(sample.negatives)} neg"
-    return title, draw_rectangles(sample.rgb, sample.positives, sample.negatives)
+    size = sample.rgb.shape[:2]
+    positives, negatives = _valid(sample.positives, size), _valid(sample.negatives, size)
+    title = f"{label} pcd{files.image_id:04d}: {len(positives)} pos, {len(negatives)} neg"
+    return title, draw_rectangles(sample.rgb, positives, negatives)
 
 
 def real_samples(real_dir: str | Path, image_ids: Iterable[int]) -> list[SampleFiles]:

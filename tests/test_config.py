@@ -29,7 +29,7 @@ def test_every_artifact_path_derives_from_paths_data():
         assert paths[key].startswith("/scratch/run1/"), key
 
 
-@pytest.mark.parametrize("option", ["synthetic", "synthetic_full", "cornell", "local"])
+@pytest.mark.parametrize("option", ["synthetic", "synthetic_small", "synthetic_full", "cornell", "local"])
 def test_data_options_compose(option):
     data = compose_conf([f"data={option}"])["data"]
     assert data["source"] in ("synthetic", "cornell", "local")
@@ -42,3 +42,46 @@ def test_data_options_compose(option):
 def test_dvc_config_enables_hydra_composition():
     text = (ROOT / ".dvc" / "config").read_text()
     assert "[hydra]" in text and "enabled = true" in text
+
+
+def dvc_stage_params(stage: str) -> list[str]:
+    return yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"][stage]["params"]
+
+
+def test_cv_stage_depends_on_exactly_the_model_keys_the_registry_reads():
+    from mmdelm.models.registry import REGISTRY
+
+    keys = {f"model.{k}" for spec in REGISTRY.values() for k in spec.keys}
+    params = dvc_stage_params("cv")
+    assert {p for p in params if p.startswith("model.")} == keys
+    # the sweep grid sets n_hidden and lambda itself
+    assert {p for p in dvc_stage_params("sweep") if p.startswith("model.")} == keys - {"model.n_hidden", "model.lam"}
+
+
+def test_every_registered_model_has_its_config_file():
+    from mmdelm.models.registry import REGISTRY, build_model
+
+    for name in REGISTRY:
+        model = compose_conf([f"model={name}"])["model"]
+        assert model["name"] == name
+        build_model(name, model)  # every key the entry reads is in the config
+
+
+def test_dvc_exp_run_set_param_selects_config_groups(tmp_path):
+    """`dvc exp run -S sweep=paper` composes with the group option, as `-S key=value` does."""
+    from dvc.utils.hydra import compose_and_dump
+
+    out = tmp_path / "params.yaml"
+    compose_and_dump(out, str(ROOT / "conf"), None, "config", str(ROOT), ["sweep=paper", "model.n_hidden=2000"])
+    params = yaml.safe_load(out.read_text())
+    assert len(params["sweep"]["n_hidden"]) == 10 and len(params["sweep"]["lam"]) == 11
+    assert params["model"]["n_hidden"] == 2000
+
+
+def test_params_script_refuses_overrides():
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "stages.params", "sweep=paper"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode != 0 and "dvc exp run -S sweep=paper" in done.stderr

@@ -16,8 +16,8 @@ import pandas as pd
 
 from mmdelm.evaluation.table1 import accuracy, summarise_folds
 from mmdelm.evaluation.splits import fold_indices
+from mmdelm.evaluation.sweep_analysis import model_order
 from mmdelm.features.dataset import PatchSet
-from mmdelm.models.registry import REGISTRY
 
 COLUMNS = ["model", "n_hidden", "lambda", "lambda_ae", "split", "fold", "accuracy", "fit_seconds", "predict_seconds"]
 
@@ -28,10 +28,9 @@ def rows_frame(rows: Iterable[Mapping[str, Any]]) -> pd.DataFrame:
     missing = set(COLUMNS) - set(frame.columns)
     if missing:
         raise ValueError(f"result rows lack columns {sorted(missing)}")
-    # Table 1's model order (rgb, depth, shallow fusion, MM-DELM), then any other name.
-    order = {m: i for i, m in enumerate(REGISTRY)}
-    frame = frame[COLUMNS].assign(_order=frame["model"].map(lambda m: order.get(m, len(order))))
-    keys = ["_order", "model", "n_hidden", "lambda", "split", "fold"]
+    order = {m: i for i, m in enumerate(model_order(frame["model"]))}
+    frame = frame[COLUMNS].assign(_order=frame["model"].map(order))
+    keys = ["_order", "n_hidden", "lambda", "split", "fold"]
     return frame.sort_values(keys, kind="stable").drop(columns="_order").reset_index(drop=True)
 
 

@@ -1,0 +1,39 @@
+"""Smoke test: every stage of dvc.yaml, in order, runs its `run(cfg)` on a tiny synthetic set and
+writes every output dvc.yaml declares for it (so the code and the pipeline file agree)."""
+
+from __future__ import annotations
+
+import importlib
+import re
+
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+
+from tests.test_config import ROOT
+
+PATH_VAR = re.compile(r"\$\{paths\.(\w+)\}")
+
+
+def declared_outputs(stage: dict, paths) -> list[str]:
+    """The stage's outs, metrics and plots with ${paths.*} resolved."""
+    entries = [e for kind in ("outs", "metrics", "plots") for e in stage.get(kind, [])]
+    names = [next(iter(e)) if isinstance(e, dict) else e for e in entries]
+    return [PATH_VAR.sub(lambda m: str(paths[m.group(1)]), name) for name in names]
+
+
+@pytest.mark.slow
+def test_every_stage_runs_and_writes_its_declared_outputs(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # relative outputs (e.g. reports/plots) land here, not in the repo
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=[
+            f"paths.data={tmp_path}/data", f"paths.metrics={tmp_path}/metrics", f"paths.reports={tmp_path}/reports",
+            f"paths.cornell_real={ROOT}/tests/data/cornell-real",
+            "data.synthetic.n_objects=6", "data.synthetic.images_per_object=2", "model.n_hidden=16",
+            "splits.n_folds=3", "sweep.n_hidden=[8,16]", "sweep.lam=[1,100]", "sweep.fixed_n_hidden=16",
+        ])
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    for name, stage in stages.items():
+        importlib.import_module(f"stages.{name}").run(cfg)
+        for out in declared_outputs(stage, cfg.paths):
+            assert (tmp_path / out).exists(), f"stage {name} did not write {out}"
