@@ -120,6 +120,7 @@ stages:
       - src/mmdelm/evaluation
       - ${paths.patches}
       - ${paths.splits}
+      - ${paths.predictions}   # Table 1's point of the swept model is reused, not refitted
     params:
       - sweep
       - model.lam_ae
@@ -140,6 +141,29 @@ stages:
       - ${paths.metrics}/sweep.json:
           cache: false
 
+  # The sweep's lambda curve at one n_h on a quarter of the objects: n_h against N (report figure).
+  regime:
+    cmd: python -m stages.regime ${hydra}
+    deps:
+      - stages/regime.py
+      - src/mmdelm/models
+      - src/mmdelm/evaluation
+      - ${paths.patches}
+    params:
+      - regime
+      - splits
+      - model.lam_ae
+      - model.k1
+      - model.k2
+      - model.n_layers
+      - model.dtype
+      - model.random_state
+    outs:
+      - ${paths.regime_cache}:
+          persist: true
+      - ${paths.metrics}/regime.csv:
+          cache: false
+
   report:
     cmd: python -m stages.report ${hydra}
     deps:
@@ -149,6 +173,7 @@ stages:
       - src/mmdelm/report/provenance.py
       - src/mmdelm/report/contact_sheet.py
       - src/mmdelm/evaluation/sweep_analysis.py
+      - src/mmdelm/evaluation/regime.py
       - src/mmdelm/evaluation/results.py
       - src/mmdelm/evaluation/table1.py
       - src/mmdelm/models/registry.py
@@ -167,6 +192,7 @@ stages:
       - model
       - evaluate
       - sweep
+      - regime
     outs:
       - ${paths.reports}/index.md:
           cache: false
@@ -199,6 +225,10 @@ stages:
       - ${paths.figures}/fig9_verdicts.png:
           cache: false
       - ${paths.figures}/fig9_verdicts.svg:
+          cache: false
+      - ${paths.figures}/regime.png:
+          cache: false
+      - ${paths.figures}/regime.svg:
           cache: false
 
 # `dvc plots show` draws the sweep curves (written by the report stage; mean over folds, %).

@@ -6,6 +6,7 @@ paths:
   splits: data/splits.npz
   predictions: data/predictions.npz
   sweep_cache: data/sweep-cache
+  regime_cache: data/regime-cache
   reports: reports
   figures: reports/figures
   metrics: metrics
@@ -16,11 +17,11 @@ data:
   urls: []
   synthetic:
     seed: 0
-    n_objects: 60
-    images_per_object: 4.0
+    n_objects: 282
+    images_per_object: 3.65
     depth_format: tiff
     rectangles_per_image: 8.0
-    positive_fraction: 0.64
+    positive_fraction: 0.655
     label_noise: 0.03
 patches:
   size: 24
@@ -67,5 +68,17 @@ sweep:
   split: image
   fixed_lam: 1.0
   fixed_n_hidden: 2000
+regime:
+  model: mm_delm
+  n_hidden: 2000
+  lam:
+  - 1.0
+  - 100.0
+  - 10000.0
+  - 1000000.0
+  - 100000000.0
+  - 10000000000.0
+  fraction: 0.25
+  seed: 0
 report:
   n_verdict_images: 4

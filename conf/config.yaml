@@ -9,6 +9,7 @@ defaults:
   - model: mm_delm
   - evaluate: default
   - sweep: default
+  - regime: default
   - report: default
   - _self_
 

@@ -14,6 +14,7 @@ import pandas as pd
 from omegaconf import DictConfig
 
 from mmdelm.data.cornell import find_samples
+from mmdelm.evaluation.regime import train_rows_per_fold
 from mmdelm.evaluation.results import table1_results
 from mmdelm.evaluation.splits import fold_indices, load_splits
 from mmdelm.features.dataset import PatchSet
@@ -21,6 +22,7 @@ from mmdelm.io import atomic_path, write_text
 from mmdelm.report.figures.fig9_verdicts import plot_verdicts
 from mmdelm.report.figures.fig10 import plot_fig10
 from mmdelm.report.figures.fig11_12 import plot_fig11, plot_fig12, slice_tables
+from mmdelm.report.figures.regime import plot_regime, regime_paragraph
 from mmdelm.report.figures.table1 import plot_table1
 from mmdelm.report.figures.timings import plot_timings
 from mmdelm.report.index import fold_predictions, index_markdown, verdict_panels
@@ -37,6 +39,7 @@ def run(cfg: DictConfig) -> None:
     metrics, reports, figures = Path(cfg.paths.metrics), Path(cfg.paths.reports), Path(cfg.paths.figures)
     results = table1_results(pd.read_csv(metrics / "table1_folds.csv"))
     sweep = pd.read_csv(metrics / "sweep.csv")
+    regime = pd.read_csv(metrics / "regime.csv")
     patches = PatchSet.load(cfg.paths.patches)
     split = cfg.evaluate.splits[0]
     _, test = fold_indices(load_splits(cfg.paths.splits)[split], VERDICT_FOLD)
@@ -50,12 +53,15 @@ def run(cfg: DictConfig) -> None:
     plot_fig11(sweep, cfg.sweep.fixed_lam, figures / "fig11")
     plot_fig12(sweep, cfg.sweep.fixed_n_hidden, figures / "fig12")
     plot_verdicts(panels, figures / "fig9_verdicts")
+    n_train = train_rows_per_fold(len(patches), cfg.splits.n_folds)
+    plot_regime(sweep, regime, n_train, figures / "regime")
     for name, rows in slice_tables(sweep, cfg.sweep.fixed_lam, cfg.sweep.fixed_n_hidden).items():
         with atomic_path(reports / "plots" / f"{name}.csv") as tmp:
             rows.to_csv(tmp, index=False)
 
     provenance = Provenance.collect(metrics / "download.json", len(patches))
-    markdown = index_markdown(to_dict(cfg), results, sweep, provenance, os.path.relpath(figures, reports))
+    markdown = index_markdown(to_dict(cfg), results, sweep, provenance, os.path.relpath(figures, reports),
+                              regime_text=regime_paragraph(sweep, regime, n_train))
     write_text(reports / "index.md", markdown)
     log.info("report -> %s", reports / "index.md")
 

@@ -1,7 +1,9 @@
 """Stage: the n_hidden x lambda sensitivity sweep -> metrics/sweep.csv (Figs. 10-12).
 
 Each (grid point, fold) row is cached in paths.sweep_cache under a hash of its parameters, the
-data artifacts and the library code it ran, so adding a grid point computes only that point. The same
+data artifacts and the library code it ran, so adding a grid point computes only that point.
+Rows Table 1's cross-validation computed (sweep.model at model.n_hidden and model.lam) are taken
+from its predictions, on the grid or beside it. The same
 table comes from a Hydra multirun of stages.train collected with stages.collect.
 """
 
@@ -15,7 +17,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from mmdelm.evaluation.results import rows_frame
+from mmdelm.evaluation.results import prediction_rows, rows_frame
 from mmdelm.evaluation.splits import load_splits
 from mmdelm.evaluation.sweep import code_fingerprint, file_fingerprint, run_sweep
 from mmdelm.features.dataset import PatchSet
@@ -28,7 +30,10 @@ log = logging.getLogger(__name__)
 def run(cfg: DictConfig) -> None:
     s = cfg.sweep
     patches = PatchSet.load(cfg.paths.patches)
-    folds = load_splits(cfg.paths.splits)[s.split]
+    splits = load_splits(cfg.paths.splits)
+    folds = splits[s.split]
+    # Table 1's cross-validation already fitted sweep.model at model.n_hidden, model.lam
+    known = prediction_rows(cfg.paths.predictions, patches, splits)
     base = dict(to_dict(cfg.model), name=s.model)
     fingerprint = file_fingerprint([cfg.paths.patches, cfg.paths.splits]) + code_fingerprint()
     cache = Path(cfg.paths.sweep_cache)
@@ -40,7 +45,7 @@ def run(cfg: DictConfig) -> None:
         warnings.simplefilter("always", NumericalWarning)
         rows, computed = run_sweep(
             s.model, base, list(s.n_hidden), list(s.lam), s.lam_scope, patches, folds, s.split, cache,
-            fingerprint, progress=lambda jobs: tqdm(jobs, desc="sweep (n_hidden, fold)", unit="job"),
+            fingerprint, known=known, progress=lambda jobs: tqdm(jobs, desc="sweep (n_hidden, fold)", unit="job"),
         )
     numerical = [w for w in caught if issubclass(w.category, NumericalWarning)]
     for w in caught:

@@ -29,13 +29,13 @@ def test_every_artifact_path_derives_from_paths_data():
         assert paths[key].startswith("/scratch/run1/"), key
 
 
-@pytest.mark.parametrize("option", ["synthetic", "synthetic_small", "synthetic_full", "cornell", "local"])
+@pytest.mark.parametrize("option", ["synthetic", "synthetic_small", "cornell", "local"])
 def test_data_options_compose(option):
     data = compose_conf([f"data={option}"])["data"]
     assert data["source"] in ("synthetic", "cornell", "local")
     if option == "cornell":
         assert len(data["urls"]) == 11 and all(u["url"].startswith("http") for u in data["urls"])
-    if option == "synthetic_full":
+    if option == "synthetic":
         assert data["synthetic"]["n_objects"] == 282
 
 

@@ -38,6 +38,8 @@ sweep:
   n_hidden: [10, 20]
   lam: [1.0, 100.0]
   fixed_n_hidden: 20
+regime:
+  fraction: 0.5
 """
 
 STAGE_RAN = re.compile(r"Running stage '([^']+)'")

@@ -583,7 +583,7 @@ def test_index_markdown(sweep):
     results = make_results()
     results["image"]["svm"] = dict(results["image"]["rgb"])
     config = report_config()
-    text = index.index_markdown(config, results, sweep, PROVENANCE, "figs")
+    text = index.index_markdown(config, results, sweep, PROVENANCE, "figs", regime_text="REGIME PARAGRAPH")
     assert "**synthetic** (345 rectangles; counts {'images': 12})" in text and "`abc1234`" in text
     for model in MODELS:
         row = results["object"][model]["accuracy"]
@@ -595,8 +595,9 @@ def test_index_markdown(sweep):
     assert (f"Best mean accuracy {best['accuracy_mean']:.2f} +- {best['accuracy_std']:.2f} % at "
             f"n_h = {best['n_hidden']}") in text
     for name in ("table1", "timings", "fig10_surface", "fig10_heatmap", "fig11", "fig12", "fig9_verdicts",
-                 "contact_sheet"):
+                 "regime", "contact_sheet"):
         assert f"(figs/{name}.png)" in text
+    assert "REGIME PARAGRAPH" in text
     assert f"lambda scope `{config['sweep']['lam_scope']}`" in text
     yaml_block = text.split("```yaml\n")[1].split("```")[0]
     assert [line for line in yaml_block.splitlines() if not line.startswith(" ")] == [
@@ -699,6 +700,9 @@ def test_report_stage_writes_its_declared_outputs(tmp_path):
     metrics.mkdir()
     pd.DataFrame(rows).to_csv(metrics / "table1_folds.csv", index=False)
     make_sweep([500, 1000], [1.0, 1e2], n_folds=2).to_csv(metrics / "sweep.csv", index=False)
+    regime = make_sweep([1000], [1.0, 1e2], n_folds=2)
+    regime.assign(model=regime["model"].iloc[0], rectangles=8, train_rectangles=4).to_csv(metrics / "regime.csv",
+                                                                                          index=False)
     (metrics / "download.json").write_text(json.dumps({"source": "synthetic", "counts": {"images": 6}}))
 
     report_stage.run(cfg)

@@ -64,12 +64,12 @@ def _check_splits(patches, splits: dict[str, np.ndarray]) -> None:
 
 def test_every_synthetic_option_is_found() -> None:
     found = {name for names in SYNTHETIC.values() for name in names}
-    assert {"synthetic", "synthetic_small", "synthetic_full"} <= found
+    assert {"synthetic", "synthetic_small"} <= found
 
 
-def test_full_size_config_has_the_real_sets_shape() -> None:
+def test_default_config_has_the_real_sets_shape() -> None:
     # The real Cornell set: 1035 images of 282 objects, 8019 rectangles, 5110 positive (63.7 %).
-    full = SyntheticConfig(**_compose(["data=synthetic_full"])["data"]["synthetic"])
+    full = SyntheticConfig(**_compose([])["data"]["synthetic"])
     assert full.n_objects == 282
     assert abs(full.n_objects * full.images_per_object - 1035) < 10
     assert abs(full.n_objects * full.images_per_object * full.rectangles_per_image - 8019) < 400

@@ -49,6 +49,23 @@ def test_adding_a_grid_point_computes_only_that_point(data, tmp_path):
     assert computed3 == 12  # new data fingerprint: nothing reused
 
 
+def test_table1_rows_are_reused_on_the_grid_and_extend_it(data, tmp_path):
+    patches, folds = data
+    table1 = [fit_predict_fold("mm_delm", point_params(BASE, n_h, 1.0, "all"), patches, folds, f, "image")
+              for n_h in (30, 40) for f in range(3)]
+    marked = [dict(r, fit_seconds=-1.0) for r in table1]  # recognisable: never what a fit reports
+    rows, computed = run_sweep("mm_delm", BASE, [20, 30], [1.0, 1e4], "all", patches, folds, "image", tmp_path, "fp",
+                               known=marked)
+    assert computed == 2 * 2 * 3 - 3  # (30, lambda=1) comes from Table 1 on every fold
+    reused = [r for r in rows if r["fit_seconds"] == -1.0]
+    assert sorted((r["n_hidden"], r["fold"]) for r in reused) == [(30, 0), (30, 1), (30, 2), (40, 0), (40, 1), (40, 2)]
+    assert len(rows) == 12 + 3  # the grid, then Table 1's n_h = 40 beside it
+    # a known row of another lambda_ae (lam_scope=classifier keeps lam_ae) is not the same point
+    _, computed2 = run_sweep("mm_delm", dict(BASE, lam_ae=5.0), [30], [1.0], "classifier", patches, folds, "image",
+                             tmp_path / "c", "fp", known=marked)
+    assert computed2 == 3
+
+
 @pytest.mark.slow
 def test_hydra_multirun_with_joblib_gives_the_dvc_sweep_table(data, tmp_path):
     patches, _ = data

@@ -1,11 +1,12 @@
 # A small synthetic dataset in the exact Cornell file format (60 objects, ~240 images, ~1900
-# rectangles): for tests and quick looks. The real set's size: data=synthetic_full.
+# rectangles, a quarter of the real set): for tests and quick looks. The default, data=synthetic,
+# has the real set's size.
 source: synthetic
 path: null
 urls: []
 synthetic:
   seed: 0
-  n_objects: 60            # the real set: 282 objects, 1035 images (data=synthetic_full)
+  n_objects: 60            # the real set: 282 objects, 1035 images (data=synthetic)
   images_per_object: 4.0
   depth_format: tiff       # tiff (Kaggle re-release), pcd (original point clouds) or both
   rectangles_per_image: 8.0

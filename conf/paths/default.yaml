@@ -6,6 +6,7 @@ patches: ${paths.data}/patches.npz
 splits: ${paths.data}/splits.npz
 predictions: ${paths.data}/predictions.npz
 sweep_cache: ${paths.data}/sweep-cache
+regime_cache: ${paths.data}/regime-cache
 reports: reports
 figures: ${paths.reports}/figures
 metrics: metrics

@@ -17,7 +17,7 @@ import hashlib
 import json
 import time
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,6 +25,7 @@ import numpy as np
 
 from mmdelm.features.dataset import PatchSet
 from mmdelm.models._base import _jsonable_params
+from mmdelm.models import RidgeReadout
 from mmdelm.models.deep import Piece, input_name, join
 from mmdelm.models.registry import ModelSpec, build_model, get_spec
 
@@ -83,35 +84,24 @@ def plan_units(pieces: Sequence[Piece], modalities: Sequence[str]) -> list[Unit]
 
 
 @dataclass(frozen=True)
-class _Code:
-    """A code of the fold's train rows (n_train, d) and test rows (n_test, d)."""
+class FoldCode:
+    """A code of a fold's train rows (n_train, d) and test rows (n_test, d), and the seconds
+    spent fitting the pieces that made it (train code included) and transforming the test rows."""
 
     train: np.ndarray
     test: np.ndarray
+    fit_seconds: float = 0.0
+    predict_seconds: float = 0.0
 
 
-@dataclass(frozen=True)
-class FoldPrediction:
-    """One model on one fold: test labels (n_test,), readout scores (n_test, n_classes), and the
-    seconds to fit its pieces and readout (train codes included) and to compute the test rows'
-    predictions. Pieces shared with other models are counted in full for each of them: the
-    times are what the model costs alone."""
-
-    predicted: np.ndarray
-    scores: np.ndarray
-    fit_seconds: float
-    predict_seconds: float
-
-
-def cross_validate_fold(
-    names: Sequence[str],
-    params: Mapping[str, Any],
-    patches: PatchSet,
-    train: np.ndarray,
-    test: np.ndarray,
-) -> dict[str, FoldPrediction]:
-    """Fit the registered models ``names`` (hyper-parameters: the ``model`` config group) on the
-    rows ``train`` and predict the rows ``test``, computing each shared unit once."""
+def model_codes(
+    names: Sequence[str], params: Mapping[str, Any], patches: PatchSet, train: np.ndarray, test: np.ndarray,
+) -> Iterator[tuple[str, FoldCode]]:
+    """Each registered model's last code (its readout's input) on the rows ``train`` / ``test``,
+    in the order of ``names``, fitting every unit the models share once (hyper-parameters: the
+    ``model`` config group). A model's seconds count all of its units, shared ones included:
+    they are what the model costs alone. Codes nothing needs any more are released as it goes.
+    """
     specs = [get_spec(name) for name in names]
     units = {spec.name: plan_units(build_model(spec.name, params).plan(), spec.inputs) for spec in specs}
     # How many readers each code still has: distinct units reading it, and models ending in it.
@@ -119,15 +109,19 @@ def cross_validate_fold(
     for unit in {u.key: u for us in units.values() for u in us}.values():
         readers.update(unit.inputs)
     readers.update(us[-1].key for us in units.values())
-    codes: dict[str, _Code] = {}
-    seconds: dict[str, tuple[float, float]] = {}  # unit key -> (fit, predict) seconds
+    codes: dict[str, FoldCode] = {}
     for spec in specs:
         for m in spec.inputs:
             if m not in codes:
                 X = modality(patches, m)
-                codes[m] = _Code(X[train], X[test])
-    y_train = patches.label[train]
-    out: dict[str, FoldPrediction] = {}
+                codes[m] = FoldCode(X[train], X[test])
+
+    def release(key: str) -> None:
+        readers[key] -= 1
+        if readers[key] == 0:
+            del codes[key]
+
+    seconds: dict[str, tuple[float, float]] = {}  # unit key -> (fit, predict) seconds
     for spec in specs:
         for unit in units[spec.name]:
             if unit.key in seconds:  # computed already (its code may be released since)
@@ -138,27 +132,50 @@ def cross_validate_fold(
             H_train = unit.piece.fit_transform(X_train)
             t1 = time.perf_counter()
             H_test = unit.piece.transform(X_test)
-            codes[unit.key] = _Code(H_train, H_test)
             seconds[unit.key] = (t1 - t0, time.perf_counter() - t1)
+            codes[unit.key] = FoldCode(H_train, H_test)
             del X_train, X_test, H_train, H_test
             for k in unit.inputs:
-                readers[k] -= 1
-                if readers[k] == 0:
-                    del codes[k]
-        last = codes[units[spec.name][-1].key]
-        t0 = time.perf_counter()
-        readout = build_model(spec.name, params).make_readout().fit(last.train, y_train)
-        t1 = time.perf_counter()
-        predicted = readout.predict(last.test)
-        t2 = time.perf_counter()
-        own = [seconds[u.key] for u in units[spec.name]]
-        out[spec.name] = FoldPrediction(
-            predicted, readout.decision_function(last.test),
-            sum(s[0] for s in own) + (t1 - t0), sum(s[1] for s in own) + (t2 - t1),
-        )
-        del last
+                release(k)
         final = units[spec.name][-1].key
-        readers[final] -= 1
-        if readers[final] == 0:
-            del codes[final]
-    return out
+        own = [seconds[u.key] for u in units[spec.name]]
+        yield spec.name, FoldCode(codes[final].train, codes[final].test,
+                                  sum(s[0] for s in own), sum(s[1] for s in own))
+        release(final)
+
+
+@dataclass(frozen=True)
+class FoldPrediction:
+    """One model on one fold: test labels (n_test,), readout scores (n_test, n_classes), and the
+    seconds to fit its pieces and readout and to predict the test rows (as :func:`model_codes`
+    counts them)."""
+
+    predicted: np.ndarray
+    scores: np.ndarray
+    fit_seconds: float
+    predict_seconds: float
+
+
+def readout_prediction(code: FoldCode, y_train: np.ndarray, readout: RidgeReadout) -> FoldPrediction:
+    """Fit ``readout`` on the train code and predict the test rows; the code's times added."""
+    t0 = time.perf_counter()
+    readout.fit(code.train, y_train)
+    t1 = time.perf_counter()
+    predicted = readout.predict(code.test)
+    t2 = time.perf_counter()
+    return FoldPrediction(predicted, readout.decision_function(code.test),
+                          code.fit_seconds + (t1 - t0), code.predict_seconds + (t2 - t1))
+
+
+def cross_validate_fold(
+    names: Sequence[str],
+    params: Mapping[str, Any],
+    patches: PatchSet,
+    train: np.ndarray,
+    test: np.ndarray,
+) -> dict[str, FoldPrediction]:
+    """Fit the registered models ``names`` on the rows ``train`` and predict the rows ``test``,
+    computing each shared unit once."""
+    y_train = patches.label[train]
+    return {name: readout_prediction(code, y_train, build_model(name, params).make_readout())
+            for name, code in model_codes(names, params, patches, train, test)}

@@ -17,7 +17,6 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
-import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -26,11 +25,11 @@ import numpy as np
 import scipy
 
 from mmdelm.evaluation.splits import fold_indices
-from mmdelm.evaluation.staged import model_inputs
+from mmdelm.evaluation.staged import cross_validate_fold, model_codes, readout_prediction
 from mmdelm.evaluation.table1 import accuracy
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import sha256_file, write_json
-from mmdelm.models.registry import build_model, get_spec
+from mmdelm.models.registry import build_model
 
 LAM_SCOPES = ("all", "classifier")
 
@@ -44,23 +43,23 @@ def point_params(base: Mapping[str, Any], n_hidden: int, lam: float, lam_scope: 
     return params
 
 
+def _row(name: str, params: Mapping[str, Any], lam: float, split: str, fold: int, accuracy_: float,
+         fit_seconds: float, predict_seconds: float) -> dict[str, Any]:
+    return {
+        "model": name, "n_hidden": int(params["n_hidden"]), "lambda": float(lam),
+        "lambda_ae": float(params["lam_ae"]), "split": split, "fold": fold, "accuracy": accuracy_,
+        "fit_seconds": fit_seconds, "predict_seconds": predict_seconds,
+    }
+
+
 def fit_predict_fold(
     name: str, params: Mapping[str, Any], patches: PatchSet, folds: np.ndarray, fold: int, split: str
 ) -> dict[str, Any]:
     """Fit model ``name`` on a fold's training rows; the result row of its test rows."""
     train, test = fold_indices(folds, fold)
-    spec = get_spec(name)
-    model = build_model(name, params)
-    start = time.perf_counter()
-    model.fit(model_inputs(spec, patches, train), patches.label[train])
-    fitted = time.perf_counter()
-    predicted = model.predict(model_inputs(spec, patches, test))
-    return {
-        "model": name, "n_hidden": int(params["n_hidden"]), "lambda": float(params["lam"]),
-        "lambda_ae": float(params["lam_ae"]), "split": split, "fold": fold,
-        "accuracy": accuracy(patches.label[test], predicted),
-        "fit_seconds": fitted - start, "predict_seconds": time.perf_counter() - fitted,
-    }
+    pred = cross_validate_fold([name], params, patches, train, test)[name]
+    return _row(name, params, params["lam"], split, fold, accuracy(patches.label[test], pred.predicted),
+                pred.fit_seconds, pred.predict_seconds)
 
 
 def readout_sweep_fold(
@@ -74,27 +73,13 @@ def readout_sweep_fold(
     that readout's.
     """
     train, test = fold_indices(folds, fold)
-    spec = get_spec(name)
+    (_, code), = model_codes([name], params, patches, train, test)
     model = build_model(name, params)
-    start = time.perf_counter()
-    model.fit(model_inputs(spec, patches, train), patches.label[train])
-    H_train = model.transform(model_inputs(spec, patches, train))
-    encoded = time.perf_counter()
-    H_test = model.transform(model_inputs(spec, patches, test))
-    encode_predict = time.perf_counter() - encoded
     rows = []
     for lam in lams:
-        t0 = time.perf_counter()
-        readout = model.set_params(lam=float(lam)).make_readout().fit(H_train, patches.label[train])
-        t1 = time.perf_counter()
-        predicted = readout.predict(H_test)
-        rows.append({
-            "model": name, "n_hidden": int(params["n_hidden"]), "lambda": float(lam),
-            "lambda_ae": float(params["lam_ae"]), "split": split, "fold": fold,
-            "accuracy": accuracy(patches.label[test], predicted),
-            "fit_seconds": (encoded - start) + (t1 - t0),
-            "predict_seconds": encode_predict + (time.perf_counter() - t1),
-        })
+        pred = readout_prediction(code, patches.label[train], model.set_params(lam=float(lam)).make_readout())
+        rows.append(_row(name, params, lam, split, fold, accuracy(patches.label[test], pred.predicted),
+                         pred.fit_seconds, pred.predict_seconds))
     return rows
 
 
@@ -124,6 +109,10 @@ def code_fingerprint() -> str:
     return digest.hexdigest()
 
 
+def _point(row: Mapping[str, Any]) -> tuple[int, float, float, int]:
+    return int(row["n_hidden"]), float(row["lambda"]), float(row["lambda_ae"]), int(row["fold"])
+
+
 def run_sweep(
     name: str,
     base: Mapping[str, Any],
@@ -135,28 +124,39 @@ def run_sweep(
     split: str,
     cache_dir: Path,
     fingerprint: str,
+    known: Sequence[Mapping[str, Any]] = (),
     progress: Callable[[Iterable], Iterable] = lambda it: it,
 ) -> tuple[list[dict[str, Any]], int]:
-    """Every (n_hidden, lambda, fold) row of the grid, computing only the uncached ones.
+    """Every (n_hidden, lambda, fold) row of the grid, computing only the rows neither cached nor
+    ``known``; then the ``known`` rows off the grid.
 
-    Returns (rows, number of rows computed now).
+    ``known``: rows of model ``name`` on ``split`` computed elsewhere with the same data and
+    folds (Table 1's cross-validation: the same model at ``model.n_hidden``, ``model.lam``); a
+    grid point with the same n_hidden, lambda, lambda_ae and fold is taken from there, and the
+    others extend the table (Fig. 11 then reaches Table 1's n_h). Returns (rows, number of rows
+    computed now).
     """
+    given = {_point(r): dict(r) for r in known if r["model"] == name and r["split"] == split}
     n_folds = int(folds.max()) + 1
     rows: list[dict[str, Any]] = []
     computed = 0
     jobs = [(n_h, f) for n_h in n_hiddens for f in range(n_folds)]
     for n_h, f in progress(jobs):
-        keyed = {lam: cache_dir / f"{cache_key(point_params(base, n_h, lam, lam_scope), split, f, fingerprint)}.json"
-                 for lam in lams}
+        points = {lam: point_params(base, n_h, lam, lam_scope) for lam in lams}
+        keyed = {lam: cache_dir / f"{cache_key(p, split, f, fingerprint)}.json" for lam, p in points.items()}
+        for lam, p in points.items():
+            row = given.get((int(n_h), float(lam), float(p["lam_ae"]), f))
+            if row is not None and not keyed[lam].exists():
+                write_json(keyed[lam], row)
         missing = [lam for lam, path in keyed.items() if not path.exists()]
         if missing and lam_scope == "classifier":
-            fresh = readout_sweep_fold(name, point_params(base, n_h, missing[0], lam_scope), missing,
-                                       patches, folds, f, split)
+            fresh = readout_sweep_fold(name, points[missing[0]], missing, patches, folds, f, split)
         else:
-            fresh = [fit_predict_fold(name, point_params(base, n_h, lam, lam_scope), patches, folds, f, split)
-                     for lam in missing]
+            fresh = [fit_predict_fold(name, points[lam], patches, folds, f, split) for lam in missing]
         for row in fresh:
             write_json(keyed[row["lambda"]], row)
         computed += len(fresh)
         rows.extend(json.loads(path.read_text()) for path in keyed.values())
+    on_grid = {_point(r) for r in rows}
+    rows.extend(r for point, r in given.items() if point not in on_grid)
     return rows, computed

@@ -51,6 +51,10 @@ class PatchSet:
         """Write all arrays to one ``.npz`` atomically."""
         write_npz(path, **{f.name: getattr(self, f.name) for f in fields(self)})
 
+    def subset(self, rows: np.ndarray) -> "PatchSet":
+        """The rectangles ``rows`` (indices or a boolean mask), in that order."""
+        return PatchSet(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
+
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> "PatchSet":
         """Read a patch artifact written by :meth:`save`."""

@@ -23,7 +23,7 @@ from mmdelm.report.figures.style import model_label, paper_accuracy
 from mmdelm.report.provenance import Provenance
 
 #: The config groups index.md lists (those that change the numbers it shows).
-CONFIG_GROUPS = ("data", "patches", "splits", "model", "evaluate", "sweep")
+CONFIG_GROUPS = ("data", "patches", "splits", "model", "evaluate", "sweep", "regime")
 
 
 def fold_predictions(path: str | os.PathLike[str], split: str, fold: int) -> dict[str, np.ndarray]:
@@ -98,13 +98,14 @@ def _config_lines(config: Mapping[str, Any]) -> list[str]:
 
 
 def index_markdown(config: Mapping[str, Any], results: Mapping[str, Mapping[str, Mapping[str, Any]]],
-                   sweep: pd.DataFrame, provenance: Provenance, figures: str) -> str:
+                   sweep: pd.DataFrame, provenance: Provenance, figures: str, regime_text: str) -> str:
     """reports/index.md: every figure with what it shows, and the provenance of the numbers.
 
     ``config``: the resolved config as plain containers (at least :data:`CONFIG_GROUPS`);
     ``results[split][model]``: Table 1's summary
     (:func:`mmdelm.evaluation.results.table1_results`); ``sweep``: the sweep's tidy rows;
-    ``figures``: the figures' folder relative to index.md.
+    ``figures``: the figures' folder relative to index.md; ``regime_text``: the paragraph under
+    the hidden-nodes-against-training-samples figure.
     """
     fig = Path(figures).as_posix()
     lines = [
@@ -119,6 +120,8 @@ def index_markdown(config: Mapping[str, Any], results: Mapping[str, Mapping[str,
         *_sweep_lines(config["sweep"], sweep), "",
         f"![Fig. 10 surface]({fig}/fig10_surface.png)", f"![Fig. 10 heatmap]({fig}/fig10_heatmap.png)", "",
         f"![Fig. 11]({fig}/fig11.png)", f"![Fig. 12]({fig}/fig12.png)", "",
+        "## Hidden nodes against training samples (beyond the paper)", "", regime_text, "",
+        f"![regime]({fig}/regime.png)", "",
         "## Verdicts on test rectangles (Fig. 9 style)", "",
         "Candidate rectangles of a few test images (fold 0), green = graspable verdict, red = not; "
         "wrong verdicts are marked.", "", f"![verdicts]({fig}/fig9_verdicts.png)", "",
