@@ -1,0 +1,272 @@
+"""Candidate grasp rectangles and their patches, many at a time (after Lenz et al. 2015).
+
+For each orientation the image is rotated **once** (:func:`rotate_views`): colour, depth and
+object mask are warped by the same affine that :func:`mmdelm.features.patches.crop_affine` uses
+for a rectangle of that orientation, onto a canvas covering the object region. In that canvas
+every rectangle of the orientation is axis-aligned, so:
+
+- candidates are laid on a grid of the canvas (``stride_px``), for every opening and plate
+  length, and their fraction of pixels on the object is read from the rotated mask's integral
+  image in O(1) each (:func:`find_candidates`);
+- a candidate's crop is a slice of the canvas, which is then scaled to the patch square and
+  normalised by the functions of :mod:`mmdelm.features.patches` (:func:`cut_patches`).
+
+Why the features equal :func:`~mmdelm.features.patches.extract_patch`'s for the same corners:
+the canvas is placed so that every crop starts at a whole canvas pixel and the rectangle's
+sides are whole pixels. ``extract_patch`` warps with the rectangle's crop affine ``[R | t]``;
+the canvas warp is ``[R | t + o]`` for an integer offset ``o``, and OpenCV's warp of a shifted
+matrix samples exactly the shifted pixels (tests/test_detection.py checks it on the real
+pcd0100). The only difference is that each candidate's ``R`` and ``t`` are recomputed from its
+corners (float64 rounding, ~1e-13 px), far below the resolution of OpenCV's interpolation; the
+test measures the largest difference (0 on pcd0100) and allows 1e-6 (float32 rounding).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from mmdelm.detection.settings import DetectionSettings
+from mmdelm.features.patches import (
+    IMAGE_EDGE_TOLERANCE_PX,
+    PatchSettings,
+    RectangleGeometry,
+    crop_affine,
+    fit_to_square,
+    normalise_depth,
+    rectangle_corners,
+)
+
+#: Modalities :func:`cut_patches` can compute, named as in ``ModelSpec.inputs``.
+MODALITIES = ("rgb", "depth")
+
+
+@dataclass(frozen=True, eq=False)
+class RotatedView:
+    """The image rotated for one orientation, on a canvas covering the object region.
+
+    angle_deg : orientation of the closing edge p0->p1 (degrees)
+    affine : (2, 3) float64, image pixel (x, y) -> canvas pixel; its (2, 2) part is the rotation
+        of :func:`~mmdelm.features.patches.crop_affine` for that angle
+    yuv : (Hc, Wc, 3) float32 YUV canvas; depth : (Hc, Wc) float32 metres
+    mask_integral : (Hc + 1, Wc + 1) int32 integral image of the rotated object mask
+    """
+
+    angle_deg: float
+    affine: np.ndarray
+    yuv: np.ndarray
+    depth: np.ndarray
+    mask_integral: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Candidates:
+    """N candidate rectangles; arrays of length N.
+
+    view : (N,) int index of the candidate's :class:`RotatedView`
+    offset : (N, 2) int canvas pixel (x, y) of the crop's top-left corner
+    size : (N, 2) int opening |p0p1| and plate length |p1p2| (px)
+    angle_deg : (N,) float64 orientation of p0->p1 (degrees, image axes, y down)
+    centre : (N, 2) float64 image pixels (x, y)
+    corners : (N, 4, 2) float64 image pixels, Cornell order
+    on_object : (N,) float64 fraction of the crop's pixels on the object region
+    """
+
+    view: np.ndarray
+    offset: np.ndarray
+    size: np.ndarray
+    angle_deg: np.ndarray
+    centre: np.ndarray
+    corners: np.ndarray
+    on_object: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.view.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class CandidatePatches:
+    """Features of some candidates, laid out as a :class:`~mmdelm.features.dataset.PatchSet` row.
+
+    rows : (M,) int indices into the :class:`Candidates` they were cut from
+    x_rgb : (M, 3*s*s) float32 YUV, or None when not computed
+    x_depth : (M, s*s) float32 normalised depth, or None when not computed
+    """
+
+    rows: np.ndarray
+    x_rgb: np.ndarray | None
+    x_depth: np.ndarray | None
+
+    def __len__(self) -> int:
+        return int(self.rows.shape[0])
+
+    def modality(self, name: str) -> np.ndarray:
+        """The feature matrix of modality ``name`` (``rgb`` or ``depth``); ValueError if not cut."""
+        if name not in MODALITIES:
+            raise ValueError(f"unknown modality {name!r}; candidates have {', '.join(MODALITIES)}")
+        array = self.x_rgb if name == "rgb" else self.x_depth
+        if array is None:
+            raise ValueError(f"the {name} features of these candidates were not computed")
+        return array
+
+
+def rotation(angle_deg: float) -> np.ndarray:
+    """(2, 2) rotation that makes a closing edge of ``angle_deg`` horizontal, taken from
+    :func:`~mmdelm.features.patches.crop_affine` so that both paths share one convention."""
+    geometry = RectangleGeometry(centre=(0.0, 0.0), angle=float(np.radians(angle_deg)), opening=1.0, plate_length=1.0)
+    return crop_affine(geometry)[0][:, :2]
+
+
+def _margin_px(settings: DetectionSettings) -> int:
+    """How far (px) a candidate can reach beyond the object's bounding box: half the largest
+    rectangle's diagonal, plus a grid step and a pixel for rounding."""
+    half_diagonal = 0.5 * np.hypot(max(settings.openings_px), max(settings.plate_lengths_px))
+    return int(np.ceil(half_diagonal)) + settings.stride_px + 1
+
+
+def _canvas_affine(angle_deg: float, box: tuple[float, float, float, float]) -> tuple[np.ndarray, int, int]:
+    """Affine (2, 3) image -> canvas for one orientation, and the canvas (width, height), so that
+    the image box (x0, y0, x1, y1) rotated lies inside the canvas."""
+    r = rotation(angle_deg)
+    x0, y0, x1, y1 = box
+    rotated = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]) @ r.T
+    low, high = np.floor(rotated.min(axis=0)), np.ceil(rotated.max(axis=0))
+    width, height = (high - low).astype(int) + 1
+    return np.hstack([r, -low[:, None]]), int(width), int(height)
+
+
+def rotate_views(
+    yuv: np.ndarray, depth: np.ndarray, region: np.ndarray, settings: DetectionSettings
+) -> list[RotatedView]:
+    """One :class:`RotatedView` per orientation of ``settings.angles_deg``: 3 warps each.
+
+    ``yuv``: (H, W, 3) float32 (:func:`~mmdelm.features.patches.rgb_to_yuv`); ``depth``: (H, W)
+    float32 metres, no missing values; ``region``: (H, W) bool object mask, not empty.
+    """
+    rows, cols = np.nonzero(region)
+    if rows.size == 0:
+        raise ValueError("the object region is empty: there is nothing to place candidates on")
+    margin = _margin_px(settings)
+    box = (cols.min() - margin, rows.min() - margin, cols.max() + margin, rows.max() + margin)
+    mask = region.astype(np.uint8)
+    views = []
+    for angle in settings.angles_deg:
+        affine, width, height = _canvas_affine(angle, box)
+        size = (width, height)
+        # Exactly extract_patch's warp (bilinear, replicated border), so crops equal its crops.
+        warp = dict(flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        rotated_mask = cv2.warpAffine(mask, affine, size, flags=cv2.INTER_NEAREST, borderValue=0)
+        views.append(RotatedView(
+            angle_deg=float(angle),
+            affine=affine,
+            yuv=cv2.warpAffine(yuv, affine, size, **warp),
+            depth=cv2.warpAffine(depth, affine, size, **warp),
+            mask_integral=cv2.integral(rotated_mask, sdepth=cv2.CV_32S),
+        ))
+    return views
+
+
+def _inside_image(corners: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """(N,) bool: every corner of (N, 4, 2) on the image, by the rule of
+    :func:`~mmdelm.features.patches.rectangle_problem` (the rule the training patches passed)."""
+    height, width = image_size
+    low = -IMAGE_EDGE_TOLERANCE_PX
+    x, y = corners[..., 0], corners[..., 1]
+    x_high, y_high = width - 1 + IMAGE_EDGE_TOLERANCE_PX, height - 1 + IMAGE_EDGE_TOLERANCE_PX
+    inside = (x >= low) & (x <= x_high) & (y >= low) & (y <= y_high)
+    return inside.all(axis=1)
+
+
+def _grid(low: int, high: int, stride: int) -> np.ndarray:
+    """Multiples of ``stride`` in [low, high]."""
+    return np.arange(-(-low // stride) * stride, high + 1, stride)
+
+
+def _view_candidates(
+    index: int, view: RotatedView, opening: int, plate: int, settings: DetectionSettings, image_size: tuple[int, int]
+) -> dict[str, np.ndarray]:
+    """The candidates of one view and one size (fields of :class:`Candidates`)."""
+    canvas_h, canvas_w = view.yuv.shape[:2]
+    stride = settings.stride_px
+    # Grid points (multiples of the stride, the same for every size) are crop centres, rounded
+    # down to a pixel for even sides; only crops wholly on the canvas count.
+    gx = _grid(opening // 2, canvas_w - (opening - opening // 2), stride)
+    gy = _grid(plate // 2, canvas_h - (plate - plate // 2), stride)
+    ox, oy = [a.ravel() for a in np.meshgrid(gx - opening // 2, gy - plate // 2)]
+    s = view.mask_integral
+    on = s[oy + plate, ox + opening] - s[oy, ox + opening] - s[oy + plate, ox] + s[oy, ox]
+    on_object = on / float(opening * plate)
+    keep = on_object >= settings.min_on_object
+    ox, oy, on_object = ox[keep], oy[keep], on_object[keep]
+    # Crop pixel (0, 0) is canvas pixel (ox, oy), so the crop centre (w - 1) / 2, (h - 1) / 2 maps
+    # back through the canvas affine to the rectangle's centre in the image.
+    canvas_centre = np.stack([ox + (opening - 1) / 2.0, oy + (plate - 1) / 2.0], axis=1)
+    r, t = view.affine[:, :2], view.affine[:, 2]
+    centre = (canvas_centre - t) @ r  # r is orthonormal: its inverse is its transpose
+    template = rectangle_corners((0.0, 0.0), float(np.radians(view.angle_deg)), float(opening), float(plate))
+    corners = centre[:, None, :] + template[None]
+    inside = _inside_image(corners, image_size)
+    n = int(inside.sum())
+    return dict(
+        view=np.full(n, index, dtype=np.int32),
+        offset=np.stack([ox, oy], axis=1)[inside].astype(np.int32),
+        size=np.tile(np.array([opening, plate], dtype=np.int32), (n, 1)),
+        angle_deg=np.full(n, view.angle_deg),
+        centre=centre[inside],
+        corners=corners[inside],
+        on_object=on_object[inside],
+    )
+
+
+def find_candidates(
+    views: Sequence[RotatedView], settings: DetectionSettings, image_size: tuple[int, int]
+) -> Candidates:
+    """Every grid position x orientation x opening x plate length with at least
+    ``settings.min_on_object`` of its pixels on the object and all corners on the image of
+    ``image_size`` (height, width)."""
+    parts = [
+        _view_candidates(i, view, int(opening), int(plate), settings, image_size)
+        for i, view in enumerate(views)
+        for opening in settings.openings_px
+        for plate in settings.plate_lengths_px
+    ]
+    return Candidates(**{name: np.concatenate([p[name] for p in parts]) for name in parts[0]})
+
+
+def cut_patches(
+    views: Sequence[RotatedView],
+    candidates: Candidates,
+    patch_settings: PatchSettings,
+    modalities: Sequence[str] = MODALITIES,
+    rows: np.ndarray | None = None,
+) -> CandidatePatches:
+    """Features of the candidates ``rows`` (default: all), for the ``modalities`` asked only.
+
+    Each crop is a slice of its view's canvas; scaling and depth normalisation are
+    :func:`~mmdelm.features.patches.fit_to_square` and
+    :func:`~mmdelm.features.patches.normalise_depth`, called exactly as ``extract_patch`` calls
+    them (colour and depth separately), so the rows equal ``extract_patch``'s.
+    """
+    unknown = sorted(set(modalities) - set(MODALITIES))
+    if unknown:
+        raise ValueError(f"unknown modalities {unknown}; candidates have {', '.join(MODALITIES)}")
+    rows = np.arange(len(candidates)) if rows is None else np.asarray(rows, dtype=np.int64)
+    side = patch_settings.size
+    x_rgb = np.empty((rows.size, 3 * side * side), np.float32) if "rgb" in modalities else None
+    x_depth = np.empty((rows.size, side * side), np.float32) if "depth" in modalities else None
+    # Plain ints: indexing numpy arrays element by element costs more than the slicing itself.
+    places = zip(candidates.view[rows].tolist(), candidates.offset[rows].tolist(), candidates.size[rows].tolist())
+    for i, (v, (x, y), (w, h)) in enumerate(places):
+        view = views[v]
+        if x_rgb is not None:
+            colour, _ = fit_to_square(view.yuv[y : y + h, x : x + w], side)
+            x_rgb[i] = colour.transpose(2, 0, 1).reshape(-1)
+        if x_depth is not None:
+            depth, mask = fit_to_square(view.depth[y : y + h, x : x + w], side)
+            x_depth[i] = normalise_depth(
+                depth, mask, patch_settings.depth_outlier_sigma, patch_settings.depth_std_floor
+            ).reshape(-1)
+    return CandidatePatches(rows=rows, x_rgb=x_rgb, x_depth=x_depth)

@@ -1,0 +1,112 @@
+"""Grasp detection in one RGB-D image: region, candidates, patches, scoring cascade, NMS, top-k."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+
+from mmdelm.detection.candidates import cut_patches, find_candidates, rotate_views
+from mmdelm.detection.region import object_region
+from mmdelm.detection.scoring import Grasp, Scorer, grasps_of, non_maximum_suppression, score_candidates
+from mmdelm.detection.settings import DetectionSettings
+from mmdelm.features.patches import rgb_to_yuv
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class Detection:
+    """What :func:`detect` found.
+
+    grasps : at most ``top_k`` grasps, best first (empty when no object region was found)
+    region : (H, W) bool object mask
+    n_candidates : candidates searched (scored by the first stage)
+    timings : seconds per step, in order: ``region``, ``rotate`` (one warp set per orientation),
+        ``candidates`` (grid and on-object filter), then per scoring stage ``patches_<stage>``
+        and ``score_<stage>`` (stages ``prune``, ``final``), ``nms`` and ``total``
+    """
+
+    grasps: list[Grasp]
+    region: np.ndarray
+    n_candidates: int
+    timings: dict[str, float]
+
+
+@contextmanager
+def _timed(timings: dict[str, float], name: str) -> Iterator[None]:
+    """Add the wall time of the ``with`` block to ``timings[name]`` (seconds)."""
+    start = time.perf_counter()
+    yield
+    timings[name] = timings.get(name, 0.0) + time.perf_counter() - start
+
+
+def _check_images(rgb: np.ndarray, depth: np.ndarray, background: np.ndarray | None) -> None:
+    """ValueError naming what is wrong with the inputs of :func:`detect`."""
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"rgb must be an (H, W, 3) uint8 image, got {rgb.shape} {rgb.dtype}")
+    if depth.shape != rgb.shape[:2]:
+        raise ValueError(f"depth is {depth.shape} (H, W) but the rgb image is {rgb.shape[:2]}: not the same view")
+    missing = int(np.count_nonzero(~(np.isfinite(depth) & (depth > 0))))
+    if missing:
+        raise ValueError(
+            f"depth has {missing} missing pixels (NaN, inf or <= 0); fill them first "
+            "(mmdelm.data.cornell.fill_missing_depth)"
+        )
+    if background is not None and background.shape != rgb.shape:
+        raise ValueError(f"background image is {background.shape}, the rgb image {rgb.shape}")
+
+
+def detect(
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    scorer: Scorer,
+    settings: DetectionSettings = DetectionSettings(),
+    top_k: int = 5,
+    background: np.ndarray | None = None,
+) -> Detection:
+    """The ``top_k`` best grasps of one image.
+
+    ``rgb``: (H, W, 3) uint8; ``depth``: (H, W) float32 metres without missing pixels;
+    ``background``: optional (H, W, 3) uint8 image of the empty scene (see
+    :mod:`mmdelm.detection.region`). Each scoring stage cuts the patches of the candidates it
+    scores, of the modalities its model takes: every candidate for the first stage, the best
+    ``settings.cascade_keep`` for the final model after a pruning one.
+    """
+    if top_k < 1:
+        raise ValueError(f"top_k must be >= 1, got {top_k}")
+    depth = np.asarray(depth, dtype=np.float32)
+    _check_images(rgb, depth, background)
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    with _timed(timings, "region"):
+        region = object_region(depth, settings, None if background is None else rgb, background)
+    if not region.any():
+        log.warning("no object region found (nothing %.3g m in front of the table): no grasps", settings.min_height_m)
+        timings["total"] = time.perf_counter() - start
+        return Detection([], region, 0, timings)
+    with _timed(timings, "rotate"):
+        views = rotate_views(rgb_to_yuv(rgb), depth, region, settings)
+    with _timed(timings, "candidates"):
+        candidates = find_candidates(views, settings, depth.shape)
+    rows = np.arange(len(candidates))
+    scores = np.zeros(0)
+    for name, stage in scorer.stages():
+        if name == "final" and scorer.prune is not None:
+            best = np.argsort(-scores, kind="stable")[: settings.cascade_keep]
+            rows = rows[best]
+        with _timed(timings, f"patches_{name}"):
+            features = cut_patches(views, candidates, scorer.patches, stage.spec.inputs, rows)
+        with _timed(timings, f"score_{name}"):
+            scores = score_candidates(stage.model, stage.spec, features)
+    with _timed(timings, "nms"):
+        kept = non_maximum_suppression(candidates.corners[rows], scores, settings.nms_iou, top_k)
+        grasps = grasps_of(candidates, rows[kept], scores[kept])
+    timings["total"] = time.perf_counter() - start
+    breakdown = ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in timings.items())
+    log.debug("detect: %d candidates; %s", len(candidates), breakdown)
+    return Detection(grasps, region, len(candidates), timings)

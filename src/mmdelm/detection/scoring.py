@@ -1,0 +1,131 @@
+"""Scoring candidates with registry models, non-maximum suppression and the :class:`Grasp` output.
+
+Any fitted model of :data:`mmdelm.models.registry.REGISTRY` scores candidates: its
+``ModelSpec.inputs`` says which modalities it takes (one: ``X``; several: ``[X, ...]``), and
+column 1 of its ``decision_function`` is the graspable class's score. A :class:`Scorer` is the
+chosen model, optionally preceded by a small pruning model (the cascade of Lenz et al. 2015: the
+small model ranks every candidate, the chosen one re-ranks the best
+``DetectionSettings.cascade_keep``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from mmdelm.detection.candidates import CandidatePatches, Candidates
+from mmdelm.evaluation.detection import rectangle_iou
+from mmdelm.features.patches import PatchSettings
+from mmdelm.models._base import BaseModel
+from mmdelm.models.registry import ModelSpec
+
+#: The labels a scoring model must have been fitted on, in ``classes_`` order: 0 not graspable,
+#: 1 graspable, so that ``decision_function(...)[:, 1]`` is the graspable score.
+LABELS = (0, 1)
+
+
+@dataclass(frozen=True, eq=False)
+class ScoringModel:
+    """A fitted registry model and its registry entry."""
+
+    model: BaseModel
+    spec: ModelSpec
+
+
+@dataclass(frozen=True, eq=False)
+class Scorer:
+    """How :func:`mmdelm.detection.detect` scores candidates.
+
+    final : the model whose scores rank the output
+    prune : optional small model that ranks every candidate first; only its best
+        ``DetectionSettings.cascade_keep`` reach ``final``
+    patches : the patch settings both models were trained with (size, depth normalisation)
+    """
+
+    final: ScoringModel
+    prune: ScoringModel | None = None
+    patches: PatchSettings = PatchSettings()
+
+    def stages(self) -> list[tuple[str, ScoringModel]]:
+        """(name, model) in the order they run: ``prune`` (if any), then ``final``."""
+        return ([("prune", self.prune)] if self.prune is not None else []) + [("final", self.final)]
+
+
+def score_candidates(model: BaseModel, spec: ModelSpec, features: CandidatePatches) -> np.ndarray:
+    """(M,) float64 graspable scores of the M candidates in ``features`` (higher: better).
+
+    ``spec.inputs`` picks the modalities (ValueError if ``features`` lacks one); ValueError
+    unless the model was fitted on the labels :data:`LABELS`.
+    """
+    classes = getattr(model, "classes_", None)
+    if classes is None or [int(c) for c in classes] != list(LABELS):
+        raise ValueError(f"model {spec.name!r} must be fitted on labels {list(LABELS)}, has classes {classes}")
+    arrays = [features.modality(name) for name in spec.inputs]
+    if len(features) == 0:
+        return np.zeros(0)
+    inputs: Any = arrays[0] if len(arrays) == 1 else arrays
+    scores = np.asarray(model.decision_function(inputs))
+    if scores.shape != (len(features), len(LABELS)):
+        raise ValueError(
+            f"model {spec.name!r}: decision_function gave shape {scores.shape}, expected ({len(features)}, 2)"
+        )
+    return scores[:, 1].astype(np.float64)
+
+
+def non_maximum_suppression(corners: np.ndarray, scores: np.ndarray, max_iou: float, limit: int) -> np.ndarray:
+    """Indices of at most ``limit`` rectangles, best score first, none overlapping a better
+    kept one by an IoU above ``max_iou``. ``corners``: (N, 4, 2); ``scores``: (N,)."""
+    order = np.argsort(-scores, kind="stable")  # ties: the earlier candidate first
+    kept: list[int] = []
+    for k in order:
+        if len(kept) == limit:
+            break
+        if all(rectangle_iou(corners[k], corners[j]) <= max_iou for j in kept):
+            kept.append(int(k))
+    return np.asarray(kept, dtype=np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class Grasp:
+    """One detected grasp rectangle.
+
+    centre : (x, y) pixels; angle_deg : orientation of the closing edge p0->p1, degrees in
+    [0, 180), image axes (y down, so positive angles turn clockwise on screen);
+    opening_px : |p0p1|; plate_length_px : |p1p2|; score : the final model's graspable score;
+    corners : (4, 2) float64 pixels p0..p3 in the Cornell order.
+    """
+
+    centre: tuple[float, float]
+    angle_deg: float
+    opening_px: float
+    plate_length_px: float
+    score: float
+    corners: np.ndarray
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form (floats and lists) with the field names as keys."""
+        return {
+            "centre": [float(self.centre[0]), float(self.centre[1])],
+            "angle_deg": float(self.angle_deg),
+            "opening_px": float(self.opening_px),
+            "plate_length_px": float(self.plate_length_px),
+            "score": float(self.score),
+            "corners": np.asarray(self.corners, dtype=np.float64).tolist(),
+        }
+
+
+def grasps_of(candidates: Candidates, rows: np.ndarray, scores: np.ndarray) -> list[Grasp]:
+    """:class:`Grasp` of each candidate ``rows[i]`` with score ``scores[i]``, in that order."""
+    return [
+        Grasp(
+            centre=(float(candidates.centre[k, 0]), float(candidates.centre[k, 1])),
+            angle_deg=float(candidates.angle_deg[k]),
+            opening_px=float(candidates.size[k, 0]),
+            plate_length_px=float(candidates.size[k, 1]),
+            score=float(score),
+            corners=candidates.corners[k].copy(),
+        )
+        for k, score in zip(rows.tolist(), scores.tolist())
+    ]

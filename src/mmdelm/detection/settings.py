@@ -1,0 +1,111 @@
+"""Every knob of grasp detection in one dataclass, :class:`DetectionSettings`.
+
+The Hydra config group ``conf/detect`` holds the same defaults (``conf/detect/default.yaml``;
+tests/test_detection.py checks that the two agree); :meth:`DetectionSettings.from_config`
+builds the settings from it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+from mmdelm.features.patches import MIN_SIDE_PX
+
+
+@dataclass(frozen=True)
+class DetectionSettings:
+    """Parameters of :func:`mmdelm.detection.detect`, grouped by step.
+
+    Object region (:mod:`mmdelm.detection.region`):
+
+    surface_degree : degree of the polynomial in pixel coordinates that models the table's depth.
+        3: the real pcd0100 table is fitted to 1.1 mm (robust std), a quadratic leaves 2 cm bows.
+    surface_sample_px : pixels drawn (with ``seed``) to fit the table surface.
+    ransac_iterations : random minimal samples tried to find the table (the largest consensus).
+    ransac_threshold_m : distance (m) from a trial surface within which a pixel supports it; loose,
+        because the trial surface is only a quadratic.
+    min_height_m : how far (m) in front of the table surface a pixel must be to be on an object.
+    opening_px : side (px) of the elliptic kernel of the morphological opening that removes
+        speckles and thin slivers of the height mask (0 or 1: none).
+    min_component_px : smallest connected component (px) that can be an object.
+    max_components : how many of the largest components form the object region.
+    drop_border_components : components touching the image border are not objects (the board
+        behind the table, the robot, the table's own edge in real Cornell images).
+    background_threshold : colour difference (grey levels, 0-255, largest over R, G, B after a
+        light blur) from the background image above which a pixel is foreground, where a
+        background image is given.
+    seed : seed of the pixel sample and of RANSAC (same input, same region).
+
+    Candidates (:mod:`mmdelm.detection.candidates`, after Lenz et al. 2015):
+
+    angles_deg : orientations of the closing edge p0->p1 (degrees, image axes, y down); modulo
+        180 a grasp and its jaw-swapped copy are the same, so 0..165 in 15-degree steps.
+    stride_px : spacing (px) of the grid of rectangle centres, laid in each orientation's frame.
+    openings_px : opening widths |p0p1| searched (px; Cornell's are mostly 20-80).
+    plate_lengths_px : plate lengths |p1p2| searched (px; Cornell's are mostly 15-35).
+    min_on_object : smallest fraction of a candidate's pixels that must lie on the object region.
+
+    Scoring (:mod:`mmdelm.detection.scoring`):
+
+    cascade_keep : candidates the pruning model passes to the final model (when there is one).
+    nms_iou : a candidate overlapping a better-scored kept one by more than this IoU is dropped;
+        0.25, the metric's own threshold, so no two outputs are the same grasp by that measure.
+    """
+
+    surface_degree: int = 3
+    surface_sample_px: int = 2000
+    ransac_iterations: int = 500
+    ransac_threshold_m: float = 0.02
+    min_height_m: float = 0.006
+    opening_px: int = 5
+    min_component_px: int = 100
+    max_components: int = 1
+    drop_border_components: bool = True
+    background_threshold: float = 30.0
+    seed: int = 0
+    angles_deg: tuple[float, ...] = tuple(float(a) for a in range(0, 180, 15))
+    stride_px: int = 12
+    openings_px: tuple[int, ...] = (20, 40, 60, 80)
+    plate_lengths_px: tuple[int, ...] = (15, 30)
+    min_on_object: float = 0.5
+    cascade_keep: int = 100
+    nms_iou: float = 0.25
+
+    def __post_init__(self) -> None:
+        problems = []
+        for name in ("surface_sample_px", "ransac_iterations", "stride_px", "max_components", "cascade_keep"):
+            if int(getattr(self, name)) < 1:
+                problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 1 <= self.surface_degree <= 5:
+            problems.append(f"surface_degree must be 1..5, got {self.surface_degree}")
+        for name in ("ransac_threshold_m", "min_height_m"):
+            if not getattr(self, name) > 0:
+                problems.append(f"{name} must be > 0 metres, got {getattr(self, name)}")
+        if not self.angles_deg or any(not 0 <= a < 180 for a in self.angles_deg):
+            problems.append(f"angles_deg must be non-empty, each in [0, 180), got {list(self.angles_deg)}")
+        for name in ("openings_px", "plate_lengths_px"):
+            sizes = getattr(self, name)
+            # Integer sizes: a candidate's crop is then exactly its rectangle (see candidates.py).
+            if not sizes or any(int(s) != s or s < MIN_SIDE_PX for s in sizes):
+                problems.append(f"{name} must be non-empty whole pixels >= {MIN_SIDE_PX:g}, got {list(sizes)}")
+        if not 0 < self.min_on_object <= 1:
+            problems.append(f"min_on_object must be in (0, 1], got {self.min_on_object}")
+        if not 0 <= self.nms_iou <= 1:
+            problems.append(f"nms_iou must be in [0, 1], got {self.nms_iou}")
+        if problems:
+            raise ValueError("invalid detection settings: " + "; ".join(problems))
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> "DetectionSettings":
+        """Settings from the ``detect`` config group (a mapping; lists become tuples).
+
+        ValueError naming any key that is not a field, so a typo in a config is not ignored.
+        """
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(config) - names)
+        if unknown:
+            raise ValueError(f"unknown detection settings {unknown}; known: {sorted(names)}")
+        values = {k: tuple(v) if isinstance(v, (list, tuple)) else v for k, v in config.items()}
+        return cls(**values)

@@ -1,0 +1,376 @@
+"""Grasp detection: settings, object region, candidates and their batched patches, scoring, detect()."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from mmdelm.data.cornell import read_depth_tiff, read_rectangles, read_rgb
+from mmdelm.detection import (
+    DetectionSettings,
+    Scorer,
+    ScoringModel,
+    cut_patches,
+    detect,
+    find_candidates,
+    height_above_table,
+    non_maximum_suppression,
+    object_region,
+    rotate_views,
+    score_candidates,
+)
+from mmdelm.detection.candidates import CandidatePatches
+from mmdelm.evaluation.detection import angle_difference_deg, closing_angle_deg, grasp_match
+from mmdelm.features.patches import (
+    PatchSettings,
+    crop_affine,
+    extract_patch,
+    rectangle_corners,
+    rectangle_geometry,
+    rectangle_problem,
+    rgb_to_yuv,
+)
+from mmdelm.models.registry import build_model, get_spec
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# ---------------------------------------------------------------------------------------------
+# a synthetic scene with a known answer: a box on a tilted table, seen by a pinhole camera
+
+
+FOCAL_PX = 525.0
+SHAPE = (480, 640)
+
+
+def _unit_rays() -> np.ndarray:
+    """(H, W, 3) unit viewing rays (x right, y down, z forward) of every pixel."""
+    v, u = np.mgrid[0 : SHAPE[0], 0 : SHAPE[1]]
+    rays = np.stack([(u - (SHAPE[1] - 1) / 2) / FOCAL_PX, (v - (SHAPE[0] - 1) / 2) / FOCAL_PX, np.ones(SHAPE)], -1)
+    return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+
+
+def box_scene(box_height_m: float = 0.03, tilt_deg: float = 12.0, noise_m: float = 0.001, wall: bool = True):
+    """Depth (H, W) float32, Euclidean distance from the sensor as Cornell's TIFFs, and the true
+    box mask (H, W) bool: a 10 x 6 cm box on a table plane 0.7 m away, tilted by ``tilt_deg``;
+    with ``wall``, a board standing on the table at the top of the image (it touches the border,
+    as the board behind real Cornell tables does)."""
+    t = np.radians(tilt_deg)
+    normal = np.array([0.0, -np.sin(t), -np.cos(t)])  # table normal, pointing at the camera
+    distance = 0.7  # camera to table plane (m)
+    rays = _unit_rays()
+    facing = -(rays @ normal)
+    table = distance / facing
+    # In-plane axes through the table point on the optical axis: x right, y along the tilt.
+    origin = np.array([0.0, 0.0, distance / np.cos(t)])
+    ex = np.array([1.0, 0.0, 0.0])
+    ey = np.cross(normal, ex)
+    top = (distance - box_height_m) / facing
+    hit = top[..., None] * rays - origin
+    on_box = (np.abs(hit @ ex - 0.02) < 0.05) & (np.abs(hit @ ey) < 0.03)
+    depth = np.where(on_box, top, table)
+    if wall:
+        v = np.arange(SHAPE[0])[:, None]
+        depth = np.where(v < 60, depth - 0.15, depth)
+    depth = depth + np.random.default_rng(0).normal(0.0, noise_m, SHAPE)
+    return depth.astype(np.float32), on_box
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / (a | b).sum())
+
+
+# ---------------------------------------------------------------------------------------------
+# settings
+
+
+def test_config_group_holds_the_dataclass_defaults():
+    config = yaml.safe_load((ROOT / "conf" / "detect" / "default.yaml").read_text())
+    assert DetectionSettings.from_config(config) == DetectionSettings()
+    assert set(config) == {f.name for f in dataclasses.fields(DetectionSettings)}
+
+
+def test_default_angles_are_lenz_twelve_orientations():
+    assert DetectionSettings().angles_deg == tuple(range(0, 180, 15))
+
+
+def test_settings_errors_name_the_problem():
+    with pytest.raises(ValueError, match="unknown detection settings.*'strid'"):
+        DetectionSettings.from_config({"strid": 3})
+    with pytest.raises(ValueError, match="stride_px must be >= 1"):
+        DetectionSettings(stride_px=0)
+    with pytest.raises(ValueError, match=r"angles_deg .* \[0, 180\)"):
+        DetectionSettings(angles_deg=(0.0, 180.0))
+    with pytest.raises(ValueError, match="openings_px must be .*whole pixels"):
+        DetectionSettings(openings_px=(20.5,))
+    with pytest.raises(ValueError, match="min_on_object"):
+        DetectionSettings(min_on_object=0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# object region
+
+
+def test_region_of_a_box_on_a_tilted_table():
+    depth, truth = box_scene()
+    height = height_above_table(depth)
+    assert np.median(height[truth]) == pytest.approx(0.03, abs=0.003)
+    table = ~truth
+    table[:70] = False  # the wall
+    assert np.percentile(np.abs(height[table]), 99) < 0.005
+    region = object_region(depth)
+    # The wall is in front of the table too, but touches the border: only the box remains.
+    assert iou(region, truth) > 0.95
+
+
+def test_region_keeps_border_components_when_told_and_drops_small_ones():
+    depth, truth = box_scene()
+    depth[300:305, 100:105] -= 0.05  # a 25-pixel speck in front of the table
+    both = object_region(depth, DetectionSettings(drop_border_components=False, max_components=3))
+    assert both[:50].all(axis=None) and iou(both[60:], truth[60:]) > 0.95
+    assert not both[300:305, 100:105].any()  # below min_component_px
+
+
+def test_region_of_an_empty_table_is_empty():
+    depth, _ = box_scene(box_height_m=0.0, wall=False)
+    assert not object_region(depth).any()
+
+
+def test_background_subtraction_narrows_the_region():
+    depth, truth = box_scene()
+    rgb = np.full(SHAPE + (3,), 200, np.uint8)
+    background = rgb.copy()
+    rows, cols = np.nonzero(truth)
+    left = truth & (np.arange(SHAPE[1])[None, :] < np.median(cols))
+    rgb[left] = (30, 60, 90)  # only the left half of the box differs from the empty scene
+    region = object_region(depth, DetectionSettings(), rgb, background)
+    assert iou(region, left) > 0.9
+    with pytest.raises(ValueError, match="both the image"):
+        object_region(depth, DetectionSettings(), rgb=rgb)
+    with pytest.raises(ValueError, match="background image must be"):
+        object_region(depth, DetectionSettings(), rgb, background[:10])
+
+
+def test_real_pcd0100_region_is_the_remote(real_dir):
+    region = object_region(read_depth_tiff(real_dir / "pcd0100d.tiff"))
+    rows, cols = np.nonzero(region)
+    # The remote control lies at about x 262-303, y 254-360 (drawn rectangles: x 251-321).
+    assert 2500 < region.sum() < 4500
+    assert 250 <= cols.min() and cols.max() <= 315 and 240 <= rows.min() and rows.max() <= 370
+    for corners in read_rectangles(real_dir / "pcd0100cpos.txt"):
+        x, y = np.round(corners.mean(axis=0)).astype(int)
+        assert region[y, x]  # every labelled grasp is centred on it
+
+
+# ---------------------------------------------------------------------------------------------
+# candidates and their patches
+
+
+@pytest.fixture(scope="module")
+def real(real_dir):
+    """pcd0100: rgb, depth, positive rectangles and the object region."""
+    rgb = read_rgb(real_dir / "pcd0100r.png")
+    depth = read_depth_tiff(real_dir / "pcd0100d.tiff")
+    return rgb, depth, read_rectangles(real_dir / "pcd0100cpos.txt"), object_region(depth)
+
+
+#: Odd and even sides, so both parities of the crop centre are covered.
+EQUALITY_SETTINGS = DetectionSettings(
+    angles_deg=(0.0, 15.0, 45.0, 90.0, 120.0, 165.0), openings_px=(25, 40, 63), plate_lengths_px=(15, 22)
+)
+
+
+def test_batched_patches_equal_extract_patch_on_real_pcd0100(real):
+    rgb, depth, _, region = real
+    yuv = rgb_to_yuv(rgb)
+    views = rotate_views(yuv, depth, region, EQUALITY_SETTINGS)
+    candidates = find_candidates(views, EQUALITY_SETTINGS, depth.shape)
+    # A few candidates of every (orientation, opening, plate length) group.
+    groups = {}
+    for k, key in enumerate(zip(candidates.view.tolist(), map(tuple, candidates.size.tolist()))):
+        groups.setdefault(key, []).append(k)
+    assert len(groups) == 6 * 3 * 2
+    rows = np.array([k for members in groups.values() for k in members[:: max(1, len(members) // 3)]])
+    patches = cut_patches(views, candidates, PatchSettings(), rows=rows)
+    worst_rgb = worst_depth = 0.0
+    for i, k in enumerate(rows):
+        colour, depth_features, _ = extract_patch(yuv, depth, candidates.corners[k], PatchSettings())
+        worst_rgb = max(worst_rgb, float(np.abs(colour - patches.x_rgb[i]).max()))
+        worst_depth = max(worst_depth, float(np.abs(depth_features - patches.x_depth[i]).max()))
+    # Same warp shifted by whole pixels, same scaling and normalisation functions: equal up to
+    # float32 rounding (measured: exactly equal).
+    assert worst_rgb <= 1e-6 and worst_depth <= 1e-6
+
+
+def test_candidates_follow_the_search_grid(real):
+    rgb, depth, _, region = real
+    settings = DetectionSettings()
+    views = rotate_views(rgb_to_yuv(rgb), depth, region, settings)
+    candidates = find_candidates(views, settings, depth.shape)
+    assert 1000 < len(candidates) < 3000  # 1725 with the defaults
+    assert set(candidates.angle_deg.tolist()) == set(settings.angles_deg)
+    assert set(candidates.size[:, 0].tolist()) <= set(settings.openings_px)
+    assert set(candidates.size[:, 1].tolist()) <= set(settings.plate_lengths_px)
+    assert (candidates.on_object >= settings.min_on_object).all()
+    for k in np.random.default_rng(0).choice(len(candidates), 50, replace=False):
+        corners = candidates.corners[k]
+        assert rectangle_problem(corners, depth.shape) is None
+        geometry = rectangle_geometry(corners)
+        assert geometry.opening == pytest.approx(candidates.size[k, 0])
+        assert geometry.plate_length == pytest.approx(candidates.size[k, 1])
+        assert angle_difference_deg(closing_angle_deg(corners), candidates.angle_deg[k]) < 1e-9
+        # The on-object fraction is that of the rectangle's own crop pixels in the object mask.
+        affine, w, h = crop_affine(geometry)
+        crop = cv2.warpAffine(region.astype(np.uint8), affine, (w, h), flags=cv2.INTER_NEAREST)
+        assert candidates.on_object[k] == pytest.approx(crop.mean(), abs=1e-12)
+
+
+def test_cut_patches_computes_only_the_modalities_asked(real):
+    rgb, depth, _, region = real
+    settings = dataclasses.replace(DetectionSettings(), angles_deg=(0.0,))
+    views = rotate_views(rgb_to_yuv(rgb), depth, region, settings)
+    candidates = find_candidates(views, settings, depth.shape)
+    patches = cut_patches(views, candidates, PatchSettings(), ("rgb",), rows=np.arange(5))
+    assert patches.x_rgb.shape == (5, 1728) and patches.x_depth is None
+    with pytest.raises(ValueError, match="depth features .* not computed"):
+        patches.modality("depth")
+    with pytest.raises(ValueError, match="unknown modalities"):
+        cut_patches(views, candidates, PatchSettings(), ("ir",))
+    with pytest.raises(ValueError, match="region is empty"):
+        rotate_views(rgb_to_yuv(rgb), depth, np.zeros_like(region), settings)
+
+
+# ---------------------------------------------------------------------------------------------
+# scoring
+
+
+TINY = dict(n_hidden=16, lam=1.0, lam_ae=1.0, k1=1, k2=1, n_layers=1, dtype="float32", random_state=0)
+
+
+def _model_input(spec, x_rgb, x_depth):
+    arrays = [{"rgb": x_rgb, "depth": x_depth}[m] for m in spec.inputs]
+    return arrays[0] if len(arrays) == 1 else arrays
+
+
+@pytest.fixture(scope="module")
+def tiny_models(real):
+    """Tiny registry models fitted on pcd0100: jittered labelled rectangles are graspable,
+    random rectangles elsewhere on the table are not."""
+    rgb, depth, positives, _ = real
+    yuv = rgb_to_yuv(rgb)
+    rng = np.random.default_rng(0)
+    rectangles = [p + rng.normal(0.0, 1.0, (1, 2)) for p in positives for _ in range(6)]
+    labels = [1] * len(rectangles)
+    for _ in range(24):
+        centre = (rng.uniform(120, 480), rng.uniform(150, 420))
+        rectangles.append(rectangle_corners(centre, rng.uniform(0, np.pi), 50.0, 25.0))
+        labels.append(0)
+    rows = [extract_patch(yuv, depth, r) for r in rectangles]
+    x_rgb, x_depth = np.stack([r[0] for r in rows]), np.stack([r[1] for r in rows])
+    models = {}
+    for name in ("rgb", "depth", "mm_delm"):
+        spec = get_spec(name)
+        model = build_model(name, TINY).fit(_model_input(spec, x_rgb, x_depth), np.array(labels))
+        models[name] = ScoringModel(model, spec)
+    return models
+
+
+def test_score_candidates_is_column_one_of_the_decision_function(tiny_models):
+    rng = np.random.default_rng(1)
+    features = CandidatePatches(
+        rows=np.arange(7), x_rgb=rng.random((7, 1728), dtype=np.float32), x_depth=rng.random((7, 576), dtype=np.float32)
+    )
+    for scoring in tiny_models.values():
+        expected = scoring.model.decision_function(_model_input(scoring.spec, features.x_rgb, features.x_depth))[:, 1]
+        np.testing.assert_allclose(score_candidates(scoring.model, scoring.spec, features), expected)
+    rgb_only = CandidatePatches(rows=np.arange(7), x_rgb=features.x_rgb, x_depth=None)
+    with pytest.raises(ValueError, match="depth features"):
+        score_candidates(tiny_models["mm_delm"].model, tiny_models["mm_delm"].spec, rgb_only)
+
+
+def test_score_candidates_refuses_a_model_of_other_labels():
+    rng = np.random.default_rng(2)
+    x = rng.random((20, 1728), dtype=np.float32)
+    model = build_model("rgb", TINY).fit(x, np.repeat([1, 2], 10))
+    features = CandidatePatches(rows=np.arange(20), x_rgb=x, x_depth=None)
+    with pytest.raises(ValueError, match=r"fitted on labels \[0, 1\]"):
+        score_candidates(model, get_spec("rgb"), features)
+
+
+def test_non_maximum_suppression_hand_made():
+    a = rectangle_corners((100.0, 100.0), 0.0, 60.0, 30.0)
+    shifted = a + [10.0, 0.0]  # IoU 50/70 = 0.71 with a
+    far = a + [200.0, 0.0]
+    corners = np.stack([a, shifted, far])
+    assert non_maximum_suppression(corners, np.array([0.9, 0.8, 0.5]), 0.25, 5).tolist() == [0, 2]
+    assert non_maximum_suppression(corners, np.array([0.1, 0.8, 0.5]), 0.25, 5).tolist() == [1, 2]
+    assert non_maximum_suppression(corners, np.array([0.9, 0.8, 0.5]), 0.8, 5).tolist() == [0, 1, 2]
+    assert non_maximum_suppression(corners, np.array([0.9, 0.8, 0.5]), 0.8, 2).tolist() == [0, 1]
+
+
+# ---------------------------------------------------------------------------------------------
+# detect()
+
+
+def test_detect_on_real_pcd0100(real, tiny_models):
+    rgb, depth, positives, region = real
+    result = detect(rgb, depth, Scorer(tiny_models["mm_delm"], prune=tiny_models["rgb"]), top_k=5)
+    assert result.n_candidates == 1725
+    assert np.array_equal(result.region, region)
+    assert 1 <= len(result.grasps) <= 5
+    scores = [g.score for g in result.grasps]
+    assert scores == sorted(scores, reverse=True)
+    for g in result.grasps:
+        geometry = rectangle_geometry(g.corners)
+        assert geometry.centre == pytest.approx(g.centre)
+        assert np.degrees(geometry.angle) % 180 == pytest.approx(g.angle_deg, abs=1e-9)
+        assert (geometry.opening, geometry.plate_length) == pytest.approx((g.opening_px, g.plate_length_px))
+    as_json = json.loads(json.dumps([g.to_dict() for g in result.grasps]))
+    assert as_json[0]["corners"] == result.grasps[0].corners.tolist()
+    # Fitted on this very image's labelled grasps, the tiny model's best grasp is one of them.
+    assert grasp_match(result.grasps[0].corners, positives)
+    expected = {"region", "rotate", "candidates", "patches_prune", "score_prune", "patches_final",
+                "score_final", "nms", "total"}
+    assert set(result.timings) == expected
+    assert result.timings["total"] >= sum(v for k, v in result.timings.items() if k != "total") * 0.99
+
+
+def test_cascade_keeping_everything_equals_the_final_model_alone(real, tiny_models):
+    rgb, depth, _, _ = real
+    settings = dataclasses.replace(DetectionSettings(), angles_deg=(0.0, 90.0), cascade_keep=10_000)
+    alone = detect(rgb, depth, Scorer(tiny_models["mm_delm"]), settings, top_k=3)
+    cascade = detect(rgb, depth, Scorer(tiny_models["mm_delm"], prune=tiny_models["depth"]), settings, top_k=3)
+    assert [g.to_dict() for g in alone.grasps] == [g.to_dict() for g in cascade.grasps]
+    # Pruned to 5, the final model can only pick among the depth model's 5 best.
+    pruned = dataclasses.replace(settings, cascade_keep=5)
+    five = detect(rgb, depth, Scorer(tiny_models["mm_delm"], prune=tiny_models["depth"]), pruned, top_k=10)
+    assert 1 <= len(five.grasps) <= 5
+
+
+def test_detect_without_an_object_returns_no_grasps(tiny_models, caplog):
+    depth, _ = box_scene(box_height_m=0.0, wall=False)
+    rgb = np.full(SHAPE + (3,), 128, np.uint8)
+    with caplog.at_level(logging.WARNING):
+        result = detect(rgb, depth, Scorer(tiny_models["rgb"]))
+    assert result.grasps == [] and result.n_candidates == 0 and "no object region" in caplog.text
+
+
+def test_detect_input_errors_name_the_problem(real, tiny_models):
+    rgb, depth, _, _ = real
+    scorer = Scorer(tiny_models["rgb"])
+    holes = depth.copy()
+    holes[10, 10] = np.nan
+    with pytest.raises(ValueError, match="1 missing pixels.*fill_missing_depth"):
+        detect(rgb, holes, scorer)
+    with pytest.raises(ValueError, match=r"depth is \(480, 320\).*\(480, 640\)"):
+        detect(rgb, depth[:, :320], scorer)
+    with pytest.raises(ValueError, match="uint8"):
+        detect(rgb.astype(np.float32), depth, scorer)
+    with pytest.raises(ValueError, match="top_k"):
+        detect(rgb, depth, scorer, top_k=0)
