@@ -361,6 +361,15 @@ def test_detect_without_an_object_returns_no_grasps(tiny_models, caplog):
     assert result.grasps == [] and result.n_candidates == 0 and "no object region" in caplog.text
 
 
+def test_detect_without_a_candidate_on_the_object_returns_no_grasps(real, tiny_models, caplog):
+    rgb, depth, _, _ = real
+    # No 80 x 30 rectangle lies wholly on a remote control 40 px wide.
+    settings = DetectionSettings(openings_px=(80,), plate_lengths_px=(30,), min_on_object=1.0)
+    with caplog.at_level(logging.WARNING):
+        result = detect(rgb, depth, Scorer(tiny_models["rgb"]), settings)
+    assert result.grasps == [] and result.n_candidates == 0 and "no candidate" in caplog.text
+
+
 def test_detect_input_errors_name_the_problem(real, tiny_models):
     rgb, depth, _, _ = real
     scorer = Scorer(tiny_models["rgb"])

@@ -6,7 +6,7 @@ surface_sample_px: 2000    # pixels sampled for the table fit
 ransac_iterations: 500     # quadratic trials; the largest consensus is the table
 ransac_threshold_m: 0.02   # metres from a trial surface that still support it
 min_height_m: 0.006        # metres in front of the table for a pixel to be on an object
-opening_px: 5              # morphological opening kernel (px) against speckles
+despeckle_px: 5            # morphological opening kernel (px) against speckles
 min_component_px: 100      # smallest component (px) that can be an object
 max_components: 1          # the largest components kept
 drop_border_components: true  # components touching the image border are not the object

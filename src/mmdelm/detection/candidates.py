@@ -72,7 +72,8 @@ class Candidates:
     angle_deg : (N,) float64 orientation of p0->p1 (degrees, image axes, y down)
     centre : (N, 2) float64 image pixels (x, y)
     corners : (N, 4, 2) float64 image pixels, Cornell order
-    on_object : (N,) float64 fraction of the crop's pixels on the object region
+    on_object : (N,) float64 fraction of the crop's pixels on the object region (each crop pixel
+        counted by its nearest image pixel)
     """
 
     view: np.ndarray
@@ -191,8 +192,9 @@ def _view_candidates(
     """The candidates of one view and one size (fields of :class:`Candidates`)."""
     canvas_h, canvas_w = view.yuv.shape[:2]
     stride = settings.stride_px
-    # Grid points (multiples of the stride, the same for every size) are crop centres, rounded
-    # down to a pixel for even sides; only crops wholly on the canvas count.
+    # Grid points (multiples of the stride, the same for every size) are crop centres; a side of
+    # even length centres its crop half a pixel before the grid point, so the crop starts on a
+    # whole pixel. Only crops wholly on the canvas count.
     gx = _grid(opening // 2, canvas_w - (opening - opening // 2), stride)
     gy = _grid(plate // 2, canvas_h - (plate - plate // 2), stride)
     ox, oy = [a.ravel() for a in np.meshgrid(gx - opening // 2, gy - plate // 2)]

@@ -93,6 +93,10 @@ def detect(
         views = rotate_views(rgb_to_yuv(rgb), depth, region, settings)
     with _timed(timings, "candidates"):
         candidates = find_candidates(views, settings, depth.shape)
+    if len(candidates) == 0:
+        log.warning("no candidate has %g of its pixels on the object region: no grasps", settings.min_on_object)
+        timings["total"] = time.perf_counter() - start
+        return Detection([], region, 0, timings)
     rows = np.arange(len(candidates))
     scores = np.zeros(0)
     for name, stage in scorer.stages():

@@ -5,20 +5,20 @@ Method (all parameters in :class:`~mmdelm.detection.settings.DetectionSettings`)
 1. **Table surface.** The table's depth is modelled as a polynomial of degree
    ``surface_degree`` in the pixel coordinates. A plane through back-projected 3-D points does
    not fit real Cornell depth: with the nominal Kinect intrinsics (f = 525 px) the table of
-   pcd0100 bows by 7 cm from its best plane, whatever the focal length, while a cubic in pixel
-   coordinates fits it to 1.1 mm (robust std; a quadratic leaves 2 cm). The fit is robust:
-   RANSAC of a quadratic (6 pixels per trial) on ``surface_sample_px`` sampled pixels finds the
-   largest consensus within ``ransac_threshold_m`` (the table, not the board behind it or the
-   floor beside it), then least squares at full degree, refitted :data:`REFINE_ITERATIONS`
-   times on the pixels within :data:`REFINE_SIGMAS` robust stds (at least
-   :data:`REFINE_FLOOR_M`), so the object's own pixels do not pull the surface up.
+   pcd0100 deviates from its best plane by up to 7.7 cm (1.9 cm rms), while a cubic in pixel
+   coordinates fits it to 1.1 mm (robust std; a quadratic: 4.3 mm, with 2 cm at the corners).
+   The fit is robust: RANSAC of a quadratic (6 pixels per trial) on ``surface_sample_px``
+   sampled pixels finds the largest consensus within ``ransac_threshold_m`` (the table, not the
+   board behind it or the floor beside it), then least squares at full degree, refitted
+   :data:`REFINE_ITERATIONS` times on the pixels within :data:`REFINE_SIGMAS` robust stds (at
+   least :data:`REFINE_FLOOR_M`), so the object's own pixels do not pull the surface up.
 2. **Height.** A pixel's height is the fitted table depth minus its depth (m): how far in
    front of the table it is along its line of sight, about its height above the table for a
    camera looking down. Pixels higher than ``min_height_m`` are candidates for the object.
 3. **Background** (optional). Where an image of the empty scene exists (Cornell's
    ``pcdb_XXXXr.png``), only pixels whose colour also differs from it by more than
    ``background_threshold`` stay: shadows and depth noise on the table go.
-4. **Components.** A morphological opening (``opening_px``) removes speckles; of the
+4. **Components.** A morphological opening (``despeckle_px``) removes speckles; of the
    8-connected components, those touching the image border (with ``drop_border_components``)
    or smaller than ``min_component_px`` are dropped, and the ``max_components`` largest remain.
 
@@ -172,7 +172,7 @@ def object_region(
     mask = height_above_table(depth, settings) > settings.min_height_m
     if background is not None:
         mask &= background_mask(rgb, background, settings.background_threshold)
-    if settings.opening_px > 1:
-        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (settings.opening_px, settings.opening_px))
+    if settings.despeckle_px > 1:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (settings.despeckle_px, settings.despeckle_px))
         mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, kernel).astype(bool)
     return _components(mask, settings)

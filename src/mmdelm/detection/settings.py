@@ -27,7 +27,7 @@ class DetectionSettings:
     ransac_threshold_m : distance (m) from a trial surface within which a pixel supports it; loose,
         because the trial surface is only a quadratic.
     min_height_m : how far (m) in front of the table surface a pixel must be to be on an object.
-    opening_px : side (px) of the elliptic kernel of the morphological opening that removes
+    despeckle_px : side (px) of the elliptic kernel of the morphological opening that removes
         speckles and thin slivers of the height mask (0 or 1: none).
     min_component_px : smallest connected component (px) that can be an object.
     max_components : how many of the largest components form the object region.
@@ -59,7 +59,7 @@ class DetectionSettings:
     ransac_iterations: int = 500
     ransac_threshold_m: float = 0.02
     min_height_m: float = 0.006
-    opening_px: int = 5
+    despeckle_px: int = 5
     min_component_px: int = 100
     max_components: int = 1
     drop_border_components: bool = True
