@@ -85,8 +85,10 @@ stages:
       - model.dtype
       - model.random_state
       - evaluate
+      - scorer.model
     outs:
       - ${paths.predictions}
+      - ${paths.fold_models}   # scorer.model of each fold, reused by the detection evaluation
     metrics:
       - ${paths.metrics}/cv.json:
           cache: false

@@ -5,6 +5,7 @@ paths:
   patches: data/patches.npz
   splits: data/splits.npz
   predictions: data/predictions.npz
+  fold_models: data/fold-models
   sweep_cache: data/sweep-cache
   regime_cache: data/regime-cache
   reports: reports
@@ -80,5 +81,46 @@ regime:
   - 10000000000.0
   fraction: 0.25
   seed: 0
+detect:
+  surface_degree: 3
+  surface_sample_px: 2000
+  ransac_iterations: 500
+  ransac_threshold_m: 0.02
+  min_height_m: 0.006
+  despeckle_px: 5
+  min_component_px: 100
+  max_components: 1
+  drop_border_components: true
+  background_threshold: 30.0
+  seed: 0
+  angles_deg:
+  - 0.0
+  - 15.0
+  - 30.0
+  - 45.0
+  - 60.0
+  - 75.0
+  - 90.0
+  - 105.0
+  - 120.0
+  - 135.0
+  - 150.0
+  - 165.0
+  stride_px: 12
+  openings_px:
+  - 20
+  - 40
+  - 60
+  - 80
+  plate_lengths_px:
+  - 15
+  - 30
+  min_on_object: 0.5
+  cascade_keep: 100
+  nms_iou: 0.25
+scorer:
+  model: mm_delm
+  prune: rgb
+  prune_n_hidden: 250
 report:
   n_verdict_images: 4

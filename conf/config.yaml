@@ -10,6 +10,8 @@ defaults:
   - evaluate: default
   - sweep: default
   - regime: default
+  - detect: default
+  - scorer: default
   - report: default
   - _self_
 

@@ -2,7 +2,8 @@
 
 All models are fitted together on each fold's training rectangles, so a piece two models share
 (MM-DELM's branches are the first k1 layers of the RGB-only and depth-only networks) is computed
-once; each model predicts exactly what it predicts when fitted alone.
+once; each model predicts exactly what it predicts when fitted alone. The fitted scorer.model of
+each fold is saved for the detection evaluation (paths.fold_models).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from omegaconf import DictConfig
 from tqdm import tqdm
 
 from mmdelm.evaluation.splits import fold_indices, load_splits
-from mmdelm.evaluation.staged import cross_validate_fold
+from mmdelm.evaluation.staged import cross_validate_fold, fold_model_path
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import write_json, write_npz
 from mmdelm.models.registry import REGISTRY
@@ -37,7 +38,9 @@ def run(cfg: DictConfig) -> None:
         folds = splits[split]
         for f in tqdm(range(int(folds.max()) + 1), desc=f"Table 1 models ({split}-wise)", unit="fold"):
             train, test = fold_indices(folds, f)
-            for name, pred in cross_validate_fold(list(REGISTRY), params, patches, train, test).items():
+            fitted = cross_validate_fold(list(REGISTRY), params, patches, train, test, keep=(cfg.scorer.model,))
+            fitted[cfg.scorer.model].model.save(fold_model_path(cfg.paths.fold_models, split, f))
+            for name, pred in fitted.items():
                 arrays[f"{name}/{split}/{f}/predicted"] = pred.predicted
                 arrays[f"{name}/{split}/{f}/scores"] = pred.scores
                 timings[name].setdefault(split, []).append(

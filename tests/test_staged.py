@@ -45,13 +45,18 @@ def test_joint_cross_validation_equals_each_model_fitted_alone(params):
     patches = small_patches()
     folds = make_splits(patches.image_id, patches.object_id, patches.label, 3, 0)["image"]
     train, test = fold_indices(folds, 1)
-    joint = cross_validate_fold(list(REGISTRY), params, patches, train, test)
+    joint = cross_validate_fold(list(REGISTRY), params, patches, train, test, keep=("rgb", "mm_delm"))
     for name, spec in REGISTRY.items():
         model = build_model(name, params).fit(model_inputs(spec, patches, train), patches.label[train])
         X_test = model_inputs(spec, patches, test)
         np.testing.assert_array_equal(joint[name].predicted, model.predict(X_test))
         np.testing.assert_array_equal(joint[name].scores, model.decision_function(X_test))
         assert joint[name].fit_seconds > 0 and joint[name].predict_seconds > 0
+        if name in ("rgb", "mm_delm"):  # the kept models, assembled from the shared units
+            kept = joint[name].model
+            np.testing.assert_array_equal(kept.decision_function(X_test), model.decision_function(X_test))
+            assert [len(p.stack.layers_) for p in kept.pieces_ if p.stack] == [
+                len(p.stack.layers_) for p in model.pieces_ if p.stack]
 
 
 @pytest.fixture

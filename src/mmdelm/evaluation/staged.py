@@ -13,21 +13,29 @@ Memory: a code (train and test rows) is kept only while a unit or readout still 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
+import os
 import time
 from collections import Counter
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mmdelm.features.dataset import PatchSet
 from mmdelm.models._base import _jsonable_params
-from mmdelm.models import RidgeReadout
+from mmdelm.models import BaseModel, RidgeReadout
 from mmdelm.models.deep import Piece, input_name, join
 from mmdelm.models.registry import ModelSpec, build_model, get_spec
+
+
+def fold_model_path(folder: str | os.PathLike[str], split: str, fold: int) -> Path:
+    """Where the cv stage saves the model fitted on fold ``fold`` of ``split``."""
+    return Path(folder) / f"{split}-{fold}.npz"
 
 
 def modality(patches: PatchSet, name: str) -> np.ndarray:
@@ -94,16 +102,34 @@ class FoldCode:
     predict_seconds: float = 0.0
 
 
+def _fitted_model(model: BaseModel, units: Sequence[Unit], fitted: Mapping[str, Unit]) -> list[Piece]:
+    """``model``'s plan with the fitted units put back into its pieces (no copies)."""
+    plan = model.plan()
+    by_piece: dict[str, list[Unit]] = {}
+    for unit in units:
+        by_piece.setdefault(unit.piece.name, []).append(fitted[unit.key])
+    for piece in plan:
+        done = by_piece[piece.name]
+        piece.standardizer = done[0].piece.standardizer
+        if piece.stack is not None:
+            piece.stack.adopt_layers([u.piece.stack for u in done])
+    return plan
+
+
 def model_codes(
     names: Sequence[str], params: Mapping[str, Any], patches: PatchSet, train: np.ndarray, test: np.ndarray,
-) -> Iterator[tuple[str, FoldCode]]:
+    keep: Collection[str] = (),
+) -> Iterator[tuple[str, FoldCode, list[Piece] | None]]:
     """Each registered model's last code (its readout's input) on the rows ``train`` / ``test``,
     in the order of ``names``, fitting every unit the models share once (hyper-parameters: the
-    ``model`` config group). A model's seconds count all of its units, shared ones included:
-    they are what the model costs alone. Codes nothing needs any more are released as it goes.
+    ``model`` config group), and for the models in ``keep`` their fitted plan (else None).
+
+    A model's seconds count all of its units, shared ones included: they are what the model
+    costs alone. Codes nothing needs any more are released as it goes.
     """
     specs = [get_spec(name) for name in names]
-    units = {spec.name: plan_units(build_model(spec.name, params).plan(), spec.inputs) for spec in specs}
+    models = {spec.name: build_model(spec.name, params) for spec in specs}
+    units = {spec.name: plan_units(models[spec.name].plan(), spec.inputs) for spec in specs}
     # How many readers each code still has: distinct units reading it, and models ending in it.
     readers: Counter[str] = Counter()
     for unit in {u.key: u for us in units.values() for u in us}.values():
@@ -121,10 +147,11 @@ def model_codes(
         if readers[key] == 0:
             del codes[key]
 
+    fitted: dict[str, Unit] = {}
     seconds: dict[str, tuple[float, float]] = {}  # unit key -> (fit, predict) seconds
     for spec in specs:
         for unit in units[spec.name]:
-            if unit.key in seconds:  # computed already (its code may be released since)
+            if unit.key in fitted:  # computed already (its code may be released since)
                 continue
             X_train = join([codes[k].train for k in unit.inputs])
             X_test = join([codes[k].test for k in unit.inputs])
@@ -133,14 +160,16 @@ def model_codes(
             t1 = time.perf_counter()
             H_test = unit.piece.transform(X_test)
             seconds[unit.key] = (t1 - t0, time.perf_counter() - t1)
+            fitted[unit.key] = unit
             codes[unit.key] = FoldCode(H_train, H_test)
             del X_train, X_test, H_train, H_test
             for k in unit.inputs:
                 release(k)
         final = units[spec.name][-1].key
         own = [seconds[u.key] for u in units[spec.name]]
+        pieces = _fitted_model(models[spec.name], units[spec.name], fitted) if spec.name in keep else None
         yield spec.name, FoldCode(codes[final].train, codes[final].test,
-                                  sum(s[0] for s in own), sum(s[1] for s in own))
+                                  sum(s[0] for s in own), sum(s[1] for s in own)), pieces
         release(final)
 
 
@@ -154,17 +183,19 @@ class FoldPrediction:
     scores: np.ndarray
     fit_seconds: float
     predict_seconds: float
+    model: BaseModel | None = None
 
 
 def readout_prediction(code: FoldCode, y_train: np.ndarray, readout: RidgeReadout) -> FoldPrediction:
-    """Fit ``readout`` on the train code and predict the test rows; the code's times added."""
+    """Fit ``readout`` on the train code and predict the test rows; the code's times added
+    (``.model``: the fitted readout)."""
     t0 = time.perf_counter()
     readout.fit(code.train, y_train)
     t1 = time.perf_counter()
     predicted = readout.predict(code.test)
     t2 = time.perf_counter()
     return FoldPrediction(predicted, readout.decision_function(code.test),
-                          code.fit_seconds + (t1 - t0), code.predict_seconds + (t2 - t1))
+                          code.fit_seconds + (t1 - t0), code.predict_seconds + (t2 - t1), readout)
 
 
 def cross_validate_fold(
@@ -173,9 +204,18 @@ def cross_validate_fold(
     patches: PatchSet,
     train: np.ndarray,
     test: np.ndarray,
+    keep: Collection[str] = (),
 ) -> dict[str, FoldPrediction]:
     """Fit the registered models ``names`` on the rows ``train`` and predict the rows ``test``,
-    computing each shared unit once."""
+    computing each shared unit once; the models in ``keep`` come back fitted (``.model``)."""
     y_train = patches.label[train]
-    return {name: readout_prediction(code, y_train, build_model(name, params).make_readout())
-            for name, code in model_codes(names, params, patches, train, test)}
+    out = {}
+    for name, code, pieces in model_codes(names, params, patches, train, test, keep):
+        model = build_model(name, params)
+        pred = readout_prediction(code, y_train, model.make_readout())
+        if pieces is not None:
+            readout = pred.model
+            model.adopt(pieces, readout, [modality(patches, m).shape[1] for m in get_spec(name).inputs])
+            pred = dataclasses.replace(pred, model=model)
+        out[name] = pred
+    return out

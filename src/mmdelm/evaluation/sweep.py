@@ -73,7 +73,7 @@ def readout_sweep_fold(
     that readout's.
     """
     train, test = fold_indices(folds, fold)
-    (_, code), = model_codes([name], params, patches, train, test)
+    (_, code, _), = model_codes([name], params, patches, train, test)
     model = build_model(name, params)
     rows = []
     for lam in lams:

@@ -252,6 +252,20 @@ class ELMAEStack(BaseModel):
             for p in self._layer_params()
         ]
 
+    def adopt_layers(self, parts: Sequence["ELMAEStack"]) -> "ELMAEStack":
+        """This stack, fitted: its layers are those of ``parts``, the stacks of
+        :meth:`layer_stacks` fitted one after the other (checked: the same parameters)."""
+        expected = [p.get_params() for p in self.layer_stacks()]
+        if [p.get_params() for p in parts] != expected:
+            raise ValueError("parts are not this stack's layer_stacks()")
+        for p in parts:
+            p._check_fitted()
+        self.seed_ = parts[0].seed_
+        self.layers_ = [layer for p in parts for layer in p.layers_]
+        self.n_features_in_ = parts[0].n_features_in_
+        self.n_features_out_ = parts[-1].n_features_out_
+        return self
+
     def fit(self, X: Any, y: Any = None) -> "ELMAEStack":
         self.fit_transform(X)
         return self

@@ -191,13 +191,21 @@ class _DeepBase(ReadoutPredictor, BaseModel):
         mods = self._checked_inputs(X, None)
         y = _labels(y, np.shape(mods[0])[0])
         H = run_plan(pieces, self._as_dtype(mods), fit=True)
-        self.pieces_ = pieces
-        self.n_features_in_ = [int(np.shape(M)[1]) for M in mods]
-        readout = self.make_readout().fit(H, y)
+        return self.adopt(pieces, self.make_readout().fit(H, y), [int(np.shape(M)[1]) for M in mods], seed)
+
+    def adopt(self, pieces: list[Piece], readout: RidgeReadout, n_features_in: Sequence[int],
+              seed: int | None = None) -> "_DeepBase":
+        """This model, fitted: ``pieces`` are its plan's pieces fitted in order on inputs of
+        ``n_features_in`` features each, ``readout`` the readout fitted on the last code (what
+        ``fit`` does; the staged cross-validation fits the pieces itself)."""
+        if [(p.name, p.inputs) for p in pieces] != [(p.name, p.inputs) for p in self.plan(seed)]:
+            raise ValueError("pieces are not this model's plan")
+        self.pieces_ = list(pieces)
+        self.n_features_in_ = [int(d) for d in n_features_in]
         self.readout_ = readout
         self.classes_ = readout.classes_
-        self.seed_ = seed
-        self.n_features_code_ = H.shape[1]
+        self.seed_ = self._seed(seed)
+        self.n_features_code_ = int(readout.n_features_in_)
         return self
 
     def transform(self, X: Any) -> np.ndarray:
