@@ -143,6 +143,43 @@ stages:
       - ${paths.metrics}/sweep.json:
           cache: false
 
+  # Grasp detection on each fold's test images with the fold's model saved by cv (Table 2).
+  detection:
+    cmd: python -m stages.detection ${hydra}
+    deps:
+      - stages/detection.py
+      - src/mmdelm/detection
+      - src/mmdelm/evaluation/detection.py
+      - src/mmdelm/evaluation/detection_cv.py
+      - src/mmdelm/data/cornell.py
+      - src/mmdelm/features/patches.py
+      - ${paths.raw}
+      - ${paths.patches}
+      - ${paths.splits}
+      - ${paths.fold_models}
+    params:
+      - detect
+      - scorer
+      - evaluate
+      - patches.size
+      - patches.depth_outlier_sigma
+      - patches.depth_std_floor
+      - model.lam
+      - model.lam_ae
+      - model.k1
+      - model.k2
+      - model.n_layers
+      - model.dtype
+      - model.random_state
+    outs:
+      - ${paths.metrics}/detection_images.csv:
+          cache: false
+      - ${paths.reports}/table2.md:
+          cache: false
+    metrics:
+      - ${paths.metrics}/detection.json:
+          cache: false
+
   # The sweep's lambda curve at one n_h on a quarter of the objects: n_h against N (report figure).
   regime:
     cmd: python -m stages.regime ${hydra}
@@ -177,6 +214,7 @@ stages:
       - src/mmdelm/evaluation/sweep_analysis.py
       - src/mmdelm/evaluation/regime.py
       - src/mmdelm/evaluation/results.py
+      - src/mmdelm/evaluation/detection_cv.py
       - src/mmdelm/evaluation/table1.py
       - src/mmdelm/models/registry.py
       - ${paths.metrics}/table1_folds.csv
@@ -195,6 +233,8 @@ stages:
       - evaluate
       - sweep
       - regime
+      - detect
+      - scorer
     outs:
       - ${paths.reports}/index.md:
           cache: false
@@ -231,6 +271,10 @@ stages:
       - ${paths.figures}/regime.png:
           cache: false
       - ${paths.figures}/regime.svg:
+          cache: false
+      - ${paths.figures}/detections.png:
+          cache: false
+      - ${paths.figures}/detections.svg:
           cache: false
 
 # `dvc plots show` draws the sweep curves (written by the report stage; mean over folds, %).

@@ -124,3 +124,4 @@ scorer:
   prune_n_hidden: 250
 report:
   n_verdict_images: 4
+  n_detection_images: 8

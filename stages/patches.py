@@ -17,12 +17,9 @@ log = logging.getLogger(__name__)
 
 def run(cfg: DictConfig) -> None:
     p = cfg.patches
-    settings = PatchSettings(
-        size=p.size, depth_outlier_sigma=p.depth_outlier_sigma, depth_std_floor=p.depth_std_floor
-    )
     patches, summary = extract_patches(
         cfg.paths.raw,
-        settings,
+        PatchSettings.from_config(p),
         depth_source=p.depth_source,
         on_missing_depth=p.on_missing_depth,
         on_invalid_rectangle=p.on_invalid_rectangle,

@@ -25,7 +25,8 @@ from mmdelm.report.figures.fig11_12 import plot_fig11, plot_fig12, slice_tables
 from mmdelm.report.figures.regime import plot_regime, regime_paragraph
 from mmdelm.report.figures.table1 import plot_table1
 from mmdelm.report.figures.timings import plot_timings
-from mmdelm.report.index import fold_predictions, index_markdown, verdict_panels
+from mmdelm.report.figures.detections import plot_detections
+from mmdelm.report.index import detection_panels, fold_predictions, index_markdown, verdict_panels
 from mmdelm.report.provenance import Provenance
 from stages._app import hydra_app, to_dict
 
@@ -40,11 +41,12 @@ def run(cfg: DictConfig) -> None:
     results = table1_results(pd.read_csv(metrics / "table1_folds.csv"))
     sweep = pd.read_csv(metrics / "sweep.csv")
     regime = pd.read_csv(metrics / "regime.csv")
+    detections = pd.read_csv(metrics / "detection_images.csv")
     patches = PatchSet.load(cfg.paths.patches)
     split = cfg.evaluate.splits[0]
     _, test = fold_indices(load_splits(cfg.paths.splits)[split], VERDICT_FOLD)
-    panels = verdict_panels(patches, test, {s.image_id: s.rgb for s in find_samples(cfg.paths.raw)},
-                            fold_predictions(cfg.paths.predictions, split, VERDICT_FOLD),
+    rgb_files = {s.image_id: s.rgb for s in find_samples(cfg.paths.raw)}
+    panels = verdict_panels(patches, test, rgb_files, fold_predictions(cfg.paths.predictions, split, VERDICT_FOLD),
                             cfg.report.n_verdict_images)
 
     plot_table1(results, figures / "table1")
@@ -55,13 +57,16 @@ def run(cfg: DictConfig) -> None:
     plot_verdicts(panels, figures / "fig9_verdicts")
     n_train = train_rows_per_fold(len(patches), cfg.splits.n_folds)
     plot_regime(sweep, regime, n_train, figures / "regime")
+    plot_detections(detection_panels(detections, patches, rgb_files, cfg.report.n_detection_images),
+                    figures / "detections")
     for name, rows in slice_tables(sweep, cfg.sweep.fixed_lam, cfg.sweep.fixed_n_hidden).items():
         with atomic_path(reports / "plots" / f"{name}.csv") as tmp:
             rows.to_csv(tmp, index=False)
 
     provenance = Provenance.collect(metrics / "download.json", len(patches))
     markdown = index_markdown(to_dict(cfg), results, sweep, provenance, os.path.relpath(figures, reports),
-                              regime_text=regime_paragraph(sweep, regime, n_train))
+                              regime_text=regime_paragraph(sweep, regime, n_train),
+                              table2_text=(reports / "table2.md").read_text())
     write_text(reports / "index.md", markdown)
     log.info("report -> %s", reports / "index.md")
 

@@ -27,8 +27,10 @@ and stds) belong to model fitting on training folds only.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import dataclasses
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -231,6 +233,11 @@ class PatchSettings:
     size: int = 24
     depth_outlier_sigma: float = 4.0
     depth_std_floor: float = 0.005
+
+    @classmethod
+    def from_config(cls, patches: Mapping[str, Any]) -> "PatchSettings":
+        """The settings in the ``patches`` config group (its other keys are the stage's)."""
+        return cls(**{f.name: patches[f.name] for f in dataclasses.fields(cls)})
 
 
 def extract_patch(

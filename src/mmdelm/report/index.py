@@ -23,7 +23,7 @@ from mmdelm.report.figures.style import model_label, paper_accuracy
 from mmdelm.report.provenance import Provenance
 
 #: The config groups index.md lists (those that change the numbers it shows).
-CONFIG_GROUPS = ("data", "patches", "splits", "model", "evaluate", "sweep", "regime")
+CONFIG_GROUPS = ("data", "patches", "splits", "model", "evaluate", "sweep", "regime", "detect", "scorer")
 
 
 def fold_predictions(path: str | os.PathLike[str], split: str, fold: int) -> dict[str, np.ndarray]:
@@ -97,15 +97,34 @@ def _config_lines(config: Mapping[str, Any]) -> list[str]:
     return ["```yaml", OmegaConf.to_yaml(groups).rstrip(), "```"]
 
 
+def detection_panels(images: pd.DataFrame, patches: PatchSet, rgb_files: Mapping[int, Path],
+                     n_images: int) -> list[dict]:
+    """Panels for the detection figure: test images of the first split's fold 0 from the
+    detection stage's per-image table, half hits and half misses where there are enough, by
+    image id; each with its positive rectangles from ``patches``."""
+    fold0 = images[(images["split"] == images["split"].iloc[0]) & (images["fold"] == 0)].sort_values("image_id")
+    hits, misses = fold0[fold0["hit"].astype(bool)], fold0[~fold0["hit"].astype(bool)]
+    n_miss = min(len(misses), n_images // 2)
+    chosen = pd.concat([hits.head(n_images - n_miss), misses.head(n_miss)]).sort_values("image_id")
+    panels = []
+    for row in chosen.itertuples(index=False):
+        rows = (patches.image_id == row.image_id) & (patches.label == 1)
+        top1 = np.array([[getattr(row, f"{a}{i}") for a in "xy"] for i in range(4)], dtype=float)
+        panels.append({"image_id": int(row.image_id), "rgb": read_rgb(rgb_files[int(row.image_id)]),
+                       "truths": patches.corners[rows], "top1": top1, "hit": bool(row.hit), "score": float(row.score)})
+    return panels
+
+
 def index_markdown(config: Mapping[str, Any], results: Mapping[str, Mapping[str, Mapping[str, Any]]],
-                   sweep: pd.DataFrame, provenance: Provenance, figures: str, regime_text: str) -> str:
+                   sweep: pd.DataFrame, provenance: Provenance, figures: str, regime_text: str,
+                   table2_text: str) -> str:
     """reports/index.md: every figure with what it shows, and the provenance of the numbers.
 
     ``config``: the resolved config as plain containers (at least :data:`CONFIG_GROUPS`);
     ``results[split][model]``: Table 1's summary
     (:func:`mmdelm.evaluation.results.table1_results`); ``sweep``: the sweep's tidy rows;
     ``figures``: the figures' folder relative to index.md; ``regime_text``: the paragraph under
-    the hidden-nodes-against-training-samples figure.
+    the hidden-nodes-against-training-samples figure; ``table2_text``: Table 2 (markdown).
     """
     fig = Path(figures).as_posix()
     lines = [
@@ -125,6 +144,9 @@ def index_markdown(config: Mapping[str, Any], results: Mapping[str, Mapping[str,
         "## Verdicts on test rectangles (Fig. 9 style)", "",
         "Candidate rectangles of a few test images (fold 0), green = graspable verdict, red = not; "
         "wrong verdicts are marked.", "", f"![verdicts]({fig}/fig9_verdicts.png)", "",
+        "## Grasp detection (Table 2, beyond the paper)", "",
+        *table2_text.splitlines()[1:], "",
+        f"![detections]({fig}/detections.png)", "",
         "## Data", "", f"![contact sheet]({fig}/contact_sheet.png)", "",
         "## Config", "",
         *_config_lines(config), "",

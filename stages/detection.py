@@ -1,0 +1,77 @@
+"""Stage: grasp detection on the test images of every fold -> Table 2 (rectangle metric).
+
+Reuses each fold's scorer.model saved by the cv stage (fitted on the training folds only) and
+fits the cascade's small pruning model (scorer.prune at scorer.prune_n_hidden) on the same rows;
+on synthetic data the generator's own rule also judges every top-1 grasp.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import pandas as pd
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from mmdelm.data.cornell import find_samples
+from mmdelm.detection import DetectionSettings
+from mmdelm.evaluation.detection_cv import (
+    backgrounds,
+    detect_fold,
+    pruning_model,
+    summarise_detection,
+    table2_markdown,
+)
+from mmdelm.evaluation.splits import fold_indices, load_splits
+from mmdelm.evaluation.staged import fold_model_path
+from mmdelm.features.dataset import PatchSet
+from mmdelm.features.patches import PatchSettings
+from mmdelm.io import atomic_path, write_json, write_text
+from mmdelm.models import load_model
+from stages._app import hydra_app, to_dict
+
+log = logging.getLogger(__name__)
+
+
+def run(cfg: DictConfig) -> None:
+    patches = PatchSet.load(cfg.paths.patches)
+    splits = load_splits(cfg.paths.splits)
+    raw = Path(cfg.paths.raw)
+    samples = {s.image_id: s for s in find_samples(raw)}
+    settings = DetectionSettings.from_config(to_dict(cfg.detect))
+    patch_settings = PatchSettings.from_config(cfg.patches)
+    background = backgrounds(raw)
+    params = to_dict(cfg.model)
+    results = []
+    for split in cfg.evaluate.splits:
+        folds = splits[split]
+        for f in range(int(folds.max()) + 1):
+            train, test = fold_indices(folds, f)
+            final = load_model(fold_model_path(cfg.paths.fold_models, split, f))
+            prune = pruning_model(cfg.scorer.prune, params, cfg.scorer.prune_n_hidden, patches, train)
+            results += detect_fold(
+                split, f, final, cfg.scorer.model, prune, patches, test, samples, patch_settings, settings,
+                background, progress=lambda ids: tqdm(ids, desc=f"detect ({split}-wise fold {f})", unit="image"),
+            )
+    summary = summarise_detection(results)
+    metrics = Path(cfg.paths.metrics)
+    write_json(metrics / "detection.json", {
+        split: {"acc": round(s["accuracy"]["mean"], 2), "std": round(s["accuracy"]["std"], 2),
+                **({"oracle": round(s["oracle_graspable"], 2)} if s["oracle_graspable"] is not None else {})}
+        for split, s in summary.items()
+    })
+    with atomic_path(metrics / "detection_images.csv") as tmp:
+        pd.DataFrame([r.row() for r in results]).to_csv(tmp, index=False)
+    write_text(Path(cfg.paths.reports) / "table2.md", table2_markdown(
+        summary, f"Table 2: grasp detection ({cfg.data.source} data, {len(samples)} images, "
+                 f"{cfg.scorer.model} scoring, {cfg.scorer.prune or 'no'} pruning)"))
+    for split, s in summary.items():
+        log.info("%s-wise detection: %.2f +- %.2f %% over %d images (median %.3f s/image)", split,
+                 s["accuracy"]["mean"], s["accuracy"]["std"], s["images"], s["median_seconds"])
+
+
+main = hydra_app(run)
+
+if __name__ == "__main__":
+    main()
