@@ -2,7 +2,8 @@
 
 Generates the same small set (default 5 objects x 4 images) once per depth format into a
 temporary folder and prints seconds per image, total and for rendering alone (render + label,
-no file writing), so the cost of the writers shows up separately.
+no file writing), so the cost of the writers shows up separately, and the mean size of the
+scene files the oracle reads (:mod:`mmdelm.synthetic.oracle`).
 
     .venv/bin/python benchmarks/bench_synthetic.py [--objects 5] [--images-per-object 4] [--formats tiff pcd]
 
@@ -19,6 +20,7 @@ from pathlib import Path
 
 from mmdelm.synthetic import SyntheticConfig, generate_dataset
 from mmdelm.synthetic.dataset import make_backdrop, make_object_model, plan_dataset, render_image
+from mmdelm.synthetic.oracle import SCENE_FOLDER
 
 
 def render_only(config: SyntheticConfig) -> tuple[int, float]:
@@ -53,9 +55,10 @@ def main() -> None:
             t0 = time.perf_counter()
             summary = generate_dataset(Path(tmp) / "raw", config, progress=False)
             seconds = time.perf_counter() - t0
+            scene_bytes = sum(p.stat().st_size for p in (Path(tmp) / "raw" / SCENE_FOLDER).iterdir())
         n = summary["images"]
         print(f"depth_format={fmt:<5}     : {n} images, {seconds:.2f} s, {seconds / n:.3f} s/image "
-              f"({summary['rectangles']} rectangles)")
+              f"({summary['rectangles']} rectangles; scene files {scene_bytes / n / 1e3:.0f} kB/image)")
 
 
 if __name__ == "__main__":

@@ -71,6 +71,7 @@ def test_layout_is_cornell(tiny) -> None:
     for i in range(n):
         for suffix in ("r.png", "d.tiff", "cpos.txt", "cneg.txt"):
             expected.add(f"{i // 100:02d}/pcd{i:04d}{suffix}")
+        expected.add(f"scenes/pcd{i:04d}scene.npz")  # the oracle's geometry, outside the Cornell folders
     expected |= {f"backgrounds/pcdb_{s:04d}r.png" for s in range(summary["backgrounds"])}
     found = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()}
     assert found == expected  # nothing else (no temporary files, no point clouds)

@@ -20,7 +20,9 @@ set where it matters for grasp recognition from 24x24 gripper-aligned RGB-D patc
 Modules: :mod:`~mmdelm.synthetic.config` (:class:`SyntheticConfig`),
 :mod:`~mmdelm.synthetic.objects` (shapes, colours, textures), :mod:`~mmdelm.synthetic.scene`
 (camera, backdrop, ray casting, shading, sensors), :mod:`~mmdelm.synthetic.grasps` (rectangles
-and labels), :mod:`~mmdelm.synthetic.dataset` (planning, rendering, writing the files).
+and labels), :mod:`~mmdelm.synthetic.dataset` (planning, rendering, writing the files),
+:mod:`~mmdelm.synthetic.oracle` (each image's scene geometry, written beside the Cornell files,
+and the labelling rule applied to any rectangle: is a detected grasp truly graspable).
 The Cornell file writers, the image size and the rectangle geometry are the real-data code's
 (:mod:`mmdelm.data.cornell`, :mod:`mmdelm.features.patches`).
 """

@@ -41,6 +41,7 @@ from mmdelm.synthetic.objects import (
     choose_material,
     make_object,
 )
+from mmdelm.synthetic.oracle import SceneGeometry, scene_relpath, write_scene
 from mmdelm.synthetic.scene import (
     CX,
     CY,
@@ -169,12 +170,18 @@ class RenderedImage:
     scene: Scene
     positives: np.ndarray  # (P, 4, 2) after label noise
     negatives: np.ndarray  # (N, 4, 2)
-    noisy: int  # labels flipped
+    positives_flipped: np.ndarray  # (P,) bool: label noise made this geometric negative positive
+    negatives_flipped: np.ndarray  # (N,) bool: ... this geometric positive negative
     wanted: int  # rectangles asked for
     reasons: list[str]  # reasons of the geometric negatives
     pose: Pose
     light: Lighting
     draws: int = 1  # draws it took to find at least one rectangle
+
+    @property
+    def noisy(self) -> int:
+        """Labels flipped by label noise."""
+        return int(self.positives_flipped.sum() + self.negatives_flipped.sum())
 
 
 def _as_corners(rectangles: list[np.ndarray]) -> np.ndarray:
@@ -221,12 +228,16 @@ def _draw_image(
     flip_n = rng.random(len(neg)) < config.label_noise
     final_pos = [r for r, f in zip(pos, flip_p) if not f] + [r for r, f in zip(neg, flip_n) if f]
     final_neg = [r for r, f in zip(neg, flip_n) if not f] + [r for r, f in zip(pos, flip_p) if f]
-    return RenderedImage(scene, _as_corners(final_pos), _as_corners(final_neg),
-                         int(flip_p.sum() + flip_n.sum()), n, reasons, pose, light, draws)
+    # in the order of final_pos / final_neg: the unflipped ones first, then the flipped
+    pos_flipped = np.arange(len(final_pos)) >= len(pos) - int(flip_p.sum())
+    neg_flipped = np.arange(len(final_neg)) >= len(neg) - int(flip_n.sum())
+    return RenderedImage(scene, _as_corners(final_pos), _as_corners(final_neg), pos_flipped, neg_flipped,
+                         n, reasons, pose, light, draws)
 
 
 def _write_image(out: Path, config: SyntheticConfig, image_id: int, r: RenderedImage) -> None:
-    """Write one image's RGB, depth and rectangle files into its Cornell folder under ``out``."""
+    """Write one image's RGB, depth and rectangle files into its Cornell folder under ``out``,
+    and its scene file (:mod:`mmdelm.synthetic.oracle`)."""
     folder = out / image_folder(image_id)
     name = stem(image_id)
     write_rgb(folder / f"{name}r.png", r.scene.rgb)
@@ -240,6 +251,8 @@ def _write_image(out: Path, config: SyntheticConfig, image_id: int, r: RenderedI
     for suffix, rects in (("cpos", r.positives), ("cneg", r.negatives)):
         if len(rects):
             write_rectangles(folder / f"{name}{suffix}.txt", rects)
+    write_scene(out / scene_relpath(image_id), SceneGeometry(
+        image_id, r.scene.height, r.scene.mask, config.rules, r.positives_flipped, r.negatives_flipped))
 
 
 def generate_dataset(out_dir: Path, config: SyntheticConfig = SyntheticConfig(), progress: bool = True) -> dict:
@@ -249,7 +262,8 @@ def generate_dataset(out_dir: Path, config: SyntheticConfig = SyntheticConfig(),
     Files: ``<folder>/pcdXXXXr.png``, ``pcdXXXXd.tiff`` and/or ``pcdXXXX.txt``,
     ``pcdXXXXcpos.txt``, ``pcdXXXXcneg.txt`` (folder = first two digits of the id), ``z.txt``
     (one line per labelled rectangle: positives then negatives of each image),
-    ``backgroundMapping.txt`` and ``backgrounds/pcdb_XXXXr.png``.
+    ``backgroundMapping.txt`` and ``backgrounds/pcdb_XXXXr.png``; beside them, for the
+    generator's own grasp judge, ``scenes/pcdXXXXscene.npz`` (:mod:`mmdelm.synthetic.oracle`).
     """
     t0 = time.perf_counter()
     out = Path(out_dir)
