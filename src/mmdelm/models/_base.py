@@ -14,8 +14,9 @@ from __future__ import annotations
 import inspect
 import json
 import os
+import zipfile
 import zlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -33,6 +34,7 @@ __all__ = [
     "stack_name_hash",
     "save_model",
     "load_model",
+    "load_model_with_metadata",
     "FORMAT",
 ]
 
@@ -145,10 +147,11 @@ class BaseModel:
     def _set_state(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
         raise NotImplementedError
 
-    def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the fitted model to ONE ``.npz`` file atomically (arrays + JSON metadata in a
-        string array; no pickle). ``load`` of it predicts bit-identically."""
-        return save_model(self, path)
+    def save(self, path: str | os.PathLike[str], metadata: Mapping[str, Any] | None = None) -> Path:
+        """Write the fitted model to ONE ``.npz`` file atomically (arrays + JSON description in a
+        string array; no pickle). ``load`` of it predicts bit-identically. ``metadata``: an
+        optional JSON-able mapping stored with it (:func:`load_model_with_metadata` reads it)."""
+        return save_model(self, path, metadata)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> "BaseModel":
@@ -199,7 +202,22 @@ def _restore_params(cls: type[BaseModel], params: dict[str, Any]) -> dict[str, A
     return out
 
 
-def save_model(model: BaseModel, path: str | os.PathLike[str]) -> Path:
+def _checked_metadata(metadata: Mapping[str, Any]) -> dict[str, Any]:
+    """``metadata`` as a plain dict, ValueError unless it is strict JSON (str keys, no NaN):
+    readers in other languages must be able to parse what is shipped with a model."""
+    if not isinstance(metadata, Mapping):
+        raise ValueError(f"metadata must be a mapping, got {type(metadata).__name__}")
+    try:
+        return json.loads(json.dumps(dict(metadata), allow_nan=False))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"metadata must be JSON-able (str keys, finite numbers): {exc}") from None
+
+
+def save_model(
+    model: BaseModel, path: str | os.PathLike[str], metadata: Mapping[str, Any] | None = None
+) -> Path:
+    """Write ``model`` to ``path`` (see :meth:`BaseModel.save`); ``metadata`` goes into the
+    file's ``__meta__`` description under ``"metadata"``."""
     model._check_fitted()
     meta, arrays = model._get_state()
     doc = {
@@ -208,6 +226,10 @@ def save_model(model: BaseModel, path: str | os.PathLike[str]) -> Path:
         "params": _jsonable_params(model.get_params()),
         "state": meta,
     }
+    # Optional key, so the format stays FORMAT: files without it load as before, and readers
+    # that do not know it ignore it.
+    if metadata is not None:
+        doc["metadata"] = _checked_metadata(metadata)
     text = json.dumps(doc, allow_nan=True, sort_keys=True)
     for key, arr in arrays.items():
         if key.startswith("__"):
@@ -221,21 +243,49 @@ def save_model(model: BaseModel, path: str | os.PathLike[str]) -> Path:
     return path
 
 
-def load_model(path: str | os.PathLike[str]) -> BaseModel:
-    """Load any model written by :meth:`BaseModel.save` (the class is read from the file)."""
-    with np.load(path, allow_pickle=False) as z:
+def _read_model_file(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The ``__meta__`` description and the arrays of a model file.
+
+    Every failure is one line that begins with the path: FileNotFoundError when there is no
+    file, ValueError when it is not an npz, has no readable ``__meta__`` or another format.
+    """
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: not an mmdelm model file (not a readable .npz: {exc})") from None
+    if not isinstance(z, np.lib.npyio.NpzFile):  # a plain .npy array
+        raise ValueError(f"{path}: not an mmdelm model file (a .npy array, not an .npz archive)")
+    with z:
         if "__meta__" not in z.files:
-            raise ValueError(f"{path} is not an mmdelm model file (no __meta__)")
-        doc = json.loads(str(z["__meta__"][()]))
-        arrays = {k: z[k] for k in z.files if k != "__meta__"}
-    if doc.get("format") != FORMAT:
-        raise ValueError(f"{path}: unsupported format {doc.get('format')!r} (expected {FORMAT!r})")
+            raise ValueError(f"{path}: not an mmdelm model file (no __meta__)")
+        try:
+            doc = json.loads(str(z["__meta__"][()]))
+            arrays = {k: z[k] for k in z.files if k != "__meta__"}
+        except (ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise ValueError(f"{path}: corrupt mmdelm model file ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        found = doc.get("format") if isinstance(doc, dict) else None
+        raise ValueError(f"{path}: unsupported format {found!r} (expected {FORMAT!r})")
+    return doc, arrays
+
+
+def load_model_with_metadata(path: str | os.PathLike[str]) -> tuple[BaseModel, dict[str, Any]]:
+    """The model written by :meth:`BaseModel.save` and the ``metadata`` saved with it (``{}``
+    for a file saved without)."""
+    doc, arrays = _read_model_file(path)
     cls = _REGISTRY.get(doc["class"])
     if cls is None:
         raise ValueError(f"{path}: unknown model class {doc['class']!r}")
     model = cls(**_restore_params(cls, doc["params"]))
     model._set_state(doc["state"], arrays)
-    return model
+    return model, doc.get("metadata", {})
+
+
+def load_model(path: str | os.PathLike[str]) -> BaseModel:
+    """Load any model written by :meth:`BaseModel.save` (the class is read from the file)."""
+    return load_model_with_metadata(path)[0]
 
 
 def sub_state(prefix: str, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -1,0 +1,166 @@
+"""Model metadata in the npz format, and the ship stage that fits the detection's models on every
+rectangle and saves them with what ``mmdelm predict`` needs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+import mmdelm
+from mmdelm.cli import SHIP_SCHEMA
+from mmdelm.detection import DetectionSettings
+from mmdelm.evaluation.staged import model_inputs
+from mmdelm.features.dataset import PatchSet
+from mmdelm.io import sha256_file
+from mmdelm.models import DeepELM, load_model
+from mmdelm.models._base import FORMAT, load_model_with_metadata
+from mmdelm.models.registry import build_model, get_spec
+from tests.test_config import ROOT
+from tests.test_staged import small_patches
+
+#: A tiny model config: the tests fit in well under a second.
+TINY = ["model.n_hidden=24", "model.lam=10", "model.k1=1", "model.k2=1", "model.n_layers=2", "scorer.prune_n_hidden=16"]
+
+
+def tiny_model(patches: PatchSet) -> DeepELM:
+    return DeepELM(layer_sizes=(16,), random_state=0).fit(patches.x_depth, patches.label)
+
+
+def rewrite_meta(source: Path, target: Path, **changes) -> None:
+    """Copy the model file ``source`` to ``target`` with keys of its ``__meta__`` changed."""
+    with np.load(source) as z:
+        doc = json.loads(str(z["__meta__"][()]))
+        arrays = {k: z[k] for k in z.files if k != "__meta__"}
+    doc.update(changes)
+    with open(target, "wb") as fh:
+        np.savez(fh, __meta__=np.array(json.dumps(doc)), **arrays)
+
+
+# ---------------------------------------------------------------------------------------------
+# metadata in the model file
+
+
+def test_metadata_round_trip(tmp_path):
+    patches = small_patches()
+    model = tiny_model(patches)
+    metadata = {"schema": "x/1", "counts": {"images": 3}, "sizes": (20, 40), "none": None}
+    model.save(tmp_path / "m.npz", metadata=metadata)
+    loaded, read = load_model_with_metadata(tmp_path / "m.npz")
+    assert read == {"schema": "x/1", "counts": {"images": 3}, "sizes": [20, 40], "none": None}  # JSON: lists
+    np.testing.assert_array_equal(loaded.decision_function(patches.x_depth), model.decision_function(patches.x_depth))
+    assert load_model(tmp_path / "m.npz").get_params() == model.get_params()  # load_model unchanged
+
+
+def test_a_file_without_metadata_still_loads(tmp_path):
+    model = tiny_model(small_patches())
+    model.save(tmp_path / "old.npz")  # as every file before metadata existed
+    with np.load(tmp_path / "old.npz") as z:
+        assert "metadata" not in json.loads(str(z["__meta__"][()]))
+    loaded, metadata = load_model_with_metadata(tmp_path / "old.npz")
+    assert metadata == {} and isinstance(loaded, DeepELM)
+
+
+@pytest.mark.parametrize("metadata", [{"a": {1, 2}}, {"a": float("nan")}, ["not", "a", "mapping"]])
+def test_metadata_must_be_json(tmp_path, metadata):
+    with pytest.raises(ValueError, match="metadata must be"):
+        tiny_model(small_patches()).save(tmp_path / "m.npz", metadata=metadata)
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_errors_name_the_file_in_one_line(tmp_path):
+    tiny_model(small_patches()).save(tmp_path / "m.npz")
+    rewrite_meta(tmp_path / "m.npz", tmp_path / "v2.npz", format="mmdelm.models/2")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip archive")
+    with open(tmp_path / "array.npz", "wb") as fh:
+        np.save(fh, np.zeros(3))
+    for name in ("v2.npz", "missing.npz", "junk.npz", "array.npz"):
+        path = tmp_path / name
+        with pytest.raises((ValueError, FileNotFoundError)) as info:
+            load_model_with_metadata(path)
+        message = str(info.value)
+        assert message.startswith(str(path)) and "\n" not in message, message
+    with pytest.raises(ValueError, match=rf"unsupported format 'mmdelm.models/2' \(expected '{FORMAT}'\)"):
+        load_model(tmp_path / "v2.npz")
+
+
+# ---------------------------------------------------------------------------------------------
+# the ship stage
+
+
+def compose_cfg(tmp_path: Path, overrides: list[str] = ()):
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=[
+            f"paths.data={tmp_path}/data", f"paths.metrics={tmp_path}/metrics",
+            # ++: the entry proposed for conf/paths/default.yaml, set whether it is there yet or not
+            f"++paths.model={tmp_path}/data/model", *TINY, *overrides,
+        ])
+
+
+def ship_inputs(cfg, tmp_path: Path) -> PatchSet:
+    """The ship stage's inputs: the patch artifact and metrics/download.json."""
+    patches = small_patches()
+    patches.save(cfg.paths.patches)
+    (tmp_path / "metrics").mkdir(exist_ok=True)
+    (tmp_path / "metrics" / "download.json").write_text(json.dumps({"source": "test", "counts": {"images": 40}}))
+    return patches
+
+
+def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
+    from stages import ship
+
+    cfg = compose_cfg(tmp_path)
+    patches = ship_inputs(cfg, tmp_path)
+    path = ship.run(cfg)
+    assert path == Path(cfg.paths.model) / f"{cfg.scorer.model}.npz"
+    model, metadata = load_model_with_metadata(path)
+    rows = np.arange(len(patches))
+    params = {**dict(cfg.model), "name": cfg.scorer.model}
+    spec = get_spec(cfg.scorer.model)
+    alone = build_model(spec.name, params).fit(model_inputs(spec, patches, rows), patches.label)
+    np.testing.assert_array_equal(model.decision_function(model_inputs(spec, patches, rows)),
+                                  alone.decision_function(model_inputs(spec, patches, rows)))
+    assert metadata["schema"] == SHIP_SCHEMA and metadata["model"] == "mm_delm"
+    assert metadata["model_config"] == params
+    assert metadata["patches"] == dict(cfg.patches)
+    assert DetectionSettings.from_config(metadata["detect"]) == DetectionSettings.from_config(dict(cfg.detect))
+    assert metadata["data"] == {
+        "source": "test", "counts": {"images": 40}, "rectangles": 160, "positives": int(patches.label.sum()),
+        "images": 40, "patches_file": cfg.paths.patches, "patches_sha256": sha256_file(cfg.paths.patches),
+    }
+    assert metadata["mmdelm_version"] == mmdelm.__version__
+    # The cascade's pruning model beside it, pinned by its hash, at scorer.prune_n_hidden nodes.
+    prune_path = path.parent / metadata["prune"]["file"]
+    assert metadata["prune"] == {"file": "mm_delm.prune.npz", "model": cfg.scorer.prune, "sha256": sha256_file(prune_path)}
+    prune, prune_metadata = load_model_with_metadata(prune_path)
+    assert prune_metadata["model_config"] == {**params, "name": cfg.scorer.prune, "n_hidden": 16}
+    assert prune_metadata["prune"] is None
+    prune_spec = get_spec(cfg.scorer.prune)
+    expected = build_model(prune_spec.name, prune_metadata["model_config"]).fit(
+        model_inputs(prune_spec, patches, rows), patches.label)
+    np.testing.assert_array_equal(prune.decision_function(model_inputs(prune_spec, patches, rows)),
+                                  expected.decision_function(model_inputs(prune_spec, patches, rows)))
+
+
+def test_ship_without_cascade_replaces_the_whole_folder(tmp_path):
+    from stages import ship
+
+    cfg = compose_cfg(tmp_path)
+    ship_inputs(cfg, tmp_path)
+    ship.run(cfg)
+    path = ship.run(compose_cfg(tmp_path, ["scorer.prune=null", "scorer.model=depth"]))
+    assert sorted(p.name for p in path.parent.iterdir()) == ["depth.npz"]  # nothing of the last run lingers
+    assert load_model_with_metadata(path)[1]["prune"] is None
+
+
+def test_ship_refuses_a_patch_artifact_of_another_size(tmp_path):
+    from stages import ship
+
+    cfg = compose_cfg(tmp_path, ["patches.size=16"])
+    ship_inputs(cfg, tmp_path)
+    with pytest.raises(ValueError, match="576 depth features per rectangle, patches.size = 16 means 256"):
+        ship.run(cfg)
+    assert not Path(cfg.paths.model).exists()
