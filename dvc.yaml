@@ -180,6 +180,48 @@ stages:
       - ${paths.metrics}/detection.json:
           cache: false
 
+  # The detection's scoring models fitted on every rectangle, shipped for `mmdelm predict`.
+  ship:
+    cmd: python -m stages.ship ${hydra}
+    deps:
+      - stages/ship.py
+      - src/mmdelm/models
+      - src/mmdelm/predict.py
+      - src/mmdelm/detection/settings.py
+      - ${paths.patches}
+      - ${paths.metrics}/download.json
+    params:
+      - scorer
+      - detect
+      - patches
+      - model.n_hidden
+      - model.lam
+      - model.lam_ae
+      - model.k1
+      - model.k2
+      - model.n_layers
+      - model.dtype
+      - model.random_state
+    outs:
+      - ${paths.model}
+
+  # `mmdelm predict` on the real samples with depth (a qualitative look, in the report).
+  predict_real:
+    cmd: python -m stages.predict_real ${hydra}
+    deps:
+      - stages/predict_real.py
+      - src/mmdelm/predict.py
+      - src/mmdelm/detection
+      - ${paths.model}
+      - ${paths.cornell_real}
+    params:
+      - scorer.model
+      - report.predict_real_ids
+      - report.predict_top_k
+    outs:
+      - ${paths.reports}/predict:
+          cache: false
+
   # The sweep's lambda curve at one n_h on a quarter of the objects: n_h against N (report figure).
   regime:
     cmd: python -m stages.regime ${hydra}

@@ -5,6 +5,7 @@ paths:
   patches: data/patches.npz
   splits: data/splits.npz
   predictions: data/predictions.npz
+  model: data/model
   fold_models: data/fold-models
   sweep_cache: data/sweep-cache
   regime_cache: data/regime-cache
@@ -125,3 +126,7 @@ scorer:
 report:
   n_verdict_images: 4
   n_detection_images: 8
+  predict_real_ids:
+  - 100
+  - 101
+  predict_top_k: 5

@@ -15,7 +15,7 @@ from omegaconf import DictConfig
 from tqdm import tqdm
 
 from mmdelm.data.cornell import find_samples
-from mmdelm.detection import DetectionSettings
+from mmdelm.detection import DetectionSettings, scorer_params
 from mmdelm.evaluation.detection_cv import (
     backgrounds,
     detect_fold,
@@ -29,6 +29,8 @@ from mmdelm.features.dataset import PatchSet
 from mmdelm.features.patches import PatchSettings
 from mmdelm.io import atomic_path, write_json, write_text
 from mmdelm.models import load_model
+from mmdelm.synthetic.oracle import SCENE_FOLDER, load_scene
+from mmdelm.synthetic.oracle import judge as judge_grasp
 from stages._app import hydra_app, to_dict
 
 log = logging.getLogger(__name__)
@@ -42,17 +44,24 @@ def run(cfg: DictConfig) -> None:
     settings = DetectionSettings.from_config(to_dict(cfg.detect))
     patch_settings = PatchSettings.from_config(cfg.patches)
     background = backgrounds(raw)
-    params = to_dict(cfg.model)
+    final_params, prune_params = scorer_params(to_dict(cfg.model), cfg.scorer.model, cfg.scorer.prune,
+                                               cfg.scorer.prune_n_hidden)
+    # Synthetic data keeps each scene's geometry: the generator's own rule judges the top-1 grasps.
+    judge = None
+    if (raw / SCENE_FOLDER).is_dir():
+        def judge(image_id: int, corners) -> bool:
+            return judge_grasp(load_scene(raw, image_id), corners).positive
+
     results = []
     for split in cfg.evaluate.splits:
         folds = splits[split]
         for f in range(int(folds.max()) + 1):
             train, test = fold_indices(folds, f)
             final = load_model(fold_model_path(cfg.paths.fold_models, split, f))
-            prune = pruning_model(cfg.scorer.prune, params, cfg.scorer.prune_n_hidden, patches, train)
+            prune = pruning_model(prune_params, patches, train)
             results += detect_fold(
-                split, f, final, cfg.scorer.model, prune, patches, test, samples, patch_settings, settings,
-                background, progress=lambda ids: tqdm(ids, desc=f"detect ({split}-wise fold {f})", unit="image"),
+                split, f, final, final_params["name"], prune, patches, test, samples, patch_settings, settings,
+                background, judge, progress=lambda ids: tqdm(ids, desc=f"detect ({split}-wise fold {f})", unit="image"),
             )
     summary = summarise_detection(results)
     metrics = Path(cfg.paths.metrics)

@@ -66,7 +66,8 @@ def run(cfg: DictConfig) -> None:
     provenance = Provenance.collect(metrics / "download.json", len(patches))
     markdown = index_markdown(to_dict(cfg), results, sweep, provenance, os.path.relpath(figures, reports),
                               regime_text=regime_paragraph(sweep, regime, n_train),
-                              table2_text=(reports / "table2.md").read_text())
+                              table2_text=(reports / "table2.md").read_text(),
+                              predict_pictures=sorted(p.stem for p in (reports / "predict").glob("*.png")))
     write_text(reports / "index.md", markdown)
     log.info("report -> %s", reports / "index.md")
 

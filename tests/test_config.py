@@ -85,3 +85,10 @@ def test_params_script_refuses_overrides():
     done = subprocess.run([sys.executable, "-m", "stages.params", "sweep=paper"], cwd=ROOT,
                           capture_output=True, text=True, timeout=60)
     assert done.returncode != 0 and "dvc exp run -S sweep=paper" in done.stderr
+
+
+def test_predict_default_model_is_where_the_ship_stage_writes_it():
+    from mmdelm.predict import DEFAULT_MODEL
+
+    cfg = compose_conf()
+    assert DEFAULT_MODEL == Path(cfg["paths"]["model"]) / f"{cfg['scorer']['model']}.npz"

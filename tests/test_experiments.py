@@ -139,9 +139,11 @@ def experiments(repo: Path) -> dict[str, dict]:
 
 
 def test_a_model_key_reruns_exactly_the_stages_that_read_it(repo):
-    ran = STAGE_RAN.findall(dvc(repo, "exp", "run", "-S", "model.n_hidden=30"))
-    # the sweep sets n_hidden itself, so it does not depend on model.n_hidden
-    assert ran == ["cv", "table1", "report"]
+    out = dvc(repo, "exp", "run", "-S", "model.n_hidden=30")
+    # Data stages and the regime curve do not read model.n_hidden; the sweep sets n_h itself
+    # and only adds Table 1's new point from the predictions, computing nothing.
+    assert set(STAGE_RAN.findall(out)) == {"cv", "table1", "sweep", "detection", "report"}
+    assert re.search(r"\(0 computed now", out), out
     restore_baseline(repo)
 
 
@@ -156,7 +158,7 @@ def test_queued_experiments_reuse_the_baseline_and_shared_sweep_rows(repo):
     assert STAGE_RAN.findall(logs[by_lam[1.0]]) == []
     for lam in (10.0, 100.0):
         # with lam_scope=all the sweep grid sets every lambda: all its rows are the baseline's
-        assert re.search(r"\b0 computed now, 12 cached", logs[by_lam[lam]]), logs[by_lam[lam]]
+        assert re.search(r"\(0 computed now", logs[by_lam[lam]]), logs[by_lam[lam]]
     # `dvc exp show` lists Table 1's accuracies per experiment
     for name in logs:
         table1 = exps[name]["metrics"]["metrics/table1.json"]

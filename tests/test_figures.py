@@ -583,7 +583,8 @@ def test_index_markdown(sweep):
     results = make_results()
     results["image"]["svm"] = dict(results["image"]["rgb"])
     config = report_config()
-    text = index.index_markdown(config, results, sweep, PROVENANCE, "figs", regime_text="REGIME PARAGRAPH")
+    text = index.index_markdown(config, results, sweep, PROVENANCE, "figs", regime_text="REGIME PARAGRAPH",
+                                table2_text="# Table 2\nTABLE TWO", predict_pictures=["pcd0100r"])
     assert "**synthetic** (345 rectangles; counts {'images': 12})" in text and "`abc1234`" in text
     for model in MODELS:
         row = results["object"][model]["accuracy"]
@@ -597,7 +598,8 @@ def test_index_markdown(sweep):
     for name in ("table1", "timings", "fig10_surface", "fig10_heatmap", "fig11", "fig12", "fig9_verdicts",
                  "regime", "contact_sheet"):
         assert f"(figs/{name}.png)" in text
-    assert "REGIME PARAGRAPH" in text
+    assert "REGIME PARAGRAPH" in text and "TABLE TWO" in text and "# Table 2" not in text
+    assert "(predict/pcd0100r.png)" in text
     assert f"lambda scope `{config['sweep']['lam_scope']}`" in text
     yaml_block = text.split("```yaml\n")[1].split("```")[0]
     assert [line for line in yaml_block.splitlines() if not line.startswith(" ")] == [
@@ -704,6 +706,14 @@ def test_report_stage_writes_its_declared_outputs(tmp_path):
     regime.assign(model=regime["model"].iloc[0], rectangles=8, train_rectangles=4).to_csv(metrics / "regime.csv",
                                                                                           index=False)
     (metrics / "download.json").write_text(json.dumps({"source": "synthetic", "counts": {"images": 6}}))
+    detections = [{"split": "image", "fold": 0, "image_id": int(i), "object_id": 0, "hit": i % 2 == 0, "score": 0.5,
+                   "n_candidates": 10, "seconds": 0.1, "oracle": None,
+                   **{f"{a}{k}": float(patches.corners[patches.image_id == i][0, k, j])
+                      for k in range(4) for j, a in enumerate("xy")}}
+                  for i in np.unique(patches.image_id)]
+    pd.DataFrame(detections).to_csv(metrics / "detection_images.csv", index=False)
+    (tmp_path / "reports").mkdir()
+    (tmp_path / "reports" / "table2.md").write_text("# Table 2\n| a |\n")
 
     report_stage.run(cfg)
 

@@ -109,8 +109,6 @@ def test_cornell_readers_ignore_scene_files(tiny) -> None:
     assert (tiny / scene_relpath(0)).is_file()
 
 
-@pytest.mark.xfail(strict=True, reason="prepare_raw keeps Cornell names only, until "
-                   "mmdelm.data.download.layout maps pcdXXXXscene.npz to scenes/")
 def test_prepare_raw_keeps_and_lists_scene_files(tiny, tmp_path: Path) -> None:
     out = tmp_path / "prepared"
     manifest = prepare_raw(out, "synthetic", populate=lambda d: shutil.copytree(tiny, d, dirs_exist_ok=True))

@@ -5,6 +5,7 @@ download_cache: ${paths.data}/download-cache
 patches: ${paths.data}/patches.npz
 splits: ${paths.data}/splits.npz
 predictions: ${paths.data}/predictions.npz
+model: ${paths.data}/model   # the ship stage's models for `mmdelm predict` (<scorer.model>.npz)
 fold_models: ${paths.data}/fold-models   # scorer.model fitted on each fold (detection reuses them)
 sweep_cache: ${paths.data}/sweep-cache
 regime_cache: ${paths.data}/regime-cache

@@ -25,6 +25,7 @@ from mmdelm.detection.scoring import (
     ScoringModel,
     non_maximum_suppression,
     score_candidates,
+    scorer_params,
 )
 from mmdelm.detection.settings import DetectionSettings
 

@@ -10,6 +10,7 @@ small model ranks every candidate, the chosen one re-ranks the best
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -129,3 +130,14 @@ def grasps_of(candidates: Candidates, rows: np.ndarray, scores: np.ndarray) -> l
         )
         for k, score in zip(rows.tolist(), scores.tolist())
     ]
+
+
+def scorer_params(model: Mapping[str, Any], final: str, prune: str | None,
+                  prune_n_hidden: int) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """The hyper-parameters (the ``model`` config group, ``name`` set) of the final scoring
+    model ``final`` and of the cascade's pruning model ``prune`` (None without one): the same
+    group, the pruner with ``n_hidden = prune_n_hidden`` (config group ``scorer``)."""
+    final_params = {**model, "name": final}
+    if prune is None:
+        return final_params, None
+    return final_params, {**model, "name": prune, "n_hidden": int(prune_n_hidden)}

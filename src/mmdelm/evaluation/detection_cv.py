@@ -70,13 +70,13 @@ def backgrounds(raw: Path) -> Callable[[int], np.ndarray | None]:
     return lookup
 
 
-def pruning_model(name: str | None, params: Mapping[str, Any], n_hidden: int, patches: PatchSet,
-                  train: np.ndarray) -> ScoringModel | None:
-    """The cascade's first stage: registry model ``name`` at ``n_hidden`` nodes fitted on ``train``."""
-    if name is None:
+def pruning_model(params: Mapping[str, Any] | None, patches: PatchSet, train: np.ndarray) -> ScoringModel | None:
+    """The cascade's first stage (``params``: from :func:`mmdelm.detection.scorer_params`, None
+    for none) fitted on the rows ``train``."""
+    if params is None:
         return None
-    spec = get_spec(name)
-    model = build_model(name, dict(params, n_hidden=n_hidden))
+    spec = get_spec(params["name"])
+    model = build_model(spec.name, params)
     return ScoringModel(model.fit(model_inputs(spec, patches, train), patches.label[train]), spec)
 
 

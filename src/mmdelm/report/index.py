@@ -7,7 +7,7 @@ with what it shows, and the config groups that produced them.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -117,14 +117,15 @@ def detection_panels(images: pd.DataFrame, patches: PatchSet, rgb_files: Mapping
 
 def index_markdown(config: Mapping[str, Any], results: Mapping[str, Mapping[str, Mapping[str, Any]]],
                    sweep: pd.DataFrame, provenance: Provenance, figures: str, regime_text: str,
-                   table2_text: str) -> str:
+                   table2_text: str, predict_pictures: Sequence[str] = ()) -> str:
     """reports/index.md: every figure with what it shows, and the provenance of the numbers.
 
     ``config``: the resolved config as plain containers (at least :data:`CONFIG_GROUPS`);
     ``results[split][model]``: Table 1's summary
     (:func:`mmdelm.evaluation.results.table1_results`); ``sweep``: the sweep's tidy rows;
     ``figures``: the figures' folder relative to index.md; ``regime_text``: the paragraph under
-    the hidden-nodes-against-training-samples figure; ``table2_text``: Table 2 (markdown).
+    the hidden-nodes-against-training-samples figure; ``table2_text``: Table 2 (markdown);
+    ``predict_pictures``: stems of the `mmdelm predict` pictures in ``predict/`` beside index.md.
     """
     fig = Path(figures).as_posix()
     lines = [
@@ -147,6 +148,11 @@ def index_markdown(config: Mapping[str, Any], results: Mapping[str, Mapping[str,
         "## Grasp detection (Table 2, beyond the paper)", "",
         *table2_text.splitlines()[1:], "",
         f"![detections]({fig}/detections.png)", "",
+        "### `mmdelm predict` on real Cornell images", "",
+        "The shipped model (fitted on every rectangle of this run's data) on the real samples with "
+        "depth (tests/data/cornell-real): the best grasp green, the next ones amber. A qualitative "
+        "look only: no accuracy is claimed on two images.", "",
+        *[f"![{name}](predict/{name}.png)" for name in predict_pictures], "",
         "## Data", "", f"![contact sheet]({fig}/contact_sheet.png)", "",
         "## Config", "",
         *_config_lines(config), "",

@@ -31,6 +31,8 @@ logger = logging.getLogger(__name__)
 PCD_RE = re.compile(r"pcd(\d{4})(r\.png|d\.tiff|\.txt|cpos\.txt|cneg\.txt)")
 #: A background image; group 1 its 4-digit id.
 BACKGROUND_RE = re.compile(r"pcdb_(\d{4})r\.png")
+#: A synthetic image's scene geometry (:mod:`mmdelm.synthetic.oracle`); group 1 the 4-digit id.
+SCENE_RE = re.compile(r"pcd(\d{4})scene\.npz")
 _TOP_LEVEL_FILES = ("z.txt", "backgroundMapping.txt")
 _SKIP_DIRS = {"__MACOSX", ".git"}
 
@@ -53,6 +55,8 @@ def _normalised_name(name: str) -> str | None:
         return f"{m.group(1)[:2]}/{name}"
     if BACKGROUND_RE.fullmatch(name):
         return f"backgrounds/{name}"
+    if SCENE_RE.fullmatch(name):
+        return f"scenes/{name}"
     if name in _TOP_LEVEL_FILES:
         return name
     return None

@@ -1,0 +1,346 @@
+"""Shipped models and prediction on new RGB-D images (what ``mmdelm predict`` runs).
+
+The pipeline's ``ship`` stage fits the detection's scoring models on every labelled rectangle
+(:func:`ship`); :func:`load_shipped` reads them back and :func:`predict_image` detects the best
+grasps of one image and writes its JSON and annotated PNG.
+
+A shipped model is a model file of :mod:`mmdelm.models` (one npz) whose metadata
+(:func:`mmdelm.models._base.load_model_with_metadata`) follows :data:`SHIP_SCHEMA`:
+
+- ``schema``: :data:`SHIP_SCHEMA`;
+- ``model``: its registry name (:data:`mmdelm.models.registry.REGISTRY`);
+- ``model_config``: the ``model`` config group it was built from (``name`` = ``model``);
+- ``patches``: the ``patches`` config group, so candidates are cut as the training patches
+  were (:class:`~mmdelm.features.patches.PatchSettings` reads ``size``,
+  ``depth_outlier_sigma``, ``depth_std_floor``);
+- ``detect``: the :class:`~mmdelm.detection.DetectionSettings` to detect with;
+- ``data``: what it was fitted on: ``source`` and ``counts`` of metrics/download.json,
+  ``rectangles``, ``positives``, ``images``, ``patches_file`` and ``patches_sha256``;
+- ``mmdelm_version``;
+- ``prune``: the cascade's pruning model, ``{"file": name beside this file, "model": registry
+  name, "sha256": of that file}``, or null (the pruning model's own file has null here).
+
+Bad input (a missing or unreadable file, depth of another size than the RGB image, a model
+file of another format version or without shipping metadata, a model that is not the registry
+model its metadata names) raises :class:`InputError`: one line that begins with the offending
+file; nothing is written for that image.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from mmdelm import __version__
+from mmdelm.data.cornell import fill_missing_depth, find_samples, read_depth_tiff, read_point_cloud, read_rgb
+from mmdelm.detection import Detection, DetectionSettings, Grasp, Scorer, ScoringModel, detect
+from mmdelm.evaluation.staged import model_inputs
+from mmdelm.features.dataset import PatchSet
+from mmdelm.features.patches import PatchSettings
+from mmdelm.io import atomic_dir, atomic_path, sha256_file
+from mmdelm.models._base import BaseModel, load_model_with_metadata
+from mmdelm.models.registry import build_model, get_spec
+from mmdelm.report.contact_sheet import CLOSING_EDGES, PLATE_EDGES, plate_thickness
+
+log = logging.getLogger(__name__)
+
+#: Identifier of the metadata layout of a shipped model (the module docstring).
+SHIP_SCHEMA = "mmdelm.ship/1"
+#: Where the ship stage writes the model with the default config (relative to the checkout).
+DEFAULT_MODEL = Path("data/model/mm_delm.npz")
+#: Depth file suffix -> reader: Kaggle-style float32 TIFF in metres, or a PCD v.7 ASCII cloud
+#: (Cornell names theirs pcdXXXX.txt).
+DEPTH_FORMATS = {".tiff": "tiff", ".tif": "tiff", ".pcd": "pcd", ".txt": "pcd"}
+
+BEST_RGB = (0, 255, 0)
+OTHER_RGB = (255, 200, 0)
+
+
+class InputError(Exception):
+    """Bad input to ``mmdelm predict``: a one-line message that begins with the offending file."""
+
+
+def one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line (readers may wrap theirs)."""
+    return " ".join(str(exc).split())
+
+
+# --------------------------------------------------------------------------------------------
+# the shipped model
+
+
+@dataclass(frozen=True, eq=False)
+class ShippedModel:
+    """A loaded shipped model: its file, metadata, and how detection scores with it."""
+
+    path: Path
+    metadata: dict[str, Any]
+    scorer: Scorer
+    settings: DetectionSettings
+
+    def summary(self) -> dict[str, Any]:
+        """What a prediction records about the model that made it."""
+        keys = ("model", "model_config", "prune", "data", "mmdelm_version")
+        return {"file": str(self.path), **{k: self.metadata[k] for k in keys}}
+
+
+def _require(path: Path, metadata: dict[str, Any], keys: Sequence[str]) -> None:
+    """InputError naming ``path`` unless ``metadata`` has every key."""
+    missing = [k for k in keys if k not in metadata]
+    if missing:
+        raise InputError(f"{path}: incomplete shipping metadata (missing {', '.join(missing)})")
+
+
+def _scoring_model(path: Path) -> tuple[ScoringModel, dict[str, Any]]:
+    """The registry model in the shipped file ``path`` and the file's metadata."""
+    try:
+        model, metadata = load_model_with_metadata(path)
+    except (OSError, ValueError) as exc:
+        raise InputError(one_line(exc)) from None
+    schema = metadata.get("schema")
+    if schema != SHIP_SCHEMA:
+        found = "no shipping metadata" if schema is None else f"shipping metadata {schema!r}"
+        raise InputError(
+            f"{path}: a {type(model).__name__} with {found}, not {SHIP_SCHEMA!r}; ship one with `python -m stages.ship`"
+        )
+    _require(path, metadata, ("model", "model_config", "patches", "detect", "data", "mmdelm_version", "prune"))
+    name = metadata["model"]
+    try:
+        spec = get_spec(name)
+    except ValueError as exc:
+        raise InputError(f"{path}: metadata names {one_line(exc)}") from None
+    try:
+        expected = spec.build(metadata["model_config"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: model_config cannot build {name!r} ({one_line(exc)})") from None
+    # The class and the parameters: a DeepELM of the rgb entry is not one of the depth entry.
+    if type(model) is not type(expected) or model.get_params() != expected.get_params():
+        raise InputError(f"{path}: holds {model!r}, not the registry model {name!r} its metadata names ({expected!r})")
+    return ScoringModel(model, spec), metadata
+
+
+def _patch_settings(path: Path, patches: dict[str, Any]) -> PatchSettings:
+    """The :class:`PatchSettings` of the ``patches`` config group recorded in ``path``."""
+    try:
+        return PatchSettings.from_config(patches)
+    except KeyError as exc:
+        raise InputError(f"{path}: the metadata's patches lack {exc}") from None
+
+
+def _prune_model(path: Path, reference: dict[str, Any], patches: dict[str, Any]) -> ScoringModel:
+    """The pruning model that ``reference`` (the final model's ``prune`` entry) points to."""
+    _require(path, reference, ("file", "model", "sha256"))
+    prune_path = path.parent / reference["file"]
+    if not prune_path.is_file():
+        raise InputError(f"{prune_path}: no such file (the pruning model of {path})")
+    if sha256_file(prune_path) != reference["sha256"]:
+        raise InputError(f"{prune_path}: not the pruning model {path} was shipped with (sha256 differs)")
+    prune, metadata = _scoring_model(prune_path)
+    if metadata["patches"] != patches:
+        raise InputError(f"{prune_path}: its patch settings differ from those of {path}")
+    return prune
+
+
+def load_shipped(path: str | Path) -> ShippedModel:
+    """The shipped model at ``path`` and its pruning model, if it has one; InputError otherwise."""
+    path = Path(path)
+    final, metadata = _scoring_model(path)
+    prune = _prune_model(path, metadata["prune"], metadata["patches"]) if metadata["prune"] else None
+    try:
+        settings = DetectionSettings.from_config(metadata["detect"])
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{path}: {one_line(exc)}") from None
+    scorer = Scorer(final=final, prune=prune, patches=_patch_settings(path, metadata["patches"]))
+    return ShippedModel(path, metadata, scorer, settings)
+
+
+# --------------------------------------------------------------------------------------------
+# images
+
+
+def read_depth(path: Path, shape: tuple[int, int], rgb_path: Path) -> np.ndarray:
+    """(H, W) float32 metres from a TIFF or a point cloud, missing pixels filled as the patches
+    stage fills them (:func:`~mmdelm.data.cornell.fill_missing_depth`). ``shape``: the RGB
+    image's (H, W), which the depth must have."""
+    kind = DEPTH_FORMATS.get(path.suffix.lower())
+    if kind is None:
+        raise InputError(
+            f"{path}: unknown depth format {path.suffix!r} (expected {', '.join(DEPTH_FORMATS)})"
+        )
+    try:
+        depth = read_depth_tiff(path) if kind == "tiff" else read_point_cloud(path, *shape)
+    except (OSError, ValueError) as exc:
+        raise InputError(one_line(exc)) from None
+    if depth.shape != shape:
+        raise InputError(
+            f"{path}: depth is {depth.shape[1]} x {depth.shape[0]} px, "
+            f"the RGB image {rgb_path} {shape[1]} x {shape[0]} px"
+        )
+    try:
+        return fill_missing_depth(depth)
+    except ValueError:
+        raise InputError(f"{path}: depth map has no valid pixel") from None
+
+
+def read_pair(rgb_path: Path, depth_path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The (H, W, 3) uint8 RGB image and its (H, W) float32 depth in metres."""
+    try:
+        rgb = read_rgb(rgb_path)
+    except (OSError, ValueError) as exc:
+        raise InputError(one_line(exc)) from None
+    return rgb, read_depth(depth_path, rgb.shape[:2], rgb_path)
+
+
+def folder_pairs(folder: Path) -> list[tuple[Path, Path]]:
+    """(RGB, depth) of every ``pcdXXXXr.png`` under ``folder`` (Cornell layout, any nesting):
+    its TIFF if present, else its point cloud; an image with neither gives its expected TIFF,
+    so that predicting it fails naming that file."""
+    try:
+        samples = find_samples(folder)
+    except (OSError, ValueError) as exc:
+        raise InputError(one_line(exc)) from None
+    if not samples:
+        raise InputError(f"{folder}: no pcdXXXXr.png image found")
+    return [(s.rgb, s.depth_tiff or s.point_cloud or s.rgb.with_name(s.rgb.name[: -len("r.png")] + "d.tiff"))
+            for s in samples]
+
+
+# --------------------------------------------------------------------------------------------
+# outputs
+
+
+def _draw_rectangle(image: np.ndarray, corners: np.ndarray, colour: tuple[int, int, int], thickness: int) -> None:
+    """Draw one rectangle in place in the convention of :mod:`mmdelm.report.contact_sheet`:
+    closing edges ``thickness`` px, plate edges :func:`plate_thickness` px."""
+    shift = 4  # fractional bits: cv2.line takes integer points, corners are sub-pixel
+    points = np.round(np.asarray(corners) * (1 << shift)).astype(np.int64).tolist()
+    for edges, width in ((PLATE_EDGES, plate_thickness(thickness)), (CLOSING_EDGES, thickness)):
+        for start, end in edges:
+            cv2.line(image, tuple(points[start]), tuple(points[end]), colour, width, cv2.LINE_8, shift)
+
+
+def draw_grasps(rgb: np.ndarray, grasps: Sequence[Grasp]) -> np.ndarray:
+    """Copy of ``rgb`` with the grasps drawn, the best (first) in green and thicker, on top."""
+    out = np.ascontiguousarray(rgb).copy()
+    for rank in range(len(grasps) - 1, -1, -1):
+        best = rank == 0
+        _draw_rectangle(out, grasps[rank].corners, BEST_RGB if best else OTHER_RGB, 2 if best else 1)
+    return out
+
+
+def grasp_document(
+    rgb_path: Path, depth_path: Path, shipped: ShippedModel, detection: Detection, top_k: int
+) -> dict[str, Any]:
+    """The JSON of one prediction: inputs, model summary, ranked grasps, counts and timings."""
+    return {
+        "rgb": str(rgb_path),
+        "depth": str(depth_path),
+        "model": shipped.summary(),
+        "top_k": top_k,
+        "candidates": detection.n_candidates,
+        "seconds": {k: round(v, 6) for k, v in detection.timings.items()},
+        "grasps": [{"rank": i + 1, **g.to_dict()} for i, g in enumerate(detection.grasps)],
+    }
+
+
+def write_outputs(out: Path, stem: str, document: dict[str, Any], picture: np.ndarray) -> tuple[Path, Path]:
+    """Write ``<out>/<stem>.json`` and ``<out>/<stem>.png``, each atomically; the PNG is
+    encoded before anything is written and the JSON is renamed into place last, so a JSON
+    on disk means a complete prediction."""
+    ok, png = cv2.imencode(".png", cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise OSError(f"{out / stem}.png: OpenCV could not encode the picture")
+    json_path, png_path = out / f"{stem}.json", out / f"{stem}.png"
+    with atomic_path(json_path) as json_tmp, atomic_path(png_path) as png_tmp:
+        png_tmp.write_bytes(png.tobytes())
+        json_tmp.write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
+    return json_path, png_path
+
+
+def predict_image(rgb_path: Path, depth_path: Path, shipped: ShippedModel, out: Path, top_k: int) -> Path:
+    """Detect the ``top_k`` grasps of one image and write its JSON and PNG; the JSON's path.
+    InputError (nothing written) for bad input."""
+    rgb, depth = read_pair(rgb_path, depth_path)
+    try:
+        detection = detect(rgb, depth, shipped.scorer, shipped.settings, top_k)
+    except ValueError as exc:  # the inputs passed the readers, so the model does not fit them
+        raise InputError(f"{rgb_path}: cannot detect with {shipped.path}: {one_line(exc)}") from None
+    document = grasp_document(rgb_path, depth_path, shipped, detection, top_k)
+    return write_outputs(out, rgb_path.stem, document, draw_grasps(rgb, detection.grasps))[0]
+
+
+# --------------------------------------------------------------------------------------------
+# shipping (the ship stage)
+
+#: File name of the pruning model beside the chosen one: ``<model>.prune.npz``.
+PRUNE_SUFFIX = ".prune.npz"
+
+
+def fit_on_all(params: Mapping[str, Any], patches: PatchSet) -> BaseModel:
+    """The registry model ``params["name"]`` fitted on every rectangle of ``patches``."""
+    spec = get_spec(params["name"])
+    rows = np.arange(len(patches))
+    start = time.perf_counter()
+    model = build_model(spec.name, params).fit(model_inputs(spec, patches, rows), patches.label)
+    log.info("%s fitted on %d rectangles in %.1f s", spec.name, len(patches), time.perf_counter() - start)
+    return model
+
+
+def fitted_on(patches_path: Path, patches: PatchSet, download: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``data`` metadata: source and counts of the download record, the patch artifact."""
+    return {
+        "source": download["source"],
+        "counts": download["counts"],
+        "rectangles": len(patches),
+        "positives": int(np.count_nonzero(patches.label == 1)),
+        "images": int(np.unique(patches.image_id).size),
+        "patches_file": str(patches_path),
+        "patches_sha256": sha256_file(patches_path),
+    }
+
+
+def check_patch_size(patches_path: Path, patches: PatchSet, size: int) -> None:
+    """ValueError unless the artifact was cut at ``size``: predict cuts at the recorded size, so
+    a stale artifact would ship a model that cannot score its candidates."""
+    if patches.x_depth.shape[1] != size * size:
+        raise ValueError(
+            f"{patches_path}: {patches.x_depth.shape[1]} depth features per rectangle, "
+            f"patches.size = {size} means {size * size}; rerun the patches stage"
+        )
+
+
+def ship(
+    out: Path, final_params: Mapping[str, Any], prune_params: Mapping[str, Any] | None, patches_path: Path,
+    patches_config: Mapping[str, Any], settings: DetectionSettings, download: Mapping[str, Any],
+) -> Path:
+    """Fit the scoring models on every rectangle of the artifact ``patches_path`` and write the
+    folder ``out`` (replaced whole): ``<name>.npz`` and, with ``prune_params``,
+    ``<name>.prune.npz``, with :data:`SHIP_SCHEMA` metadata. Returns the chosen model's file."""
+    patches = PatchSet.load(patches_path)
+    check_patch_size(patches_path, patches, int(patches_config["size"]))
+    data = fitted_on(patches_path, patches, download)
+
+    def metadata(params: Mapping[str, Any], prune: dict[str, Any] | None) -> dict[str, Any]:
+        return {"schema": SHIP_SCHEMA, "model": params["name"], "model_config": dict(params),
+                "patches": dict(patches_config), "detect": dataclasses.asdict(settings), "data": data,
+                "mmdelm_version": __version__, "prune": prune}
+
+    name = f"{final_params['name']}.npz"
+    # One folder, replaced whole: no file of an earlier scoring or pruning model lingers.
+    with atomic_dir(out) as tmp:
+        prune = None
+        if prune_params is not None:
+            prune_file = final_params["name"] + PRUNE_SUFFIX
+            saved = fit_on_all(prune_params, patches).save(tmp / prune_file, metadata(prune_params, None))
+            prune = {"file": prune_file, "model": prune_params["name"], "sha256": sha256_file(saved)}
+        fit_on_all(final_params, patches).save(tmp / name, metadata(final_params, prune))
+    return out / name
