@@ -142,7 +142,7 @@ def test_a_model_key_reruns_exactly_the_stages_that_read_it(repo):
     out = dvc(repo, "exp", "run", "-S", "model.n_hidden=30")
     # Data stages and the regime curve do not read model.n_hidden; the sweep sets n_h itself
     # and only adds Table 1's new point from the predictions, computing nothing.
-    assert set(STAGE_RAN.findall(out)) == {"cv", "table1", "sweep", "detection", "report"}
+    assert set(STAGE_RAN.findall(out)) == {"cv", "table1", "sweep", "detection", "ship", "predict_real", "report"}
     assert re.search(r"\(0 computed now", out), out
     restore_baseline(repo)
 
