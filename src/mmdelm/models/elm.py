@@ -8,7 +8,17 @@ from typing import Any
 import numpy as np
 
 from ._base import BaseModel, check_array, check_labels, layer_rng, resolve_seed, sub_state, prefixed
-from .linalg import SolveInfo, float_dtype, random_orthonormal, sigmoid_, solve_ridge
+from .linalg import (
+    SolveInfo,
+    _tic,
+    _toc,
+    bias_sigmoid_,
+    float_dtype,
+    orthonormal_flops,
+    random_orthonormal,
+    sigmoid_,
+    solve_ridge,
+)
 from .preprocessing import Standardizer
 
 __all__ = ["RidgeReadout", "ELMClassifier", "random_hidden_weights", "hidden_layer", "fit_input"]
@@ -177,6 +187,7 @@ def random_hidden_weights(
     ``scale``. bias: "unit" (N(0, I) normalised to unit Euclidean norm, Kasun et al.), "normal"
     (iid N(0, 1)), "uniform" (U(-1, 1)) or "zero".
     """
+    t0 = _tic()
     if weights == "orthogonal":
         if n_hidden <= n_in:
             A = random_orthonormal(rng, n_in, n_hidden, dtype)  # F-order, orthonormal columns
@@ -201,6 +212,7 @@ def random_hidden_weights(
         b = np.zeros(n_hidden)
     else:
         raise ValueError(f"bias must be 'unit', 'normal', 'uniform' or 'zero', got {bias!r}")
+    _toc("weights", t0, orthonormal_flops(n_in, n_hidden) if weights == "orthogonal" else 0.0)
     return A, b.astype(dtype)
 
 
@@ -218,10 +230,13 @@ def fit_input(X: Any, dtype: np.dtype, standardize: bool) -> tuple[Standardizer 
 
 
 def hidden_layer(X: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``g(X A + b)`` with the sigmoid, computed in place in one ``N x L`` buffer."""
+    """``g(X A + b)`` with the sigmoid: one GEMM into a new ``N x L`` buffer, then bias and
+    activation in place (:func:`~mmdelm.models.linalg.bias_sigmoid_`)."""
+    t0 = _tic()
     H = X @ A
-    H += b
-    return sigmoid_(H)
+    bias_sigmoid_(H, b)
+    _toc("projection", t0, 2.0 * X.shape[0] * X.shape[1] * A.shape[1])
+    return H
 
 
 class ReadoutPredictor:

@@ -14,7 +14,13 @@ Conventions (paper, eqs. 2-8, 13): ``H`` is the ``N x L`` hidden-layer output, `
 
 from __future__ import annotations
 
+import os
+import threading
+import time
 import warnings
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -26,12 +32,16 @@ __all__ = [
     "NumericalWarning",
     "SolveInfo",
     "sigmoid_",
+    "bias_sigmoid_",
+    "profile",
     "gram",
     "solve_ridge",
     "polar_factor",
     "procrustes",
     "random_orthonormal",
     "float_dtype",
+    "polar_flops",
+    "orthonormal_flops",
 ]
 
 #: Polar factors of matrices smaller than this are computed by an SVD under ``method="auto"``.
@@ -65,19 +75,157 @@ def float_dtype(dtype: Any) -> np.dtype:
 
 
 # --------------------------------------------------------------------------------------------
+# phase profile (for benchmarks; off unless a `profile()` block is active)
+
+_PROFILE: dict[str, list[float]] | None = None
+
+
+@contextmanager
+def profile() -> Iterator[dict[str, list[float]]]:
+    """Collect ``{phase: [seconds, flops, calls]}`` of the kernels run inside the block.
+
+    Phases: ``"weights"`` (drawing and orthonormalising random weights), ``"projection"``
+    (``g(X A + b)``: GEMM + activation, also the ELM-AE update), ``"gram"`` (``H^T H`` and the
+    right-hand sides ``H^T T``, Procrustes ``M = H^T T``), ``"solve"`` (Cholesky, triangular
+    solves, condition estimate, fallbacks) and ``"polar"`` (the polar factor). Flops are the
+    analytic counts of the operations actually run (one multiply-add = 2). Not thread-safe:
+    profile one fit at a time.
+    """
+    global _PROFILE
+    outer, _PROFILE = _PROFILE, {}
+    try:
+        yield _PROFILE
+    finally:
+        _PROFILE = outer
+
+
+def _tic() -> float:
+    return time.perf_counter() if _PROFILE is not None else 0.0
+
+
+def _toc(phase: str, t0: float, flops: float) -> None:
+    if _PROFILE is not None:
+        rec = _PROFILE.setdefault(phase, [0.0, 0.0, 0])
+        rec[0] += time.perf_counter() - t0
+        rec[1] += flops
+        rec[2] += 1
+
+
+# --------------------------------------------------------------------------------------------
+# threads for the memory-bound elementwise passes (BLAS has its own threads)
+
+
+def _n_threads() -> int:
+    """Threads for elementwise passes: the CPUs this process may use, capped by
+    ``MMDELM_NUM_THREADS``, else ``OPENBLAS_NUM_THREADS`` / ``OMP_NUM_THREADS`` when set (a
+    process told to use one core, e.g. a worker of a parallel sweep, stays on one)."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    for var in ("MMDELM_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        v = os.environ.get(var, "").strip()
+        if v.isdigit() and int(v) > 0:
+            n = min(n, int(v))
+            break
+    return max(1, min(n, 16))
+
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_KEY: tuple[int, int] | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _parallel(fn: Callable[..., Any], tasks: Sequence[tuple]) -> list[Any]:
+    """``[fn(*t) for t in tasks]``, run on a shared thread pool (numpy releases the GIL in its
+    loops); rebuilt after a fork or when the thread count changes. ``fn`` must not call
+    ``_parallel`` itself."""
+    if len(tasks) <= 1:
+        return [fn(*t) for t in tasks]
+    global _POOL, _POOL_KEY
+    key = (os.getpid(), _n_threads())
+    with _POOL_LOCK:
+        if _POOL is None or _POOL_KEY != key:
+            _POOL = ThreadPoolExecutor(max_workers=key[1], thread_name_prefix="mmdelm-elementwise")
+            _POOL_KEY = key
+        pool = _POOL
+    futures = [pool.submit(fn, *t) for t in tasks]
+    return [f.result() for f in futures]
+
+
+def _spans(n: int, parts: int, align: int = 1) -> list[tuple[int, int]]:
+    """``[0, n)`` cut into at most ``parts`` contiguous spans (boundaries multiples of ``align``)."""
+    step = -(-n // max(1, parts))
+    step = -(-step // align) * align
+    return [(a, min(a + step, n)) for a in range(0, n, step)] if n > 0 else []
+
+
+#: elementwise work is done in blocks of about this many bytes (they stay in the L2 cache)
+_BLOCK_BYTES = 1 << 20
+#: arrays with fewer elements than this are processed by the calling thread alone
+_PARALLEL_MIN = 1 << 18
+
+
+# --------------------------------------------------------------------------------------------
 # activation
 
 
-def sigmoid_(Z: np.ndarray) -> np.ndarray:
-    """Logistic sigmoid in place, as ``0.5 tanh(z/2) + 0.5`` (numpy's SIMD ``tanh``: twice as
-    fast as ``scipy.special.expit`` for float32, no overflow, exact limits 0 and 1; the error is
-    absolute, ~eps, not relative, for outputs near 0)."""
+def _sigmoid_rows(Z: np.ndarray, b: np.ndarray | None, r0: int, r1: int, rb: int) -> None:
+    """``g(Z[r0:r1] + b)`` in place, ``rb`` rows at a time; ``b`` is a row ``(L,)`` or a column
+    ``(N, 1)`` (sliced with the rows)."""
     half = Z.dtype.type(0.5)
-    Z *= half
-    np.tanh(Z, out=Z)
-    Z *= half
-    Z += half
+    column = b is not None and b.ndim == 2
+    for i in range(r0, r1, rb):
+        j = min(i + rb, r1)
+        blk = Z[i:j]
+        if b is not None:
+            blk += b[i:j] if column else b
+        blk *= half
+        np.tanh(blk, out=blk)
+        blk *= half
+        blk += half
+
+
+def bias_sigmoid_(Z: np.ndarray, b: np.ndarray | None = None) -> np.ndarray:
+    """``g(Z + b)`` in place (``b`` added to every row of the 2-D ``Z``; None: no bias), the
+    logistic sigmoid ``g`` computed as ``0.5 tanh(z/2) + 0.5``: numpy's SIMD ``tanh``, twice as
+    fast as ``scipy.special.expit`` for float32, no overflow, exact limits 0 and 1; the error is
+    absolute, ~eps, not relative, for outputs near 0.
+
+    The five elementwise operations run on cache-sized row blocks (one trip through memory
+    instead of five), the blocks shared by the available cores. Every element goes through the
+    same operations in the same order whatever the blocking, so the result does not depend on
+    the number of threads or on the array's size or memory order.
+    """
+    if b is not None and (Z.ndim != 2 or b.shape != (Z.shape[1],)):
+        raise ValueError(f"bias of shape {b.shape} does not match an array of shape {Z.shape}")
+    if Z.ndim == 2 and Z.flags.c_contiguous:
+        Z2, b2 = Z, b
+    elif Z.ndim == 2 and Z.flags.f_contiguous:
+        Z2, b2 = Z.T, (None if b is None else b[:, None])  # the bias runs down the rows of Z^T
+    elif Z.ndim == 1 and Z.flags.c_contiguous:
+        Z2, b2 = Z[None, :], None
+    else:  # anything else (a non-contiguous view, a scalar): plain passes
+        half = Z.dtype.type(0.5)
+        if b is not None:
+            Z += b
+        Z *= half
+        np.tanh(Z, out=Z)
+        Z *= half
+        Z += half
+        return Z
+    n_rows, row = Z2.shape
+    rb = max(1, _BLOCK_BYTES // max(1, row * Z2.itemsize))
+    if Z2.size < _PARALLEL_MIN or n_rows < 2 * rb:
+        _sigmoid_rows(Z2, b2, 0, n_rows, rb)
+    else:
+        _parallel(_sigmoid_rows, [(Z2, b2, r0, r1, rb) for r0, r1 in _spans(n_rows, _n_threads(), rb)])
     return Z
+
+
+def sigmoid_(Z: np.ndarray) -> np.ndarray:
+    """Logistic sigmoid in place (:func:`bias_sigmoid_` without a bias)."""
+    return bias_sigmoid_(Z)
 
 
 # --------------------------------------------------------------------------------------------
@@ -92,11 +240,16 @@ def gram(H: np.ndarray, *, dual: bool = False) -> np.ndarray:
     transposed view, so no copy is made for a C-contiguous ``H``.
     """
     syrk = blas.get_blas_funcs("syrk", (H,))
+    t0 = _tic()
     if H.flags.c_contiguous:
         # H.T is an F-contiguous (L x N) view: a a^T = H^T H, a^T a = H H^T
-        return syrk(1.0, H.T, trans=1 if dual else 0)
-    # F-contiguous (or other) H: a = H, a^T a = H^T H, a a^T = H H^T
-    return syrk(1.0, np.asfortranarray(H), trans=0 if dual else 1)
+        G = syrk(1.0, H.T, trans=1 if dual else 0)
+    else:
+        # F-contiguous (or other) H: a = H, a^T a = H^T H, a a^T = H H^T
+        G = syrk(1.0, np.asfortranarray(H), trans=0 if dual else 1)
+    N, L = H.shape
+    _toc("gram", t0, float(N) * N * L if dual else float(N) * L * L)
+    return G
 
 
 def _sym_upper_norm2(A: np.ndarray, iters: int = 25) -> float:
@@ -154,11 +307,13 @@ def _ridge_system(H: np.ndarray, T: np.ndarray, lam: float, dual: bool) -> tuple
     Fortran-ordered with its upper triangle valid, the right-hand side Fortran-ordered."""
     A = gram(H, dual=dual)
     A.flat[:: A.shape[0] + 1] += A.dtype.type(1.0 / lam)
+    t0 = _tic()
     if dual:
         B = np.array(T, order="F", copy=True)
     else:
         # (T^T H)^T: C-order (q x L) result, i.e. the F-order (L x q) matrix H^T T, no copy.
         B = (T.T @ H).T
+    _toc("gram", t0, 0.0 if dual else 2.0 * H.shape[0] * H.shape[1] * T.shape[1])
     return A, B
 
 
@@ -216,11 +371,14 @@ def solve_ridge(
     rmin = _default_rcond_min(dtype) if rcond_min is None else float(rcond_min)
 
     A, B = _ridge_system(H, T, lam, dual)
+    t0 = _tic()
+    n, q = A.shape[0], B.shape[1]
     # exact spectrum of A lies in [1/lam, ||H||^2 + 1/lam]: cond(A) <= 1 + lam ||H||_2^2
     rcond = min(1.0, 1.0 / (lam * _sym_upper_norm2(A)))
     info = SolveInfo(path="dual" if dual else "primal", rcond=rcond)
     X = _chol_solve(A, B) if rcond >= rmin else None
     del A, B
+    flops = n**3 / 3.0 + 2.0 * n * n * q  # potrf + potrs
     if X is None:
         reason = (f"condition bound 1/rcond = {1 / rcond:.2e} > {1 / rmin:.2e}" if rcond < rmin
                   else "Cholesky factorisation failed")
@@ -233,9 +391,15 @@ def solve_ridge(
             stacklevel=2,
         )
         X, info.fallback = _ridge_fallback64(H, T, lam, dual)
-    beta = (H.T @ X) if dual else X
+    if dual:
+        beta = H.T @ X
+        flops += 2.0 * N * L * q
+    else:
+        beta = X
     beta = np.asfortranarray(beta, dtype=dtype)
-    _require_finite(beta, "ridge solution")
+    if dual or info.fallback is not None:  # (the fast primal result was checked by _chol_solve)
+        _require_finite(beta, "ridge solution")
+    _toc("solve", t0, flops)
     return beta, info
 
 
@@ -263,7 +427,7 @@ def _require_finite(X: np.ndarray, what: str) -> None:
 # polar factor / orthogonal Procrustes (eq. 13)
 
 
-def _power_norm2(A: np.ndarray, iters: int = 30) -> float:
+def _power_norm2(A: np.ndarray, iters: int = 30, rtol: float = 1e-3) -> float:
     """Estimate of ``||A||_2`` (power iteration on ``A^T A`` with a fixed start: deterministic).
     The iterate is renormalised after every product and norms are taken in float64, so huge
     matrices (inverses of nearly singular ones) do not overflow."""
@@ -282,7 +446,7 @@ def _power_norm2(A: np.ndarray, iters: int = 30) -> float:
             return nx
         x = (x.astype(np.float64) / nx).astype(A.dtype)
         s_new = float(np.sqrt(ny * nx))
-        if abs(s_new - s) <= 1e-3 * s_new:
+        if abs(s_new - s) <= rtol * s_new:
             return s_new
         s = s_new
     return s
@@ -296,6 +460,62 @@ def _polar_svd(M: np.ndarray) -> np.ndarray:
     return np.asfortranarray(U @ Vt)
 
 
+def _lu_inverse(X: np.ndarray, lu_buf: np.ndarray, out: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``(Z, pinv)`` with ``X^{-1} = Z[:, pinv]`` (``Z = U^{-1} L^{-1}`` of the partial-pivoting LU
+    ``X = P L U``), or ``(None, None)`` if ``U`` is exactly singular.
+
+    ``?getrf`` (2n^3/3 flops) in ``lu_buf``; ``U^{-1}`` by ``?trtri`` (n^3/3) on a copy of the upper
+    triangle in ``out``; then ``Z = U^{-1} L^{-1}`` by ``?trsm`` (n^3) in ``out``: 2 n^3 flops in all
+    (the ``?getri`` count), against 8n^3/3 for solving with the identity (``?getrs``), and in
+    big BLAS-3 calls (LAPACK's ``?getri`` works in narrow panels and is slower here).
+    """
+    n = X.shape[0]
+    getrf, trtri = lapack.get_lapack_funcs(("getrf", "trtri"), (X,))
+    trsm = blas.get_blas_funcs("trsm", (X,))
+    np.copyto(lu_buf, X)
+    lu, piv, info = getrf(lu_buf, overwrite_a=1)
+    if info != 0:
+        return None, None
+    np.copyto(out, lu)
+    for j in range(n - 1):  # keep the upper triangle (U) only: F-order columns are contiguous
+        out[j + 1 :, j] = 0
+    Ui, info = trtri(out, lower=0, overwrite_c=1)
+    if info != 0:
+        return None, None
+    Z = trsm(1.0, lu, Ui, side=1, lower=1, diag=1, overwrite_b=1)  # U^{-1} L^{-1} (L unit lower)
+    # X = P L U with P = P_0 P_1 ... (row i swapped with piv[i]); X^{-1} = Z P^T = Z[:, pinv]
+    perm = np.arange(n)
+    for i, p in enumerate(piv):
+        if p != i:
+            perm[i], perm[p] = perm[p], perm[i]
+    pinv = np.empty_like(perm)
+    pinv[perm] = np.arange(n)
+    return Z, pinv
+
+
+def _newton_update(out: np.ndarray, X: np.ndarray, Zp: np.ndarray, a: float, b: float, tile: int = 256) -> None:
+    """``out = a X + b Zp^T`` for F-ordered square arrays, in ``tile x tile`` blocks (the
+    transposed operand is read a cache-sized tile at a time), the column blocks shared by the
+    cores."""
+    n = X.shape[0]
+    dt = X.dtype.type
+    a_, b_ = dt(a), dt(b)
+
+    def cols(j0: int, j1: int) -> None:
+        tmp = np.empty((tile, tile), dtype=X.dtype)
+        for j in range(j0, j1, tile):
+            je = min(j + tile, j1)
+            for i in range(0, n, tile):
+                ie = min(i + tile, n)
+                o = out[i:ie, j:je]
+                np.multiply(X[i:ie, j:je], a_, out=o)
+                t = tmp[: ie - i, : je - j]
+                np.multiply(Zp[j:je, i:ie].T, b_, out=t)
+                o += t
+
+    _parallel(cols, _spans(n, _n_threads(), tile))
+
+
 def _polar_newton(
     M: np.ndarray, max_iter: int, ns_switch: float, trace: list[float] | None = None
 ) -> tuple[np.ndarray | None, Any]:
@@ -303,7 +523,12 @@ def _polar_newton(
     scaling sequence, then Newton-Schulz ``X <- X (3I - X^T X)/2`` polishing once the iterate is in
     the quadratic regime. Returns ``(Q, (newton_steps, schulz_steps))``, or ``(None, k)`` when it
     does not converge; ``trace`` (if given) receives ``-kappa_estimate`` and each step's relative
-    change."""
+    change.
+
+    Each Newton step: LU + inverse from the LU factors (:func:`_lu_inverse`, 2 n^3 flops), then
+    the update with the transposed inverse in cache-sized tiles. Three ``n x n`` buffers are
+    rotated: the iterate, the LU / permuted inverse, the inverse / next iterate.
+    """
     n = M.shape[0]
     dtype = M.dtype
     eps = float(np.finfo(dtype).eps)
@@ -315,10 +540,8 @@ def _polar_newton(
     if not np.isfinite(a):
         return None, 0
     X = np.asfortranarray(M / dtype.type(a))
-    getrf, getrs = lapack.get_lapack_funcs(("getrf", "getrs"), (X,))
-    scal, axpy = blas.get_blas_funcs(("scal", "axpy"), (X,))
-    lu_buf = np.empty((n, n), dtype=dtype, order="F")
-    spare: np.ndarray | None = None
+    buf1 = np.empty((n, n), dtype=dtype, order="F")
+    buf2 = np.empty((n, n), dtype=dtype, order="F")
     deltas: list[float] = trace if trace is not None else []
     zeta: float | None = None
     zeta_next = 1.0
@@ -326,23 +549,15 @@ def _polar_newton(
     err = np.inf  # predicted deviation of the current iterate's singular values from 1
     k = 0
     while k < max_iter:
-        np.copyto(lu_buf, X)
-        lu, piv, info = getrf(lu_buf, overwrite_a=1)
-        Y = None
-        if info == 0:
-            if spare is None:
-                spare = np.zeros((n, n), dtype=dtype, order="F")
-            else:
-                spare.fill(0)
-            spare.flat[:: n + 1] = 1
-            Y, info = getrs(lu, piv, spare, trans=1, overwrite_b=1)  # X^{-T}, in spare's memory
-            if Y is not spare:  # (f2py made a copy: keep going with new buffers)
-                spare = None
-        del lu
+        Z, pinv = _lu_inverse(X, buf1, buf2)  # Z lives in buf2; buf1 holds the LU factors
         beta = 0.0
-        if Y is not None and info == 0 and np.isfinite(Y).all() and zeta is None:
-            beta = 1.0 / _power_norm2(Y)  # sigma_min(X) (sigma_max(X) ~ 1 after the scaling)
-        if Y is None or info != 0 or not np.isfinite(Y).all() or (zeta is None and not beta > eps * eps):
+        ok = Z is not None
+        if ok and zeta is None:
+            s_inv = _power_norm2(Z, iters=20, rtol=1e-2)  # ||X^{-1}|| = ||Z||: 1/sigma_min(X)
+            ok = np.isfinite(s_inv) and s_inv > 0
+            beta = 1.0 / s_inv if ok else 0.0  # (sigma_max(X) ~ 1 after the scaling)
+            ok = ok and beta > eps * eps
+        if not ok:
             # (numerically) singular far beyond the working precision: tie-break the null space
             # with X + eps I (changes tr(Q^T M) by at most 2 n eps ||M||), then start again
             if shifted or zeta is not None:
@@ -360,22 +575,23 @@ def _polar_newton(
         else:
             zeta = zeta_next
             zeta_next = 1.0 / np.sqrt((zeta + 1.0 / zeta) / 2.0)
-        # Y <- (zeta X + Y / zeta) / 2 and d = ||Y - X|| / ||Y|| without temporaries
-        y1, x1 = Y.reshape(-1, order="F"), X.reshape(-1, order="F")
-        scal(0.5 / zeta, y1)
-        axpy(x1, y1, a=0.5 * zeta)
-        axpy(y1, x1, a=-1.0)  # X <- X - Y (X is not needed any more)
-        d = float(np.linalg.norm(x1) / np.linalg.norm(y1))
+        np.take(Z.T, pinv, axis=0, out=buf1.T, mode="clip")  # X^{-1} = Z[:, pinv], in the LU's memory
+        _newton_update(buf2, X, buf1, 0.5 * zeta, 0.5 / zeta)  # next iterate, in Z's memory
+        np.subtract(buf2, X, out=buf1)
+        d_num = float(np.linalg.norm(buf1.reshape(-1, order="F")))
+        d_den = float(np.linalg.norm(buf2.reshape(-1, order="F")))
+        if not (np.isfinite(d_num) and np.isfinite(d_den)) or d_den == 0.0:
+            return None, k  # (an overflowing inverse: the caller falls back to the SVD)
+        d = d_num / d_den
         deltas.append(d)
-        spare, X = X, Y  # the old iterate's memory becomes the next identity/solution buffer
-        del x1, y1
+        X, buf2 = buf2, X  # the old iterate's memory becomes the next inverse buffer
         k += 1
         err = 0.5 * d * d  # Newton: e_{k+1} ~ e_k^2 / 2 and d_{k+1} ~ e_k
         if d <= ns_switch and abs(zeta - 1.0) < 0.1:
             break
     else:
         return None, k
-    del lu_buf, spare
+    del buf1, buf2
     symm, syrk = blas.get_blas_funcs(("symm", "syrk"), (X,))
     ns = 0
     while err > tol and ns < 4:
@@ -409,6 +625,27 @@ def polar_factor(
     n = M.shape[0]
     if method == "auto":
         method = "svd" if n < POLAR_SVD_MAX_N else "newton"
+    t0 = _tic()
+    Q, info = _polar(M, method, max_iter, ns_switch)
+    _toc("polar", t0, polar_flops(n, info))
+    return Q, info
+
+
+def polar_flops(n: int, info: SolveInfo) -> float:
+    """Analytic flops of a polar factor computed as ``info`` says: ``2 n^3`` per Newton step (LU +
+    inverse), ``3 n^3`` per Newton-Schulz step (``?syrk`` + ``?symm``), ``~22 n^3`` for an SVD
+    (``U``, ``S``, ``V^T`` by ``?gesdd`` plus the product ``U V^T``)."""
+    f = 0.0
+    if info.path == "newton":
+        f += 2.0 * n**3 * info.extra.get("newton_steps", info.iterations)
+        f += 3.0 * n**3 * info.extra.get("newton_schulz_steps", 0)
+    if info.path == "svd" or info.fallback == "svd":
+        f += 22.0 * n**3
+    return f
+
+
+def _polar(M: np.ndarray, method: str, max_iter: int, ns_switch: float) -> tuple[np.ndarray, SolveInfo]:
+    n = M.shape[0]
     if method == "svd":
         Q = _polar_svd(M)
         _require_finite(Q, "polar factor (SVD)")
@@ -425,7 +662,7 @@ def polar_factor(
     warnings.warn(
         f"Newton polar iteration failed (n={n}, {M.dtype}, {its} steps); using an SVD",
         NumericalWarning,
-        stacklevel=2,
+        stacklevel=3,
     )
     Q = _polar_svd(M)
     _require_finite(Q, "polar factor (SVD fallback)")
@@ -450,7 +687,9 @@ def procrustes(
     of ``M = H^T T``. ``H`` and ``T`` must have the same shape."""
     if H.shape != T.shape:
         raise ValueError(f"Procrustes needs H and T of equal shape, got {H.shape} and {T.shape}")
+    t0 = _tic()
     M = (T.T @ H).T  # F-order H^T T without a transposed copy
+    _toc("gram", t0, 2.0 * H.shape[0] * H.shape[1] * T.shape[1])
     return polar_factor(M, method=method)
 
 
@@ -489,12 +728,62 @@ def random_orthonormal(rng: np.random.Generator, m: int, k: int, dtype: Any = np
         # (never seen for m >= 2k) fall through to the Householder construction
         G = np.asfortranarray(rng.standard_normal((k, m)).T, dtype=dtype)
     tau, sign = _stewart_reflectors(G)
-    orgqr = lapack.get_lapack_funcs("orgqr", (G,))
-    Q, _work, info = orgqr(G, tau, lwork=max(1, 64 * k), overwrite_a=1)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"?orgqr failed with info={info}")
+    Q = _householder_q(G, tau)
+    del G
     Q *= sign[None, :]
     return Q
+
+
+def orthonormal_flops(m: int, k: int) -> float:
+    """Flops :func:`random_orthonormal` spends on orthonormalising its ``m x k`` Gaussian:
+    Cholesky-QR ``2 m k^2 + k^3/3`` (``m >= 2k``), else accumulating ``k`` reflectors
+    ``2 m k^2 - 2 k^3/3`` (the ``?orgqr`` count)."""
+    m, k = max(m, k), min(m, k)
+    return 2.0 * m * k * k + k**3 / 3.0 if m >= 2 * k else 2.0 * m * k * k - 2.0 * k**3 / 3.0
+
+
+#: reflectors per block when a Q factor is accumulated (:func:`_householder_q`)
+_HOUSEHOLDER_BLOCK = 512
+
+
+def _householder_q(G: np.ndarray, tau: np.ndarray, nb: int = _HOUSEHOLDER_BLOCK) -> np.ndarray:
+    """``Q = H_0 H_1 ... H_{k-1}`` (first ``k`` columns, F-order) of the reflectors
+    ``H_j = I - tau_j v_j v_j^T`` stored below the diagonal of ``G`` (``m x k``, unit diagonal
+    implied, LAPACK convention): what ``?orgqr`` computes, with blocks of ``nb`` reflectors
+    instead of LAPACK's 32.
+
+    Backward accumulation: the block ``J`` of reflectors (columns ``j..e``) is the UT transform
+    ``I - V T^{-1} V^T`` with ``T^{-1} = striu(V^T V) + diag(1/tau)`` (Puglisi 1992; Joffrain et
+    al. 2006), applied by two GEMMs and a small triangular solve to the trailing block
+    ``diag(I, C)`` accumulated so far. About ``(4/3) k^3 (1 + 3 nb / 2k)`` flops for ``m = k``; big
+    GEMMs instead of ``?orgqr``'s narrow ``?larfb`` calls, which also degrade badly when other
+    processes share the cores.
+    """
+    m, k = G.shape
+    syrk, trsm, gemm = blas.get_blas_funcs(("syrk", "trsm", "gemm"), (G,))
+    C: np.ndarray | None = None  # Q[e:, e:] accumulated so far (F-order)
+    for j in reversed(range(0, k, nb)):
+        e = min(j + nb, k)
+        b = e - j
+        V = np.array(G[j:, j:e], order="F")  # (m-j) x b, unit lower trapezoidal
+        for c in range(b):
+            V[:c, c] = 0
+            V[c, c] = 1
+        Tinv = syrk(1.0, V, trans=1)  # upper triangle of V^T V
+        Tinv.flat[:: b + 1] = 1.0 / tau[j:e]
+        W = np.empty((b, k - j), dtype=G.dtype, order="F")  # V^T diag(I, C), blockwise
+        W[:, :b] = V[:b].T
+        D = np.zeros((m - j, k - j), dtype=G.dtype, order="F")
+        D[np.arange(b), np.arange(b)] = 1
+        if C is not None:
+            W[:, b:] = gemm(1.0, V[b:], C, trans_a=1)
+            D[b:, b:] = C
+        del C
+        W = trsm(1.0, Tinv, W, side=0, lower=0, overwrite_b=1)
+        C = gemm(-1.0, V, W, beta=1.0, c=D, overwrite_c=1)
+        del D, V, W
+    assert C is not None
+    return C
 
 
 def _stewart_reflectors(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
