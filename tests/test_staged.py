@@ -113,3 +113,29 @@ def test_hydra_single_model_app_matches_table1(cfg, tmp_path):
         for split in ("image", "object"):
             expected = folds[(folds["model"] == name) & (folds["split"] == split)].sort_values("fold")
             assert [r["accuracy"] for r in rows if r["split"] == split] == expected["accuracy"].tolist()
+
+
+def test_a_fifth_registry_entry_reaches_cv_and_table1(cfg, tmp_path, monkeypatch):
+    """Adding a model is one registry entry (plus conf/model/<name>.yaml for stages.train):
+    the cv and table1 stages pick it up and fit it exactly as alone."""
+    from mmdelm.models import MMDELM
+    from mmdelm.models.registry import COMMON_KEYS, ModelSpec
+    from stages import cv, table1
+
+    def build(params):
+        return MMDELM(n_hidden=int(params["n_hidden"]), k1=1, k2=1, lam=params["lam"], lam_ae=params["lam_ae"],
+                      random_state=int(params["random_state"]), dtype=params["dtype"])
+
+    spec = ModelSpec("mm_delm_shallow", "MM-DELM, k1 = k2 = 1", "#56B4E9", ("rgb", "depth"), COMMON_KEYS, build)
+    monkeypatch.setitem(REGISTRY, spec.name, spec)
+    cv.run(cfg)
+    table1.run(cfg)
+    metrics = json.loads((tmp_path / "metrics" / "table1.json").read_text())
+    assert spec.name in metrics["image"] and spec.name in metrics["object"]
+    assert spec.label in (tmp_path / "reports" / "table1.md").read_text()
+    patches = PatchSet.load(cfg.paths.patches)
+    train, test = fold_indices(np.load(cfg.paths.splits)["image"], 0)
+    alone = build(dict(cfg.model)).fit(model_inputs(spec, patches, train), patches.label[train])
+    with np.load(cfg.paths.predictions) as pred:
+        np.testing.assert_array_equal(pred[f"{spec.name}/image/0/predicted"],
+                                      alone.predict(model_inputs(spec, patches, test)))
