@@ -328,3 +328,157 @@ def test_sigmoid_in_place_is_stable():
     assert out is z
     ref = np.array([0.0, 1.0 / (1.0 + np.exp(5.0)), 0.5, 1.0 / (1.0 + np.exp(-5.0)), 1.0])
     np.testing.assert_allclose(out, ref, atol=1e-7)
+
+
+# ---------------------------------------------------------------------------------------------
+# fast kernels against their plain definitions
+
+
+def _sigmoid_ref(Z, b=None):
+    Z = Z.copy()
+    half = Z.dtype.type(0.5)
+    if b is not None:
+        Z += b
+    Z *= half
+    np.tanh(Z, out=Z)
+    Z *= half
+    Z += half
+    return Z
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+@pytest.mark.parametrize("shape", [(7,), (5, 3), (1100, 700), (3000, 90)])
+def test_bias_sigmoid_blocked_threaded_equals_plain_passes(monkeypatch, threads, shape):
+    monkeypatch.setattr(la, "_n_threads", lambda: threads)
+    rng = np.random.default_rng(11)
+    Z = (4 * rng.standard_normal(shape)).astype(np.float32)
+    b = rng.standard_normal(shape[-1]).astype(np.float32) if len(shape) == 2 else None
+    for layout in (Z, np.asfortranarray(Z)):
+        work = layout.copy(order="K")
+        out = la.bias_sigmoid_(work, b)
+        assert out is work
+        np.testing.assert_array_equal(out, _sigmoid_ref(Z, b))  # bit for bit, any blocking
+    view = Z[:, ::2] if Z.ndim == 2 else Z[::2]
+    ref = _sigmoid_ref(view)
+    np.testing.assert_array_equal(la.bias_sigmoid_(view, None), ref)  # non-contiguous
+
+
+def test_standard_normal_is_deterministic_thread_independent_and_dtype_free(monkeypatch):
+    count = 2 * la._RNG_CHUNK + 12345
+    draws = {}
+    for threads in (1, 2, 5):
+        monkeypatch.setattr(la, "_n_threads", lambda t=threads: t)
+        draws[threads] = la.standard_normal(np.random.default_rng(3), count, np.float64)
+    np.testing.assert_array_equal(draws[1], draws[2])
+    np.testing.assert_array_equal(draws[1], draws[5])
+    z32 = la.standard_normal(np.random.default_rng(3), count, np.float32)
+    np.testing.assert_array_equal(z32, draws[1].astype(np.float32))
+    z = draws[1]
+    assert abs(z.mean()) < 5 / np.sqrt(count) and abs(z.var() - 1) < 5 * np.sqrt(2 / count)
+    rng = np.random.default_rng(3)
+    assert not np.array_equal(la.standard_normal(rng, 100), la.standard_normal(rng, 100))  # new numbers
+
+
+@pytest.mark.parametrize("m,k,nb", [(300, 300, 64), (300, 200, 64), (301, 301, 512), (9, 4, 2), (5, 5, 1)])
+def test_blocked_householder_accumulation_equals_orgqr(m, k, nb):
+    from scipy.linalg import lapack
+
+    G = np.asfortranarray(np.random.default_rng(12).standard_normal((k, m)).T)
+    tau, _sign = la._stewart_reflectors(G)
+    Q_lapack, _work, info = lapack.dorgqr(G.copy(order="F"), tau)
+    assert info == 0
+    np.testing.assert_allclose(la._householder_q(G, tau, nb), Q_lapack, atol=1e-13)
+
+
+def test_stewart_orthonormal_matrix_is_haar():
+    # for Haar Q (n x n), the trace is approximately N(0, 1); E[Q_11^2] = 1/n; det = +-1 equally
+    n = 5
+    Qs = [random_orthonormal(np.random.default_rng(s), n, n, np.float64) for s in range(4000)]
+    tr = np.array([np.trace(Q) for Q in Qs])
+    assert abs(tr.mean()) < 0.06 and abs(tr.var() - 1) < 0.1
+    det = np.array([np.linalg.det(Q) for Q in Qs])
+    np.testing.assert_allclose(np.abs(det), 1, atol=1e-12)
+    assert abs(np.mean(det > 0) - 0.5) < 0.04
+
+
+def test_lu_inverse_from_factors():
+    rng = np.random.default_rng(13)
+    X = np.asfortranarray(rng.standard_normal((120, 120)))
+    Z, pinv = la._lu_inverse(X, np.empty_like(X, order="F"), np.empty_like(X, order="F"))
+    np.testing.assert_allclose(Z[:, pinv], np.linalg.inv(X), rtol=1e-10, atol=1e-12)
+    S = X.copy(order="F")
+    S[:, 7] = 0.0  # exactly singular: U has a zero pivot
+    assert la._lu_inverse(S, np.empty_like(S, order="F"), np.empty_like(S, order="F"))[0] is None
+
+
+def _dominant_case(n, k, gap, seed, dtype):
+    rng = np.random.default_rng(seed)
+    U, V = _random_orthogonal(rng, n), _random_orthogonal(rng, n)
+    s = np.concatenate([gap * np.linspace(3, 1, k), np.logspace(0, -3, n - k)])
+    return ((U * s) @ V.T).astype(dtype), s
+
+
+@pytest.mark.parametrize("k", [1, 7])
+def test_polar_deflates_a_dominant_subspace_and_matches_svd(k):
+    M, s = _dominant_case(300, k, 1e4, 14, np.float64)
+    Q, info = polar_factor(M, method="newton")
+    assert info.extra["deflated"] == k and info.fallback is None
+    U, _s, Vt = np.linalg.svd(M)
+    np.testing.assert_allclose(Q, U @ Vt, atol=1e-9)
+    np.testing.assert_allclose(Q.T @ Q, np.eye(300), atol=1e-12)
+    plain, plain_info = la._polar_newton(M, 30, 5e-2)
+    assert plain_info[0] > info.extra["newton_steps"]  # the split saves Newton steps
+
+
+def test_polar_deflation_float32_objective():
+    M, s = _dominant_case(400, 3, 1e5, 15, np.float64)
+    Q, info = polar_factor(M.astype(np.float32), method="newton")
+    assert info.extra["deflated"] == 3
+    Q64 = Q.astype(np.float64)
+    assert np.abs(Q64.T @ Q64 - np.eye(400)).max() < 1e-4
+    assert s.sum() - np.sum(Q64 * M) <= 1e-5 * s.sum()
+
+
+def test_polar_deflation_refused_when_the_split_is_not_clean(monkeypatch):
+    M, _s = _dominant_case(300, 2, 1e4, 16, np.float64)
+    real = la._dominant_subspace
+
+    def rough(M, p, iters=3):
+        Up, sp, Vp = real(M, p, iters)
+        rng = np.random.default_rng(0)
+        return Up + 1e-3 * rng.standard_normal(Up.shape), sp, Vp  # a poor left subspace
+    monkeypatch.setattr(la, "_dominant_subspace", rough)
+    Q, info = polar_factor(M, method="newton")
+    assert info.extra["deflated"] == 0  # fell back to the plain iteration
+    U, _s, Vt = np.linalg.svd(M)
+    np.testing.assert_allclose(Q, U @ Vt, atol=1e-9)
+
+
+def test_profile_records_phases_and_flops():
+    from mmdelm.models import ELMClassifier
+
+    rng = np.random.default_rng(17)
+    X = rng.standard_normal((300, 20))
+    y = (X[:, 0] > 0).astype(int)
+    with la.profile() as prof:
+        ELMClassifier(n_hidden=50, random_state=0, dtype="float64").fit(X, y)
+    assert {"weights", "projection", "gram", "solve"} <= set(prof)
+    assert prof["projection"][1] == 2.0 * 300 * 20 * 50
+    assert prof["gram"][1] >= 300 * 50 * 50
+    assert la._PROFILE is None  # off again outside the block
+
+
+def test_random_hidden_layer_applies_the_same_square_weights_without_forming_them():
+    from mmdelm.models.elm import REFLECTOR_PROJECTION_MIN, hidden_layer, random_hidden_layer
+
+    n = REFLECTOR_PROJECTION_MIN + 37
+    X = np.random.default_rng(18).standard_normal((90, n))
+    kw = dict(weights="orthogonal", bias="unit", scale=0.5, dtype=np.dtype(np.float64))
+    H, b = random_hidden_layer(X, layer_rng(2, "rgb", 1), n, **kw)
+    A, b_ref = random_hidden_weights(layer_rng(2, "rgb", 1), n, n, **kw)
+    np.testing.assert_array_equal(b, b_ref)
+    np.testing.assert_allclose(H, hidden_layer(X, A, b_ref), atol=1e-13)
+    assert H.flags.f_contiguous
+    H_small, _ = random_hidden_layer(X[:, :40], layer_rng(2, "rgb", 1), 40, **kw)  # small: A is formed
+    A_small, b_small = random_hidden_weights(layer_rng(2, "rgb", 1), 40, 40, **kw)
+    np.testing.assert_array_equal(H_small, hidden_layer(X[:, :40], A_small, b_small))

@@ -17,7 +17,7 @@ from ._base import (
     stack_name_hash,
     sub_state,
 )
-from .elm import _check_choice, _check_lam, hidden_layer, random_hidden_weights
+from .elm import _check_choice, _check_lam, hidden_layer, random_hidden_layer
 from .linalg import SolveInfo, float_dtype, procrustes, solve_ridge
 
 __all__ = ["ELMAutoEncoder", "ELMAEStack"]
@@ -131,17 +131,14 @@ class ELMAutoEncoder(BaseModel):
         if solver == "procrustes" and L != d:
             raise ValueError(f"solver='procrustes' needs n_hidden == n_features, got {L} and {d}")
         seed = resolve_seed(self.random_state)
-        A, b = random_hidden_weights(
-            layer_rng(seed, self.name, self.layer_index), d, L,
+        H, b = random_hidden_layer(
+            X, layer_rng(seed, self.name, self.layer_index), L,
             weights=self.weights, bias=self.bias, scale=float(self.weight_scale), dtype=dtype,
         )
-        H = hidden_layer(X, A, b)
-        del A
         if solver == "procrustes":
             beta, info = procrustes(H, X, method=self.polar)
         else:
             beta, info = solve_ridge(H, X, lam, form=self.form, rcond_min=self.rcond_min, check_finite=False)
-        del H
         W = beta.T  # eq. (14); C-contiguous d x L view of the F-ordered beta
         b_eff = b if self.update_bias else np.zeros_like(b)
         self.seed_ = seed
@@ -150,7 +147,8 @@ class ELMAutoEncoder(BaseModel):
         self.W_ = W
         self.b_ = b_eff
         self.n_features_in_ = d
-        return hidden_layer(X, W, b_eff)
+        # the output is what transform(X) computes, written over H (same shape, no longer needed)
+        return hidden_layer(X, W, b_eff, out=H)
 
     def transform(self, X: Any) -> np.ndarray:
         self._check_fitted()

@@ -17,7 +17,11 @@ from .linalg import (
     orthonormal_flops,
     random_orthonormal,
     sigmoid_,
+    random_reflectors,
+    apply_reflectors_right,
     solve_ridge,
+    standard_normal,
+    transpose_copy,
 )
 from .preprocessing import Standardizer
 
@@ -194,13 +198,19 @@ def random_hidden_weights(
         else:
             A = random_orthonormal(rng, n_hidden, n_in, dtype).T  # C-order, orthonormal rows
     elif weights == "normal":
-        A = rng.standard_normal((n_in, n_hidden)).astype(dtype)
+        A = standard_normal(rng, n_in * n_hidden, dtype).reshape(n_in, n_hidden)
     elif weights == "uniform":
         A = rng.uniform(-1.0, 1.0, (n_in, n_hidden)).astype(dtype)
     else:
         raise ValueError(f"weights must be 'orthogonal', 'normal' or 'uniform', got {weights!r}")
     if scale != 1.0:
         A *= dtype.type(scale)
+    b = _random_bias(rng, n_hidden, bias, dtype)
+    _toc("weights", t0, orthonormal_flops(n_in, n_hidden) if weights == "orthogonal" else 0.0)
+    return A, b
+
+
+def _random_bias(rng: np.random.Generator, n_hidden: int, bias: str, dtype: np.dtype) -> np.ndarray:
     if bias == "unit":
         b = rng.standard_normal(n_hidden)
         b /= np.linalg.norm(b)
@@ -212,8 +222,50 @@ def random_hidden_weights(
         b = np.zeros(n_hidden)
     else:
         raise ValueError(f"bias must be 'unit', 'normal', 'uniform' or 'zero', got {bias!r}")
-    _toc("weights", t0, orthonormal_flops(n_in, n_hidden) if weights == "orthogonal" else 0.0)
-    return A, b.astype(dtype)
+    return b.astype(dtype)
+
+
+#: square orthogonal random layers at least this wide are applied as Householder reflectors
+REFLECTOR_PROJECTION_MIN = 512
+
+
+def random_hidden_layer(
+    X: np.ndarray,
+    rng: np.random.Generator,
+    n_hidden: int,
+    *,
+    weights: str,
+    bias: str,
+    scale: float,
+    dtype: np.dtype,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(g(X A + b), b)`` for ``A, b = random_hidden_weights(rng, X.shape[1], n_hidden, ...)``:
+    the same random numbers, so the same layer up to rounding.
+
+    A square Haar ``A`` (``weights="orthogonal"``, ``n_hidden == X.shape[1] >=
+    REFLECTOR_PROJECTION_MIN``) is never formed: its ``n`` Householder reflectors
+    (:func:`~mmdelm.models.linalg.random_reflectors`) are applied to an F-ordered copy of ``X``
+    in blocks (:func:`~mmdelm.models.linalg.apply_reflectors_right`), ``2 N n^2 (1 + 512/n)``
+    flops instead of ``4 n^3/3 + 2 N n^2``; ``H`` is then F-ordered. Otherwise ``A`` is drawn and
+    :func:`hidden_layer` applied.
+    """
+    d = X.shape[1]
+    if not (weights == "orthogonal" and n_hidden == d and d >= REFLECTOR_PROJECTION_MIN):
+        A, b = random_hidden_weights(rng, d, n_hidden, weights=weights, bias=bias, scale=scale, dtype=dtype)
+        H = hidden_layer(X, A, b)
+        return H, b
+    t0 = _tic()
+    G, tau, sign = random_reflectors(rng, d, d, dtype)
+    b = _random_bias(rng, n_hidden, bias, dtype)
+    _toc("weights", t0, 0.0)
+    t0 = _tic()
+    H = transpose_copy(X)
+    flops = apply_reflectors_right(H, G, tau)
+    del G
+    H *= (sign * dtype.type(scale))[None, :]
+    bias_sigmoid_(H, b)
+    _toc("projection", t0, flops)
+    return H, b
 
 
 def fit_input(X: Any, dtype: np.dtype, standardize: bool) -> tuple[Standardizer | None, np.ndarray]:
@@ -229,11 +281,15 @@ def fit_input(X: Any, dtype: np.dtype, standardize: bool) -> tuple[Standardizer 
     return None, check_array(X, dtype)
 
 
-def hidden_layer(X: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``g(X A + b)`` with the sigmoid: one GEMM into a new ``N x L`` buffer, then bias and
-    activation in place (:func:`~mmdelm.models.linalg.bias_sigmoid_`)."""
+def hidden_layer(X: np.ndarray, A: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``g(X A + b)`` with the sigmoid: one GEMM into a new ``N x L`` buffer (or into ``out``, a
+    C-contiguous ``N x L`` array no longer needed: the same numbers, no fresh memory), then bias
+    and activation in place (:func:`~mmdelm.models.linalg.bias_sigmoid_`)."""
     t0 = _tic()
-    H = X @ A
+    if out is not None and out.flags.c_contiguous and out.shape == (X.shape[0], A.shape[1]) and out.dtype == X.dtype:
+        H = np.matmul(X, A, out=out)
+    else:
+        H = X @ A
     bias_sigmoid_(H, b)
     _toc("projection", t0, 2.0 * X.shape[0] * X.shape[1] * A.shape[1])
     return H

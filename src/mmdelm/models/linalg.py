@@ -42,6 +42,9 @@ __all__ = [
     "float_dtype",
     "polar_flops",
     "orthonormal_flops",
+    "standard_normal",
+    "random_reflectors",
+    "apply_reflectors_right",
 ]
 
 #: Polar factors of matrices smaller than this are computed by an SVD under ``method="auto"``.
@@ -493,27 +496,35 @@ def _lu_inverse(X: np.ndarray, lu_buf: np.ndarray, out: np.ndarray) -> tuple[np.
     return Z, pinv
 
 
-def _newton_update(out: np.ndarray, X: np.ndarray, Zp: np.ndarray, a: float, b: float, tile: int = 256) -> None:
+def _newton_update(out: np.ndarray, X: np.ndarray, Zp: np.ndarray, a: float, b: float,
+                   tile: int = 256) -> tuple[float, float]:
     """``out = a X + b Zp^T`` for F-ordered square arrays, in ``tile x tile`` blocks (the
     transposed operand is read a cache-sized tile at a time), the column blocks shared by the
-    cores."""
+    cores; returns ``(||out - X||_F, ||out||_F)`` (summed tile by tile in float64)."""
     n = X.shape[0]
     dt = X.dtype.type
     a_, b_ = dt(a), dt(b)
 
-    def cols(j0: int, j1: int) -> None:
-        tmp = np.empty((tile, tile), dtype=X.dtype)
+    def cols(j0: int, j1: int) -> tuple[float, float]:
+        buf = np.empty(tile * tile, dtype=X.dtype)
+        ss_d = ss_o = 0.0
         for j in range(j0, j1, tile):
             je = min(j + tile, j1)
             for i in range(0, n, tile):
                 ie = min(i + tile, n)
                 o = out[i:ie, j:je]
-                np.multiply(X[i:ie, j:je], a_, out=o)
-                t = tmp[: ie - i, : je - j]
+                x = X[i:ie, j:je]
+                t = buf[: (ie - i) * (je - j)].reshape(ie - i, je - j)  # contiguous
+                np.multiply(x, a_, out=o)
                 np.multiply(Zp[j:je, i:ie].T, b_, out=t)
                 o += t
+                np.subtract(o, x, out=t)
+                ss_d += float(np.dot(t.ravel(), t.ravel()))
+                ss_o += float(np.einsum("ij,ij->", o, o, dtype=np.float64))
+        return ss_d, ss_o
 
-    _parallel(cols, _spans(n, _n_threads(), tile))
+    parts = _parallel(cols, _spans(n, _n_threads(), tile))
+    return float(np.sqrt(sum(p[0] for p in parts))), float(np.sqrt(sum(p[1] for p in parts)))
 
 
 def _polar_newton(
@@ -576,10 +587,7 @@ def _polar_newton(
             zeta = zeta_next
             zeta_next = 1.0 / np.sqrt((zeta + 1.0 / zeta) / 2.0)
         np.take(Z.T, pinv, axis=0, out=buf1.T, mode="clip")  # X^{-1} = Z[:, pinv], in the LU's memory
-        _newton_update(buf2, X, buf1, 0.5 * zeta, 0.5 / zeta)  # next iterate, in Z's memory
-        np.subtract(buf2, X, out=buf1)
-        d_num = float(np.linalg.norm(buf1.reshape(-1, order="F")))
-        d_den = float(np.linalg.norm(buf2.reshape(-1, order="F")))
+        d_num, d_den = _newton_update(buf2, X, buf1, 0.5 * zeta, 0.5 / zeta)  # next iterate, in Z's memory
         if not (np.isfinite(d_num) and np.isfinite(d_den)) or d_den == 0.0:
             return None, k  # (an overflowing inverse: the caller falls back to the SVD)
         d = d_num / d_den
@@ -639,9 +647,130 @@ def polar_flops(n: int, info: SolveInfo) -> float:
     if info.path == "newton":
         f += 2.0 * n**3 * info.extra.get("newton_steps", info.iterations)
         f += 3.0 * n**3 * info.extra.get("newton_schulz_steps", 0)
+        k = info.extra.get("deflated", 0)
+        if k:  # subspace iteration (3 x 2 GEMMs with n x p) + the four block-reflector products
+            f += 12.0 * n * n * min(DEFLATE_MAX_K + 8, n // 4) + 16.0 * n * n * k
     if info.path == "svd" or info.fallback == "svd":
         f += 22.0 * n**3
     return f
+
+
+#: largest dominant subspace that is split off, and the smallest matrix this is tried on
+DEFLATE_MAX_K = 48
+DEFLATE_MIN_N = 256
+#: required gap sigma_k / sigma_{k+1} between the split-off subspace and the rest
+DEFLATE_MIN_GAP = 100.0
+#: largest backward error of the split, in units of eps ||M||_F (the rounding level of the two
+#: block-reflector products is a few units)
+DEFLATE_MAX_OFF = 16.0
+
+
+def _unit_lower(R: np.ndarray) -> np.ndarray:
+    """The Householder vectors below the diagonal of ``R`` (``n x k``) as an explicit unit lower
+    trapezoidal F-ordered matrix."""
+    V = np.array(R, order="F")
+    for c in range(V.shape[1]):
+        V[:c, c] = 0
+        V[c, c] = 1
+    return V
+
+
+def _ut_factor(V: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """``T^{-1} = striu(V^T V) + diag(1/tau)`` of the UT transform: ``H_0 ... H_{k-1} = I - V T V^T``
+    with ``T = (T^{-1})^{-1}`` upper triangular (Puglisi 1992; Joffrain et al. 2006)."""
+    syrk = blas.get_blas_funcs("syrk", (V,))
+    Tinv = syrk(1.0, V, trans=1)  # upper triangle of V^T V (the lower one is zero)
+    Tinv.flat[:: V.shape[1] + 1] = 1.0 / tau
+    return Tinv
+
+
+def _ut_apply(V: np.ndarray, Tinv: np.ndarray, C: np.ndarray, *, right: bool, trans: bool) -> None:
+    """``C <- Q C``, ``Q^T C``, ``C Q`` or ``C Q^T`` in place (``C`` F-ordered), for the block
+    reflector ``Q = I - V T V^T`` given by ``(V, T^{-1})``: two GEMMs and a small ``?trsm``."""
+    gemm, trsm = blas.get_blas_funcs(("gemm", "trsm"), (C,))
+    if not right:  # Q C = C - V T (V^T C);  Q^T C = C - V T^T (V^T C)
+        W = gemm(1.0, V, C, trans_a=1)
+        W = trsm(1.0, Tinv, W, side=0, lower=0, trans_a=1 if trans else 0, overwrite_b=1)
+        out = gemm(-1.0, V, W, beta=1.0, c=C, overwrite_c=1)
+    else:  # C Q = C - (C V) T V^T;  C Q^T = C - (C V) T^T V^T
+        Y = gemm(1.0, C, V)
+        Y = trsm(1.0, Tinv, Y, side=1, lower=0, trans_a=1 if trans else 0, overwrite_b=1)
+        out = gemm(-1.0, Y, V, beta=1.0, c=C, trans_b=1, overwrite_c=1)
+    if out is not C:  # (f2py copied: the caller's buffer must hold the result)
+        C[...] = out
+
+
+def _dominant_subspace(M: np.ndarray, p: int, iters: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Approximate top-``p`` singular triplets ``(U_p, s_p, V_p)`` of ``M`` by subspace iteration
+    from a fixed Gaussian start (deterministic) and a Rayleigh-Ritz step: the Ritz values and
+    vectors of ``U^T M V = R^T`` from the last QR."""
+    n = M.shape[0]
+    dtype = M.dtype
+    V = np.linalg.qr(np.random.default_rng(2024).standard_normal((n, p)).astype(dtype))[0]
+    R = None
+    for _ in range(iters):
+        U = np.linalg.qr(M @ V)[0]
+        V, R = np.linalg.qr(M.T @ U)
+    Ub, s, Vbt = np.linalg.svd(R.T.astype(np.float64))  # R^T = U^T M V
+    return (U @ Ub.astype(dtype)), s, (V @ Vbt.T.astype(dtype))
+
+
+def _polar_deflated(
+    M: np.ndarray, max_iter: int, ns_switch: float, trace: list[float]
+) -> tuple[np.ndarray | None, Any, int]:
+    """The polar factor of ``M`` with a dominant singular subspace split off first, when ``M`` has
+    one: ``(Q, newton_steps_info, k)``, or ``(None, None, 0)`` when there is no (clean) split.
+
+    The top singular vectors of the Procrustes matrices of the ELM-AE are separated from the rest
+    by large gaps (the mean of the sigmoid codes: ``sigma_1 / sigma_2 ~ 300-4000``; often the
+    intrinsic dimension of the data after it). With orthonormal ``U_k, V_k`` spanning those
+    singular subspaces (subspace iteration, ``k <= DEFLATE_MAX_K`` at the largest gap
+    ``sigma_k / sigma_{k+1} >= DEFLATE_MIN_GAP``) and Householder completions ``Q_u``, ``Q_v``,
+    ``B = Q_u^T M Q_v`` is block diagonal up to ``E = [0 B12; B21 0]``; then
+    ``Q = Q_u diag(polar(B11), polar(B22)) Q_v^T`` is exactly the polar factor of ``M - Q_u E Q_v^T``.
+    The split is taken only when ``||E||_F <= 16 eps ||M||_F`` (a backward error below the rounding
+    of ``M = H^T T`` itself, ~ ``eps sqrt(N) ||M||``). ``B22`` has the condition ``sigma_{k+1} / sigma_n``, smaller by the
+    gap, so Newton needs one step fewer or two (2 n^3 flops each) for ~16 n^2 k flops here.
+    """
+    n = M.shape[0]
+    dtype = M.dtype
+    eps = float(np.finfo(dtype).eps)
+    if n < DEFLATE_MIN_N:
+        return None, None, 0
+    p = min(DEFLATE_MAX_K + 8, n // 4)
+    Up, s, Vp = _dominant_subspace(M, p)
+    ratios = s[: p - 8] / np.maximum(s[1 : p - 7], np.finfo(np.float64).tiny)
+    k = int(np.argmax(ratios)) + 1
+    if not ratios[k - 1] >= DEFLATE_MIN_GAP:
+        return None, None, 0
+    geqrf = lapack.get_lapack_funcs("geqrf", (M,))
+    Vu, tau_u, _w, info_u = geqrf(np.asfortranarray(Up[:, :k]))
+    Vv, tau_v, _w, info_v = geqrf(np.asfortranarray(Vp[:, :k]))
+    if info_u != 0 or info_v != 0 or not (np.all(tau_u != 0) and np.all(tau_v != 0)):
+        return None, None, 0
+    Vu, Vv = _unit_lower(Vu), _unit_lower(Vv)
+    Tu, Tv = _ut_factor(Vu, tau_u), _ut_factor(Vv, tau_v)
+    B = np.array(M, order="F")
+    _ut_apply(Vu, Tu, B, right=False, trans=True)  # Q_u^T M
+    _ut_apply(Vv, Tv, B, right=True, trans=False)  # Q_u^T M Q_v
+    off = np.sqrt(float(np.linalg.norm(B[:k, k:]) ** 2 + np.linalg.norm(B[k:, :k]) ** 2))
+    if not off <= DEFLATE_MAX_OFF * eps * float(np.linalg.norm(M)):
+        return None, None, 0
+    B22 = np.array(B[k:, k:], order="F")
+    B11 = B[:k, :k].astype(np.float64)
+    del B
+    Q22, its = _polar_newton(B22, max_iter, ns_switch, trace)
+    del B22
+    if Q22 is None:
+        return None, its, k
+    U11, _s, V11t = np.linalg.svd(B11)
+    Q = np.zeros((n, n), dtype=dtype, order="F")
+    Q[:k, :k] = U11 @ V11t
+    Q[k:, k:] = Q22
+    del Q22
+    _ut_apply(Vu, Tu, Q, right=False, trans=False)  # Q_u diag(...)
+    _ut_apply(Vv, Tv, Q, right=True, trans=True)  # ... Q_v^T
+    return Q, its, k
 
 
 def _polar(M: np.ndarray, method: str, max_iter: int, ns_switch: float) -> tuple[np.ndarray, SolveInfo]:
@@ -653,12 +782,16 @@ def _polar(M: np.ndarray, method: str, max_iter: int, ns_switch: float) -> tuple
     if method != "newton":
         raise ValueError(f"method must be 'auto', 'newton' or 'svd', got {method!r}")
     trace: list[float] = []
-    Q, its = _polar_newton(M, max_iter, ns_switch, trace)
+    Q, its, k = _polar_deflated(M, max_iter, ns_switch, trace)
+    if Q is None:
+        trace.clear()
+        k = 0
+        Q, its = _polar_newton(M, max_iter, ns_switch, trace)
     newton, schulz = its if isinstance(its, tuple) else (its, 0)
     if Q is not None and _looks_orthogonal(Q):
         return Q, SolveInfo(path="newton", iterations=newton + schulz,
                             extra={"newton_steps": newton, "newton_schulz_steps": schulz,
-                                   "trace": trace})
+                                   "deflated": k, "trace": trace})
     warnings.warn(
         f"Newton polar iteration failed (n={n}, {M.dtype}, {its} steps); using an SVD",
         NumericalWarning,
@@ -706,32 +839,142 @@ def random_orthonormal(rng: np.random.Generator, m: int, k: int, dtype: Any = np
     * ``m >= 2k`` (condition number of the Gaussian < 6): Cholesky-QR, ``Q = G R^{-1}`` with
       ``R = chol(G^T G)`` (``?syrk``, ``?potrf``, ``?trsm``): the unique QR with ``R_ii > 0``.
     * otherwise (square-ish, ill-conditioned Gaussians): Stewart (1980): the Householder vectors of
-      the QR of a Gaussian are themselves independent Gaussians of decreasing length, so they are
-      drawn directly and only ``?orgqr`` is run (no ``?geqrf``); columns are sign-corrected to
-      ``R_ii > 0``, giving exactly the Haar distribution.
+      the QR of a Gaussian are themselves independent Gaussians of decreasing length (``m - j``
+      numbers for the ``j``-th), so only those are drawn (the lower trapezoid of ``G``) and only
+      the Q factor is accumulated (no ``?geqrf``); columns are sign-corrected to ``R_ii > 0``,
+      giving exactly the Haar distribution.
 
-    The Gaussians are always drawn in float64 (``rng.standard_normal``), so float32 and float64
-    models see the same random numbers.
+    The Gaussians come from :func:`standard_normal` (drawn in float64 in fixed chunks, so float32
+    and float64 models see the same random numbers, whatever the number of threads).
     """
     dtype = float_dtype(dtype)
     if not (m >= k >= 1):
         raise ValueError(f"random_orthonormal needs m >= k >= 1, got {m} x {k}")
-    G = np.asfortranarray(rng.standard_normal((k, m)).T, dtype=dtype)  # F-order m x k
-    if m >= 2 * k:
-        syrk = blas.get_blas_funcs("syrk", (G,))
-        potrf = lapack.get_lapack_funcs("potrf", (G,))
-        trsm = blas.get_blas_funcs("trsm", (G,))
-        C = syrk(1.0, G, trans=1)
-        R, info = potrf(C, lower=0, overwrite_a=1, clean=1)
-        if info == 0:
-            return trsm(1.0, R, G, side=1, lower=0, overwrite_b=1)
-        # (never seen for m >= 2k) fall through to the Householder construction
-        G = np.asfortranarray(rng.standard_normal((k, m)).T, dtype=dtype)
-    tau, sign = _stewart_reflectors(G)
+    if m < 2 * k:
+        return _random_orthonormal_stewart(rng, m, k, dtype)
+    G = standard_normal(rng, m * k, dtype).reshape((m, k), order="F")  # F-order m x k
+    syrk = blas.get_blas_funcs("syrk", (G,))
+    potrf = lapack.get_lapack_funcs("potrf", (G,))
+    trsm = blas.get_blas_funcs("trsm", (G,))
+    C = syrk(1.0, G, trans=1)
+    R, info = potrf(C, lower=0, overwrite_a=1, clean=1)
+    if info == 0:
+        return trsm(1.0, R, G, side=1, lower=0, overwrite_b=1)
+    # (never seen for m >= 2k) the Householder construction
+    return _random_orthonormal_stewart(rng, m, k, dtype)
+
+
+def _random_orthonormal_stewart(rng: np.random.Generator, m: int, k: int, dtype: np.dtype) -> np.ndarray:
+    """Stewart's (1980) Haar matrix: ``k`` Gaussian reflectors of lengths ``m, m-1, ...``."""
+    G, tau, sign = random_reflectors(rng, m, k, dtype)
     Q = _householder_q(G, tau)
     del G
     Q *= sign[None, :]
     return Q
+
+
+def random_reflectors(rng: np.random.Generator, m: int, k: int, dtype: Any = np.float32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Householder form ``(G, tau, sign)`` of the Haar matrix that :func:`random_orthonormal`
+    returns for ``m < 2k`` (the same random numbers): ``Q = H_0 ... H_{k-1}[:, :k] diag(sign)``,
+    the reflectors ``H_j = I - tau_j v_j v_j^T`` below the diagonal of the F-ordered ``G``."""
+    dtype = float_dtype(dtype)
+    lengths = np.arange(m, m - k, -1)
+    z = standard_normal(rng, int(lengths.sum()), dtype)
+    G = np.zeros((m, k), dtype=dtype, order="F")
+    start = 0
+    for j, n_j in enumerate(lengths):  # column j, rows j.. (F-order columns are contiguous)
+        G[j:, j] = z[start : start + n_j]
+        start += n_j
+    del z
+    tau, sign = _stewart_reflectors(G)
+    return G, tau, sign
+
+
+def apply_reflectors_right(H: np.ndarray, G: np.ndarray, tau: np.ndarray, nb: int | None = None) -> float:
+    """``H <- H H_0 H_1 ... H_{n-1}`` in place for the square reflector set ``(G, tau)`` of
+    :func:`random_reflectors` (``H``: F-ordered ``N x n``); returns the flops spent.
+
+    Blocks of ``nb`` reflectors in the UT form ``I - V T V^T``, applied as ``H[:, j:] -=
+    ((H[:, j:] V) T) V^T`` (F-order column blocks are contiguous: no copies): about
+    ``2 N n^2 (1 + nb/n)`` flops, against ``4 n^3/3 + 2 N n^2`` for forming ``Q`` and multiplying.
+    """
+    nb = _HOUSEHOLDER_BLOCK if nb is None else nb
+    N, n = H.shape
+    if G.shape != (n, n) or not H.flags.f_contiguous:
+        raise ValueError(f"need an F-ordered N x {G.shape[0]} matrix for {G.shape} reflectors, got {H.shape}")
+    gemm, trsm = blas.get_blas_funcs(("gemm", "trsm"), (H,))
+    flops = 0.0
+    for j in range(0, n, nb):
+        e = min(j + nb, n)
+        V = _unit_lower(G[j:, j:e])
+        Tinv = _ut_factor(V, tau[j:e])
+        C = H[:, j:]
+        Y = gemm(1.0, C, V)  # N x b
+        Y = trsm(1.0, Tinv, Y, side=1, lower=0, overwrite_b=1)  # (H V) T
+        out = gemm(-1.0, Y, V, beta=1.0, c=C, trans_b=1, overwrite_c=1)
+        if not np.shares_memory(out, H):  # (f2py copied; never for F-ordered column blocks)
+            C[...] = out
+        flops += 4.0 * N * (n - j) * (e - j) + N * (e - j) ** 2
+    return flops
+
+
+def transpose_copy(X: np.ndarray) -> np.ndarray:
+    """``X`` (2-D) as a new F-ordered array, copied in cache-sized tiles on all cores (a plain
+    ``np.asfortranarray`` of a C-ordered array is a slow strided copy)."""
+    N, n = X.shape
+    out = np.empty((N, n), dtype=X.dtype, order="F")
+    if not X.flags.c_contiguous or X.size < _PARALLEL_MIN:
+        out[...] = X
+        return out
+    tile = 256
+
+    def rows(r0: int, r1: int) -> None:
+        for i in range(r0, r1, tile):
+            ie = min(i + tile, r1)
+            for j in range(0, n, tile):
+                je = min(j + tile, n)
+                out[i:ie, j:je] = X[i:ie, j:je]
+
+    _parallel(rows, _spans(N, _n_threads(), tile))
+    return out
+
+
+#: normals per independent stream of :func:`standard_normal` (fixed: the numbers depend only on
+#: the generator and the count, never on the number of threads)
+_RNG_CHUNK = 1 << 20
+
+
+def standard_normal(rng: np.random.Generator, count: int, dtype: Any = np.float64) -> np.ndarray:
+    """``count`` iid standard normal numbers (1-D, ``dtype``), drawn in float64 and rounded to
+    ``dtype`` (float32 and float64 callers get the same numbers).
+
+    Chunk ``i`` (``_RNG_CHUNK`` numbers) comes from the ``i``-th child of ``rng.spawn``, the
+    chunks drawn on all cores at once (numpy's generators release the GIL) through a small
+    float64 buffer per thread: about 4x faster than one ``rng.standard_normal(count)`` plus a
+    cast on two cores, and deterministic given ``rng`` (``spawn`` does not consume ``rng``'s
+    stream; it advances its count of children, so a second call gives new numbers).
+    """
+    dtype = np.dtype(dtype)
+    count = int(count)
+    out = np.empty(count, dtype=dtype)
+    n_chunks = -(-count // _RNG_CHUNK)
+    if n_chunks == 0:
+        return out
+    children = rng.spawn(n_chunks)
+    n_workers = min(_n_threads(), n_chunks)
+
+    def work(w: int) -> None:
+        buf = np.empty(min(_RNG_CHUNK, count), dtype=np.float64)
+        for i in range(w, n_chunks, n_workers):
+            a, b = i * _RNG_CHUNK, min((i + 1) * _RNG_CHUNK, count)
+            if dtype == np.float64:
+                children[i].standard_normal(out=out[a:b])
+            else:
+                children[i].standard_normal(out=buf[: b - a])
+                out[a:b] = buf[: b - a]
+
+    _parallel(work, [(w,) for w in range(n_workers)])
+    return out
 
 
 def orthonormal_flops(m: int, k: int) -> float:
@@ -761,8 +1004,11 @@ def _householder_q(G: np.ndarray, tau: np.ndarray, nb: int = _HOUSEHOLDER_BLOCK)
     """
     m, k = G.shape
     syrk, trsm, gemm = blas.get_blas_funcs(("syrk", "trsm", "gemm"), (G,))
+    # two flat buffers hold the growing trailing blocks in turn (contiguous F-order prefixes):
+    # allocated, and page-faulted in, once
+    bufs = [np.empty(m * k, dtype=G.dtype), np.empty(m * k, dtype=G.dtype)]
     C: np.ndarray | None = None  # Q[e:, e:] accumulated so far (F-order)
-    for j in reversed(range(0, k, nb)):
+    for step, j in enumerate(reversed(range(0, k, nb))):
         e = min(j + nb, k)
         b = e - j
         V = np.array(G[j:, j:e], order="F")  # (m-j) x b, unit lower trapezoidal
@@ -773,14 +1019,16 @@ def _householder_q(G: np.ndarray, tau: np.ndarray, nb: int = _HOUSEHOLDER_BLOCK)
         Tinv.flat[:: b + 1] = 1.0 / tau[j:e]
         W = np.empty((b, k - j), dtype=G.dtype, order="F")  # V^T diag(I, C), blockwise
         W[:, :b] = V[:b].T
-        D = np.zeros((m - j, k - j), dtype=G.dtype, order="F")
+        D = bufs[step % 2][: (m - j) * (k - j)].reshape((m - j, k - j), order="F")
+        D[:, :b] = 0
         D[np.arange(b), np.arange(b)] = 1
         if C is not None:
             W[:, b:] = gemm(1.0, V[b:], C, trans_a=1)
+            D[:b, b:] = 0
             D[b:, b:] = C
-        del C
         W = trsm(1.0, Tinv, W, side=0, lower=0, overwrite_b=1)
         C = gemm(-1.0, V, W, beta=1.0, c=D, overwrite_c=1)
+        assert np.shares_memory(C, D)
         del D, V, W
     assert C is not None
     return C
