@@ -39,7 +39,9 @@ class ELMAutoEncoder(BaseModel):
 
     1. draw ``A`` (``d x L``) and ``b`` (``L``) from the generator of
        ``(random_state, crc32(name), layer_index)`` (weights first, then bias);
-    2. ``H = g(X A + b)`` (eq. 9 with the random weights);
+    2. ``H = g(X A + b)`` (eq. 9 with the random weights; a wide square Haar ``A`` is applied to
+       ``X`` as its Householder reflectors without being formed, see
+       :func:`~mmdelm.models.elm.random_hidden_layer`);
     3. ``beta`` (``L x d``) with ``H beta ~ X``: eq. (7)/(8) (``solver="ridge"``), or the orthogonal
        Procrustes solution of eq. (13) (``solver="procrustes"``); ``"auto"`` takes Procrustes
        exactly when ``L == d``, as the paper does;
@@ -136,7 +138,7 @@ class ELMAutoEncoder(BaseModel):
             weights=self.weights, bias=self.bias, scale=float(self.weight_scale), dtype=dtype,
         )
         if solver == "procrustes":
-            beta, info = procrustes(H, X, method=self.polar)
+            beta, info = procrustes(H, X, method=self.polar, check_finite=False)
         else:
             beta, info = solve_ridge(H, X, lam, form=self.form, rcond_min=self.rcond_min, check_finite=False)
         W = beta.T  # eq. (14); C-contiguous d x L view of the F-ordered beta

@@ -2,9 +2,13 @@
 random orthonormal weights.
 
 Everything here works in the dtype of its inputs (float32 or float64), calls BLAS/LAPACK
-through :mod:`scipy.linalg` directly (``syrk``, ``potrf``/``potrs``, ``getrf``/``getrs``,
-``symm``, ``trsm``, ``orgqr``), keeps Fortran/C orders such that no hidden transposed copy is
-made, and never forms an explicit inverse of a Gram matrix. Failures are never silent: a
+through :mod:`scipy.linalg` directly (``syrk``, ``potrf``/``potrs``, ``getrf``/``trtri``,
+``symm``, ``trsm``, ``gemm``, ``geqrf``), keeps Fortran/C orders such that no hidden transposed
+copy is made, and never forms an explicit inverse of a Gram matrix. Memory-bound elementwise
+passes (activation, Newton updates, Gaussian draws) run in cache-sized blocks on a small thread
+pool (:func:`_n_threads`: the usable CPUs, capped by ``MMDELM_NUM_THREADS`` /
+``OPENBLAS_NUM_THREADS`` / ``OMP_NUM_THREADS``); their results never depend on the number of
+threads. :func:`profile` collects the seconds and flops of each phase. Failures are never silent: a
 factorisation that fails or is too ill-conditioned falls back to a robust float64 solver with a
 :class:`NumericalWarning`, and a non-finite result raises :class:`numpy.linalg.LinAlgError`.
 
@@ -614,21 +618,26 @@ def _polar_newton(
 
 
 def polar_factor(
-    M: np.ndarray, *, method: str = "auto", max_iter: int = 30, ns_switch: float = 5e-2
+    M: np.ndarray, *, method: str = "auto", max_iter: int = 30, ns_switch: float = 5e-2,
+    check_finite: bool = True,
 ) -> tuple[np.ndarray, SolveInfo]:
     """Orthogonal polar factor ``U V^T`` of the square matrix ``M = U S V^T`` (eq. 13).
 
-    ``method="newton"``: scaled Newton iteration (LU: ``?getrf`` + ``?getrs``, ~2.7 n^3 flops per
-    step, 6-8 steps for the very ill-conditioned Procrustes matrices of the ELM-AE) with
-    Newton-Schulz polishing; ``"svd"``: ``?gesdd`` (``?gesvd`` if it fails); ``"auto"``: SVD below
-    ``n = POLAR_SVD_MAX_N``, Newton above. The Newton result is checked (finite, orthogonal on
-    random probes) and replaced by the SVD one, with a :class:`NumericalWarning`, if it fails.
-    For a rank-deficient ``M`` any orthogonal completion on the null space is a maximiser of
-    ``tr(Q^T M)``; which one is returned depends on the method (rounding decides it).
+    ``method="newton"``: scaled Newton iteration (LU and the inverse from its factors, 2 n^3 flops
+    per step, 5-7 steps for the very ill-conditioned Procrustes matrices of the ELM-AE), after
+    splitting off a dominant singular subspace when one is separated by a large gap
+    (:func:`_polar_deflated`: one or two steps fewer), with Newton-Schulz polishing when the last
+    step leaves more than the rounding level; ``"svd"``: ``?gesdd`` (``?gesvd`` if it fails);
+    ``"auto"``: SVD below ``n = POLAR_SVD_MAX_N``, Newton above. The Newton result is checked
+    (finite, orthogonal on random probes) and replaced by the SVD one, with a
+    :class:`NumericalWarning`, if it fails. For a rank-deficient ``M`` any orthogonal completion
+    on the null space is a maximiser of ``tr(Q^T M)``; which one is returned depends on the
+    method (rounding decides it). ``check_finite=False`` skips the NaN/inf scan (callers whose
+    ``M`` comes from validated data).
     """
     if M.ndim != 2 or M.shape[0] != M.shape[1]:
         raise ValueError(f"polar_factor needs a square matrix, got {M.shape}")
-    if not np.isfinite(M).all():
+    if check_finite and not np.isfinite(M).all():
         raise ValueError("M contains NaN or infinity")
     n = M.shape[0]
     if method == "auto":
@@ -814,16 +823,17 @@ def _looks_orthogonal(Q: np.ndarray, probes: int = 3) -> bool:
 
 
 def procrustes(
-    H: np.ndarray, T: np.ndarray, *, method: str = "auto"
+    H: np.ndarray, T: np.ndarray, *, method: str = "auto", check_finite: bool = True
 ) -> tuple[np.ndarray, SolveInfo]:
     """Orthogonal ``beta`` (``L x L``) minimising ``||H beta - T||_F`` (eq. 13): the polar factor
-    of ``M = H^T T``. ``H`` and ``T`` must have the same shape."""
+    of ``M = H^T T``. ``H`` and ``T`` must have the same shape; ``check_finite=False`` skips the
+    NaN/inf scan (callers that validated ``H`` and ``T``)."""
     if H.shape != T.shape:
         raise ValueError(f"Procrustes needs H and T of equal shape, got {H.shape} and {T.shape}")
     t0 = _tic()
     M = (T.T @ H).T  # F-order H^T T without a transposed copy
     _toc("gram", t0, 2.0 * H.shape[0] * H.shape[1] * T.shape[1])
-    return polar_factor(M, method=method)
+    return polar_factor(M, method=method, check_finite=check_finite)
 
 
 # --------------------------------------------------------------------------------------------
