@@ -333,8 +333,12 @@ def test_detect_on_real_pcd0100(real, tiny_models):
         assert (geometry.opening, geometry.plate_length) == pytest.approx((g.opening_px, g.plate_length_px))
     as_json = json.loads(json.dumps([g.to_dict() for g in result.grasps]))
     assert as_json[0]["corners"] == result.grasps[0].corners.tolist()
-    # Fitted on this very image's labelled grasps, the tiny model's best grasp is one of them.
-    assert grasp_match(result.grasps[0].corners, positives)
+    # The search can find the labelled grasps: each positive is matched by some candidate (which
+    # of them a tiny model ranks first depends on its random weights, so that is not asserted).
+    views = rotate_views(rgb_to_yuv(rgb), depth, region, DetectionSettings())
+    candidates = find_candidates(views, DetectionSettings(), depth.shape)
+    for positive in positives:
+        assert any(grasp_match(c, positive[None]) for c in candidates.corners)
     expected = {"region", "rotate", "candidates", "patches_prune", "score_prune", "patches_final",
                 "score_final", "nms", "total"}
     assert set(result.timings) == expected
