@@ -8,7 +8,10 @@ on synthetic data the generator's own rule also judges every top-1 grasp.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
+
+import numpy as np
 
 import pandas as pd
 from omegaconf import DictConfig
@@ -36,6 +39,14 @@ from stages._app import hydra_app, to_dict
 log = logging.getLogger(__name__)
 
 
+def oracle(raw: Path) -> Callable[[int, np.ndarray], bool]:
+    """(image id, corners (4, 2)) -> whether the generator's rule calls that rectangle graspable."""
+    def judge(image_id: int, corners: np.ndarray) -> bool:
+        return judge_grasp(load_scene(raw, image_id), corners).positive
+
+    return judge
+
+
 def run(cfg: DictConfig) -> None:
     patches = PatchSet.load(cfg.paths.patches)
     splits = load_splits(cfg.paths.splits)
@@ -47,11 +58,7 @@ def run(cfg: DictConfig) -> None:
     final_params, prune_params = scorer_params(to_dict(cfg.model), cfg.scorer.model, cfg.scorer.prune,
                                                cfg.scorer.prune_n_hidden)
     # Synthetic data keeps each scene's geometry: the generator's own rule judges the top-1 grasps.
-    judge = None
-    if (raw / SCENE_FOLDER).is_dir():
-        def judge(image_id: int, corners) -> bool:
-            return judge_grasp(load_scene(raw, image_id), corners).positive
-
+    judge = oracle(raw) if (raw / SCENE_FOLDER).is_dir() else None
     results = []
     for split in cfg.evaluate.splits:
         folds = splits[split]

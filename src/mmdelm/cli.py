@@ -71,7 +71,7 @@ def positive_int(text: str) -> int:
     return value
 
 
-PREDICT_HELP = f"""\
+PREDICT_HELP = """\
 Find the best grasp rectangles in RGB-D images with a shipped model.
 
 For each image, writes into --out:

@@ -20,7 +20,6 @@ import numpy as np
 from mmdelm.data.cornell import SampleFiles, load_sample, read_background_mapping, read_rgb
 from mmdelm.detection import DetectionSettings, Scorer, ScoringModel, detect
 from mmdelm.evaluation.detection import grasp_match
-from mmdelm.evaluation.splits import fold_indices
 from mmdelm.evaluation.staged import model_inputs
 from mmdelm.features.dataset import PatchSet
 from mmdelm.features.patches import PatchSettings
