@@ -468,17 +468,12 @@ def test_profile_records_phases_and_flops():
     assert la._PROFILE is None  # off again outside the block
 
 
-def test_random_hidden_layer_applies_the_same_square_weights_without_forming_them():
-    from mmdelm.models.elm import REFLECTOR_PROJECTION_MIN, hidden_layer, random_hidden_layer
-
-    n = REFLECTOR_PROJECTION_MIN + 37
-    X = np.random.default_rng(18).standard_normal((90, n))
-    kw = dict(weights="orthogonal", bias="unit", scale=0.5, dtype=np.dtype(np.float64))
-    H, b = random_hidden_layer(X, layer_rng(2, "rgb", 1), n, **kw)
-    A, b_ref = random_hidden_weights(layer_rng(2, "rgb", 1), n, n, **kw)
-    np.testing.assert_array_equal(b, b_ref)
-    np.testing.assert_allclose(H, hidden_layer(X, A, b_ref), atol=1e-13)
-    assert H.flags.f_contiguous
-    H_small, _ = random_hidden_layer(X[:, :40], layer_rng(2, "rgb", 1), 40, **kw)  # small: A is formed
-    A_small, b_small = random_hidden_weights(layer_rng(2, "rgb", 1), 40, 40, **kw)
-    np.testing.assert_array_equal(H_small, hidden_layer(X[:, :40], A_small, b_small))
+def test_procrustes_may_use_its_own_matrix_and_still_matches_svd():
+    M, _s = _dominant_case(300, 3, 1e4, 19, np.float64)
+    Q_keep, info_keep = polar_factor(M.copy(order="F"), method="newton")
+    scratch = M.copy(order="F")
+    Q_over, info_over = polar_factor(scratch, method="newton", overwrite_m=True)
+    assert info_over.extra["deflated"] == info_keep.extra["deflated"] == 3
+    np.testing.assert_allclose(Q_over, Q_keep, atol=1e-12)
+    U, _s2, Vt = np.linalg.svd(M)
+    np.testing.assert_allclose(Q_over, U @ Vt, atol=1e-9)

@@ -17,7 +17,7 @@ from ._base import (
     stack_name_hash,
     sub_state,
 )
-from .elm import _check_choice, _check_lam, hidden_layer, random_hidden_layer
+from .elm import _check_choice, _check_lam, hidden_layer, random_hidden_weights
 from .linalg import SolveInfo, float_dtype, procrustes, solve_ridge
 
 __all__ = ["ELMAutoEncoder", "ELMAEStack"]
@@ -39,9 +39,7 @@ class ELMAutoEncoder(BaseModel):
 
     1. draw ``A`` (``d x L``) and ``b`` (``L``) from the generator of
        ``(random_state, crc32(name), layer_index)`` (weights first, then bias);
-    2. ``H = g(X A + b)`` (eq. 9 with the random weights; a wide square Haar ``A`` is applied to
-       ``X`` as its Householder reflectors without being formed, see
-       :func:`~mmdelm.models.elm.random_hidden_layer`);
+    2. ``H = g(X A + b)`` (eq. 9 with the random weights);
     3. ``beta`` (``L x d``) with ``H beta ~ X``: eq. (7)/(8) (``solver="ridge"``), or the orthogonal
        Procrustes solution of eq. (13) (``solver="procrustes"``); ``"auto"`` takes Procrustes
        exactly when ``L == d``, as the paper does;
@@ -133,10 +131,12 @@ class ELMAutoEncoder(BaseModel):
         if solver == "procrustes" and L != d:
             raise ValueError(f"solver='procrustes' needs n_hidden == n_features, got {L} and {d}")
         seed = resolve_seed(self.random_state)
-        H, b = random_hidden_layer(
-            X, layer_rng(seed, self.name, self.layer_index), L,
+        A, b = random_hidden_weights(
+            layer_rng(seed, self.name, self.layer_index), d, L,
             weights=self.weights, bias=self.bias, scale=float(self.weight_scale), dtype=dtype,
         )
+        H = hidden_layer(X, A, b)
+        del A
         if solver == "procrustes":
             beta, info = procrustes(H, X, method=self.polar, check_finite=False)
         else:

@@ -17,11 +17,8 @@ from .linalg import (
     orthonormal_flops,
     random_orthonormal,
     sigmoid_,
-    random_reflectors,
-    apply_reflectors_right,
     solve_ridge,
     standard_normal,
-    transpose_copy,
 )
 from .preprocessing import Standardizer
 
@@ -114,8 +111,13 @@ class RidgeReadout(BaseModel):
         return T
 
     def fit(self, H: Any, y: Any) -> "RidgeReadout":
-        dtype, lam = self._validate()
-        H = check_array(H, dtype, name="H")
+        dtype, _lam = self._validate()
+        return self._fit_valid(check_array(H, dtype, name="H"), y)
+
+    def _fit_valid(self, H: np.ndarray, y: Any) -> "RidgeReadout":
+        """``fit`` on an ``H`` known to be a finite 2-D array of the model dtype (computed from
+        validated data, e.g. :class:`ELMClassifier`'s hidden layer): no second scan of it."""
+        _dtype, lam = self._validate()
         y = check_labels(y, H.shape[0])
         classes = np.unique(y)
         if classes.shape[0] < 2:
@@ -223,49 +225,6 @@ def _random_bias(rng: np.random.Generator, n_hidden: int, bias: str, dtype: np.d
     else:
         raise ValueError(f"bias must be 'unit', 'normal', 'uniform' or 'zero', got {bias!r}")
     return b.astype(dtype)
-
-
-#: square orthogonal random layers at least this wide are applied as Householder reflectors
-REFLECTOR_PROJECTION_MIN = 512
-
-
-def random_hidden_layer(
-    X: np.ndarray,
-    rng: np.random.Generator,
-    n_hidden: int,
-    *,
-    weights: str,
-    bias: str,
-    scale: float,
-    dtype: np.dtype,
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(g(X A + b), b)`` for ``A, b = random_hidden_weights(rng, X.shape[1], n_hidden, ...)``:
-    the same random numbers, so the same layer up to rounding.
-
-    A square Haar ``A`` (``weights="orthogonal"``, ``n_hidden == X.shape[1] >=
-    REFLECTOR_PROJECTION_MIN``) is never formed: its ``n`` Householder reflectors
-    (:func:`~mmdelm.models.linalg.random_reflectors`) are applied to an F-ordered copy of ``X``
-    in blocks (:func:`~mmdelm.models.linalg.apply_reflectors_right`), ``2 N n^2 (1 + 512/n)``
-    flops instead of ``4 n^3/3 + 2 N n^2``; ``H`` is then F-ordered. Otherwise ``A`` is drawn and
-    :func:`hidden_layer` applied.
-    """
-    d = X.shape[1]
-    if not (weights == "orthogonal" and n_hidden == d and d >= REFLECTOR_PROJECTION_MIN):
-        A, b = random_hidden_weights(rng, d, n_hidden, weights=weights, bias=bias, scale=scale, dtype=dtype)
-        H = hidden_layer(X, A, b)
-        return H, b
-    t0 = _tic()
-    G, tau, sign = random_reflectors(rng, d, d, dtype)
-    b = _random_bias(rng, n_hidden, bias, dtype)
-    _toc("weights", t0, 0.0)
-    t0 = _tic()
-    H = transpose_copy(X)
-    flops = apply_reflectors_right(H, G, tau)
-    del G
-    H *= (sign * dtype.type(scale))[None, :]
-    bias_sigmoid_(H, b)
-    _toc("projection", t0, flops)
-    return H, b
 
 
 def fit_input(X: Any, dtype: np.dtype, standardize: bool) -> tuple[Standardizer | None, np.ndarray]:
@@ -412,7 +371,7 @@ class ELMClassifier(ReadoutPredictor, BaseModel):
                 A, b = future.result()
         H = hidden_layer(Xs, A, b)
         del Xs
-        readout.fit(H, y)
+        readout._fit_valid(H, y)  # H = g(X A + b) of the validated X: finite
         self.seed_ = seed
         self.standardizer_ = std
         self.input_weights_ = A

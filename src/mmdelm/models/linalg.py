@@ -48,7 +48,6 @@ __all__ = [
     "orthonormal_flops",
     "standard_normal",
     "random_reflectors",
-    "apply_reflectors_right",
 ]
 
 #: Polar factors of matrices smaller than this are computed by an SVD under ``method="auto"``.
@@ -504,14 +503,14 @@ def _newton_update(out: np.ndarray, X: np.ndarray, Zp: np.ndarray, a: float, b: 
                    tile: int = 256) -> tuple[float, float]:
     """``out = a X + b Zp^T`` for F-ordered square arrays, in ``tile x tile`` blocks (the
     transposed operand is read a cache-sized tile at a time), the column blocks shared by the
-    cores; returns ``(||out - X||_F, ||out||_F)`` (summed tile by tile in float64)."""
+    cores; returns ``(||out - X||_F, ||out||_F)``."""
     n = X.shape[0]
     dt = X.dtype.type
     a_, b_ = dt(a), dt(b)
 
-    def cols(j0: int, j1: int) -> tuple[float, float]:
+    def cols(j0: int, j1: int) -> float:
         buf = np.empty(tile * tile, dtype=X.dtype)
-        ss_d = ss_o = 0.0
+        ss_d = 0.0
         for j in range(j0, j1, tile):
             je = min(j + tile, j1)
             for i in range(0, n, tile):
@@ -524,15 +523,15 @@ def _newton_update(out: np.ndarray, X: np.ndarray, Zp: np.ndarray, a: float, b: 
                 o += t
                 np.subtract(o, x, out=t)
                 ss_d += float(np.dot(t.ravel(), t.ravel()))
-                ss_o += float(np.einsum("ij,ij->", o, o, dtype=np.float64))
-        return ss_d, ss_o
+        return ss_d
 
     parts = _parallel(cols, _spans(n, _n_threads(), tile))
-    return float(np.sqrt(sum(p[0] for p in parts))), float(np.sqrt(sum(p[1] for p in parts)))
+    return float(np.sqrt(sum(parts))), float(np.linalg.norm(out.reshape(-1, order="F")))
 
 
 def _polar_newton(
-    M: np.ndarray, max_iter: int, ns_switch: float, trace: list[float] | None = None
+    M: np.ndarray, max_iter: int, ns_switch: float, trace: list[float] | None = None,
+    norm2: float | None = None, overwrite: bool = False,
 ) -> tuple[np.ndarray | None, Any]:
     """Scaled Newton iteration ``X <- (z X + X^{-T}/z)/2`` (Higham 1986) with the Byers-Xu (2008)
     scaling sequence, then Newton-Schulz ``X <- X (3I - X^T X)/2`` polishing once the iterate is in
@@ -549,12 +548,15 @@ def _polar_newton(
     eps = float(np.finfo(dtype).eps)
     # target deviation of the singular values from 1: the rounding level of an n x n product
     tol = 10.0 * np.sqrt(n) * eps
-    a = _power_norm2(M)
+    a = _power_norm2(M) if norm2 is None else float(norm2)  # (norm2: an estimate of ||M||_2 known already)
     if a == 0.0:
         return np.eye(n, dtype=dtype, order="F"), 0
     if not np.isfinite(a):
         return None, 0
-    X = np.asfortranarray(M / dtype.type(a))
+    if overwrite and M.flags.f_contiguous:  # (M is the caller's scratch: scale it in place)
+        X = np.divide(M, dtype.type(a), out=M)
+    else:
+        X = np.asfortranarray(M / dtype.type(a))
     buf1 = np.empty((n, n), dtype=dtype, order="F")
     buf2 = np.empty((n, n), dtype=dtype, order="F")
     deltas: list[float] = trace if trace is not None else []
@@ -564,7 +566,9 @@ def _polar_newton(
     err = np.inf  # predicted deviation of the current iterate's singular values from 1
     k = 0
     while k < max_iter:
+        t_lu = _tic()
         Z, pinv = _lu_inverse(X, buf1, buf2)  # Z lives in buf2; buf1 holds the LU factors
+        _toc("polar/lu-inverse", t_lu, 2.0 * n**3)
         beta = 0.0
         ok = Z is not None
         if ok and zeta is None:
@@ -591,7 +595,9 @@ def _polar_newton(
             zeta = zeta_next
             zeta_next = 1.0 / np.sqrt((zeta + 1.0 / zeta) / 2.0)
         np.take(Z.T, pinv, axis=0, out=buf1.T, mode="clip")  # X^{-1} = Z[:, pinv], in the LU's memory
+        t_up = _tic()
         d_num, d_den = _newton_update(buf2, X, buf1, 0.5 * zeta, 0.5 / zeta)  # next iterate, in Z's memory
+        _toc("polar/update", t_up, 0.0)
         if not (np.isfinite(d_num) and np.isfinite(d_den)) or d_den == 0.0:
             return None, k  # (an overflowing inverse: the caller falls back to the SVD)
         d = d_num / d_den
@@ -606,6 +612,7 @@ def _polar_newton(
     del buf1, buf2
     symm, syrk = blas.get_blas_funcs(("symm", "syrk"), (X,))
     ns = 0
+    t_ns = _tic()
     while err > tol and ns < 4:
         S = syrk(1.0, X, trans=1)  # X^T X (upper triangle)
         P = symm(-0.5, S, X, side=1, lower=0)  # -0.5 X S  (B and C must not alias in BLAS)
@@ -614,12 +621,13 @@ def _polar_newton(
         X = P
         err = 1.5 * err * err
         ns += 1
+    _toc("polar/newton-schulz", t_ns, 3.0 * n**3 * ns)
     return np.asfortranarray(X), (k, ns)
 
 
 def polar_factor(
     M: np.ndarray, *, method: str = "auto", max_iter: int = 30, ns_switch: float = 5e-2,
-    check_finite: bool = True,
+    check_finite: bool = True, overwrite_m: bool = False,
 ) -> tuple[np.ndarray, SolveInfo]:
     """Orthogonal polar factor ``U V^T`` of the square matrix ``M = U S V^T`` (eq. 13).
 
@@ -633,7 +641,8 @@ def polar_factor(
     :class:`NumericalWarning`, if it fails. For a rank-deficient ``M`` any orthogonal completion
     on the null space is a maximiser of ``tr(Q^T M)``; which one is returned depends on the
     method (rounding decides it). ``check_finite=False`` skips the NaN/inf scan (callers whose
-    ``M`` comes from validated data).
+    ``M`` comes from validated data); ``overwrite_m=True`` lets the Newton path use ``M``'s
+    memory (its content is then undefined).
     """
     if M.ndim != 2 or M.shape[0] != M.shape[1]:
         raise ValueError(f"polar_factor needs a square matrix, got {M.shape}")
@@ -643,7 +652,7 @@ def polar_factor(
     if method == "auto":
         method = "svd" if n < POLAR_SVD_MAX_N else "newton"
     t0 = _tic()
-    Q, info = _polar(M, method, max_iter, ns_switch)
+    Q, info = _polar(M, method, max_iter, ns_switch, overwrite_m)
     _toc("polar", t0, polar_flops(n, info))
     return Q, info
 
@@ -665,10 +674,10 @@ def polar_flops(n: int, info: SolveInfo) -> float:
 
 
 #: largest dominant subspace that is split off, and the smallest matrix this is tried on
-DEFLATE_MAX_K = 48
+DEFLATE_MAX_K = 64
 DEFLATE_MIN_N = 256
 #: required gap sigma_k / sigma_{k+1} between the split-off subspace and the rest
-DEFLATE_MIN_GAP = 100.0
+DEFLATE_MIN_GAP = 50.0
 #: largest backward error of the split, in units of eps ||M||_F (the rounding level of the two
 #: block-reflector products is a few units)
 DEFLATE_MAX_OFF = 16.0
@@ -709,23 +718,47 @@ def _ut_apply(V: np.ndarray, Tinv: np.ndarray, C: np.ndarray, *, right: bool, tr
         C[...] = out
 
 
-def _dominant_subspace(M: np.ndarray, p: int, iters: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _orth64(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(Q, R)`` with ``Y = Q R``, ``Q`` (float64) with orthonormal columns: Cholesky-QR twice in
+    float64 (a few BLAS calls; LAPACK's QR of a tall thin matrix is dominated by its panel
+    overheads), Householder QR when the Gram matrix is too ill-conditioned for that."""
+    Q = np.asarray(Y, dtype=np.float64)
+    R = np.eye(Q.shape[1])
+    try:
+        for _ in range(2):
+            C = np.linalg.cholesky(Q.T @ Q).T  # upper: Q^T Q = C^T C
+            Q = scipy.linalg.solve_triangular(C, Q.T, trans="T", lower=False, check_finite=False).T
+            R = C @ R
+        if np.abs(Q.T @ Q - np.eye(Q.shape[1])).max() < 1e-10:
+            return Q, R
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.qr(np.asarray(Y, dtype=np.float64))
+
+
+def _dominant_subspace(M: np.ndarray, p: int, iters: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Approximate top-``p`` singular triplets ``(U_p, s_p, V_p)`` of ``M`` by subspace iteration
     from a fixed Gaussian start (deterministic) and a Rayleigh-Ritz step: the Ritz values and
-    vectors of ``U^T M V = R^T`` from the last QR."""
+    vectors of ``U^T M V = R^T`` from the last orthonormalisation (:func:`_orth64`). A subspace
+    behind a gap ``g`` is then accurate to about ``g^(-2 iters)`` (default 2 iterations in
+    float32, 3 in float64): below the rounding level for the gaps that are used
+    (``>= DEFLATE_MIN_GAP``); whether it is accurate enough is checked afterwards anyway."""
     n = M.shape[0]
     dtype = M.dtype
-    V = np.linalg.qr(np.random.default_rng(2024).standard_normal((n, p)).astype(dtype))[0]
-    R = None
+    if iters is None:
+        iters = 2 if np.finfo(dtype).eps > 1e-10 else 3
+    V = _orth64(np.random.default_rng(2024).standard_normal((n, p)))[0].astype(dtype)
+    R = U = None
     for _ in range(iters):
-        U = np.linalg.qr(M @ V)[0]
-        V, R = np.linalg.qr(M.T @ U)
-    Ub, s, Vbt = np.linalg.svd(R.T.astype(np.float64))  # R^T = U^T M V
+        U = _orth64(M @ V)[0].astype(dtype)
+        V, R = _orth64(M.T @ U)
+        V = V.astype(dtype)
+    Ub, s, Vbt = np.linalg.svd(R.T)  # R^T = U^T M V
     return (U @ Ub.astype(dtype)), s, (V @ Vbt.T.astype(dtype))
 
 
 def _polar_deflated(
-    M: np.ndarray, max_iter: int, ns_switch: float, trace: list[float]
+    M: np.ndarray, max_iter: int, ns_switch: float, trace: list[float], overwrite: bool = False
 ) -> tuple[np.ndarray | None, Any, int]:
     """The polar factor of ``M`` with a dominant singular subspace split off first, when ``M`` has
     one: ``(Q, newton_steps_info, k)``, or ``(None, None, 0)`` when there is no (clean) split.
@@ -733,7 +766,7 @@ def _polar_deflated(
     The top singular vectors of the Procrustes matrices of the ELM-AE are separated from the rest
     by large gaps (the mean of the sigmoid codes: ``sigma_1 / sigma_2 ~ 300-4000``; often the
     intrinsic dimension of the data after it). With orthonormal ``U_k, V_k`` spanning those
-    singular subspaces (subspace iteration, ``k <= DEFLATE_MAX_K`` at the largest gap
+    singular subspaces (subspace iteration; ``k <= DEFLATE_MAX_K`` the widest split with a gap
     ``sigma_k / sigma_{k+1} >= DEFLATE_MIN_GAP``) and Householder completions ``Q_u``, ``Q_v``,
     ``B = Q_u^T M Q_v`` is block diagonal up to ``E = [0 B12; B21 0]``; then
     ``Q = Q_u diag(polar(B11), polar(B22)) Q_v^T`` is exactly the polar factor of ``M - Q_u E Q_v^T``.
@@ -747,11 +780,13 @@ def _polar_deflated(
     if n < DEFLATE_MIN_N:
         return None, None, 0
     p = min(DEFLATE_MAX_K + 8, n // 4)
+    t_split = _tic()
     Up, s, Vp = _dominant_subspace(M, p)
     ratios = s[: p - 8] / np.maximum(s[1 : p - 7], np.finfo(np.float64).tiny)
-    k = int(np.argmax(ratios)) + 1
-    if not ratios[k - 1] >= DEFLATE_MIN_GAP:
+    gaps = np.flatnonzero(ratios >= DEFLATE_MIN_GAP)
+    if gaps.size == 0:
         return None, None, 0
+    k = int(gaps[-1]) + 1  # the widest split behind a large gap: the smallest condition left
     geqrf = lapack.get_lapack_funcs("geqrf", (M,))
     Vu, tau_u, _w, info_u = geqrf(np.asfortranarray(Up[:, :k]))
     Vv, tau_v, _w, info_v = geqrf(np.asfortranarray(Vp[:, :k]))
@@ -759,30 +794,46 @@ def _polar_deflated(
         return None, None, 0
     Vu, Vv = _unit_lower(Vu), _unit_lower(Vv)
     Tu, Tv = _ut_factor(Vu, tau_u), _ut_factor(Vv, tau_v)
-    B = np.array(M, order="F")
+    in_place = overwrite and M.flags.f_contiguous
+    norm_m = float(np.linalg.norm(M.reshape(-1, order="F")))
+    B = M if in_place else np.array(M, order="F")
+
+    def restore() -> None:  # M = Q_u B Q_v^T again (up to rounding) for the caller's fallback
+        if in_place:
+            _ut_apply(Vu, Tu, B, right=False, trans=False)
+            _ut_apply(Vv, Tv, B, right=True, trans=True)
+
     _ut_apply(Vu, Tu, B, right=False, trans=True)  # Q_u^T M
     _ut_apply(Vv, Tv, B, right=True, trans=False)  # Q_u^T M Q_v
     off = np.sqrt(float(np.linalg.norm(B[:k, k:]) ** 2 + np.linalg.norm(B[k:, :k]) ** 2))
-    if not off <= DEFLATE_MAX_OFF * eps * float(np.linalg.norm(M)):
+    if not off <= DEFLATE_MAX_OFF * eps * norm_m:
+        restore()
         return None, None, 0
     B22 = np.array(B[k:, k:], order="F")
     B11 = B[:k, :k].astype(np.float64)
-    del B
-    Q22, its = _polar_newton(B22, max_iter, ns_switch, trace)
+    _toc("polar/split", t_split, 12.0 * n * n * p + 8.0 * n * n * k)
+    Q22, its = _polar_newton(B22, max_iter, ns_switch, trace, norm2=float(s[k]),  # ||B22|| ~ sigma_{k+1}
+                             overwrite=True)
     del B22
     if Q22 is None:
+        restore()
         return None, its, k
     U11, _s, V11t = np.linalg.svd(B11)
-    Q = np.zeros((n, n), dtype=dtype, order="F")
+    Q = B  # (B's memory, no longer needed) diag(polar(B11), polar(B22))
+    Q[:k, k:] = 0
+    Q[k:, :k] = 0
     Q[:k, :k] = U11 @ V11t
     Q[k:, k:] = Q22
-    del Q22
+    del Q22, B
+    t_back = _tic()
     _ut_apply(Vu, Tu, Q, right=False, trans=False)  # Q_u diag(...)
     _ut_apply(Vv, Tv, Q, right=True, trans=True)  # ... Q_v^T
+    _toc("polar/split", t_back, 8.0 * n * n * k)
     return Q, its, k
 
 
-def _polar(M: np.ndarray, method: str, max_iter: int, ns_switch: float) -> tuple[np.ndarray, SolveInfo]:
+def _polar(M: np.ndarray, method: str, max_iter: int, ns_switch: float,
+           overwrite: bool = False) -> tuple[np.ndarray, SolveInfo]:
     n = M.shape[0]
     if method == "svd":
         Q = _polar_svd(M)
@@ -791,7 +842,7 @@ def _polar(M: np.ndarray, method: str, max_iter: int, ns_switch: float) -> tuple
     if method != "newton":
         raise ValueError(f"method must be 'auto', 'newton' or 'svd', got {method!r}")
     trace: list[float] = []
-    Q, its, k = _polar_deflated(M, max_iter, ns_switch, trace)
+    Q, its, k = _polar_deflated(M, max_iter, ns_switch, trace, overwrite)
     if Q is None:
         trace.clear()
         k = 0
@@ -806,10 +857,12 @@ def _polar(M: np.ndarray, method: str, max_iter: int, ns_switch: float) -> tuple
         NumericalWarning,
         stacklevel=3,
     )
-    Q = _polar_svd(M)
+    # M itself, or (when the split's result overwrote M's memory) the almost orthogonal
+    # result, whose polar factor is the nearest orthogonal matrix to it
+    Q = _polar_svd(Q if (overwrite and k and Q is not None and np.isfinite(Q).all()) else M)
     _require_finite(Q, "polar factor (SVD fallback)")
     return Q, SolveInfo(path="newton", fallback="svd", iterations=newton + schulz,
-                        extra={"newton_steps": newton, "newton_schulz_steps": schulz})
+                        extra={"newton_steps": newton, "newton_schulz_steps": schulz, "deflated": k})
 
 
 def _looks_orthogonal(Q: np.ndarray, probes: int = 3) -> bool:
@@ -833,7 +886,7 @@ def procrustes(
     t0 = _tic()
     M = (T.T @ H).T  # F-order H^T T without a transposed copy
     _toc("gram", t0, 2.0 * H.shape[0] * H.shape[1] * T.shape[1])
-    return polar_factor(M, method=method, check_finite=check_finite)
+    return polar_factor(M, method=method, check_finite=check_finite, overwrite_m=True)  # (M is ours)
 
 
 # --------------------------------------------------------------------------------------------
@@ -898,55 +951,6 @@ def random_reflectors(rng: np.random.Generator, m: int, k: int, dtype: Any = np.
     del z
     tau, sign = _stewart_reflectors(G)
     return G, tau, sign
-
-
-def apply_reflectors_right(H: np.ndarray, G: np.ndarray, tau: np.ndarray, nb: int | None = None) -> float:
-    """``H <- H H_0 H_1 ... H_{n-1}`` in place for the square reflector set ``(G, tau)`` of
-    :func:`random_reflectors` (``H``: F-ordered ``N x n``); returns the flops spent.
-
-    Blocks of ``nb`` reflectors in the UT form ``I - V T V^T``, applied as ``H[:, j:] -=
-    ((H[:, j:] V) T) V^T`` (F-order column blocks are contiguous: no copies): about
-    ``2 N n^2 (1 + nb/n)`` flops, against ``4 n^3/3 + 2 N n^2`` for forming ``Q`` and multiplying.
-    """
-    nb = _HOUSEHOLDER_BLOCK if nb is None else nb
-    N, n = H.shape
-    if G.shape != (n, n) or not H.flags.f_contiguous:
-        raise ValueError(f"need an F-ordered N x {G.shape[0]} matrix for {G.shape} reflectors, got {H.shape}")
-    gemm, trsm = blas.get_blas_funcs(("gemm", "trsm"), (H,))
-    flops = 0.0
-    for j in range(0, n, nb):
-        e = min(j + nb, n)
-        V = _unit_lower(G[j:, j:e])
-        Tinv = _ut_factor(V, tau[j:e])
-        C = H[:, j:]
-        Y = gemm(1.0, C, V)  # N x b
-        Y = trsm(1.0, Tinv, Y, side=1, lower=0, overwrite_b=1)  # (H V) T
-        out = gemm(-1.0, Y, V, beta=1.0, c=C, trans_b=1, overwrite_c=1)
-        if not np.shares_memory(out, H):  # (f2py copied; never for F-ordered column blocks)
-            C[...] = out
-        flops += 4.0 * N * (n - j) * (e - j) + N * (e - j) ** 2
-    return flops
-
-
-def transpose_copy(X: np.ndarray) -> np.ndarray:
-    """``X`` (2-D) as a new F-ordered array, copied in cache-sized tiles on all cores (a plain
-    ``np.asfortranarray`` of a C-ordered array is a slow strided copy)."""
-    N, n = X.shape
-    out = np.empty((N, n), dtype=X.dtype, order="F")
-    if not X.flags.c_contiguous or X.size < _PARALLEL_MIN:
-        out[...] = X
-        return out
-    tile = 256
-
-    def rows(r0: int, r1: int) -> None:
-        for i in range(r0, r1, tile):
-            ie = min(i + tile, r1)
-            for j in range(0, n, tile):
-                je = min(j + tile, n)
-                out[i:ie, j:je] = X[i:ie, j:je]
-
-    _parallel(rows, _spans(N, _n_threads(), tile))
-    return out
 
 
 #: normals per independent stream of :func:`standard_normal` (fixed: the numbers depend only on
