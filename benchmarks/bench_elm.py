@@ -389,19 +389,24 @@ def run_child(args: list[str], quiet_wait: float) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def bench_b(repeats: int, quiet_wait: float, max_attempts: int) -> tuple[list[dict], int]:
+def bench_b(repeats: int, quiet_wait: float, max_attempts: int, warm_gib: float) -> tuple[list[dict], list[dict], int]:
     """``repeats`` fits in fresh processes during which other processes stayed below
-    ``CLEAN_CORES`` (at most ``max_attempts``; the last ones are kept whatever the load)."""
-    runs, dropped = [], 0
-    for attempt in range(max_attempts):
-        if len(runs) >= repeats:
-            break
-        r = run_child(["--child-mmdelm", str(N), str(L)], quiet_wait)
-        if r["foreign_cores"] > CLEAN_CORES and max_attempts - attempt > repeats - len(runs):
-            dropped += 1
+    ``CLEAN_CORES`` (at most ``max_attempts``; the last ones are kept whatever the load), each
+    cold (the process's first touch of its memory included; its peak RSS is the fit's) and, if
+    ``warm_gib``, once more in a fresh process that touched ``warm_gib`` GiB first."""
+    cold, warm, dropped = [], [], 0
+    for kind, args, out in (("cold", [], cold), ("warm", ["--child-warm", str(warm_gib)], warm)):
+        if kind == "warm" and not warm_gib:
             continue
-        runs.append(r)
-    return runs, dropped
+        for attempt in range(max_attempts):
+            if len(out) >= repeats:
+                break
+            r = run_child(["--child-mmdelm", str(N), str(L), *args], quiet_wait)
+            if r["foreign_cores"] > CLEAN_CORES and max_attempts - attempt > repeats - len(out):
+                dropped += 1
+                continue
+            out.append(r)
+    return cold, warm, dropped
 
 
 # --------------------------------------------------------------------------------------------
@@ -437,6 +442,8 @@ def main() -> None:
     ap.add_argument("--hpelm-python", default="/tmp/benchenv/bin/python")
     ap.add_argument("--quiet-wait", type=float, default=60.0,
                     help="seconds to wait at most for an idle machine before each measurement")
+    ap.add_argument("--warm-gib", type=float, default=1.5,
+                    help="(b) also time fits in fresh processes that touched this much memory first (0: no)")
     ap.add_argument("--max-attempts", type=int, default=8,
                     help="measurements tried at most per part (those disturbed by other processes are repeated)")
     ap.add_argument("--out", default=str(Path(__file__).with_name("results_elm.md")))
@@ -472,8 +479,8 @@ def main() -> None:
             a = bench_a(args.repeats_a, args.hpelm_python, args.quiet_wait, args.max_attempts + args.repeats_a)
     if args.part in ("b", "all"):
         with ForeignLoad() as load_b:
-            runs, dropped_b = bench_b(args.repeats, args.quiet_wait, args.max_attempts)
-        peaks += [r["peak_gflops"] for r in runs if r["peak_gflops"]]
+            runs, warm_runs, dropped_b = bench_b(args.repeats, args.quiet_wait, args.max_attempts, args.warm_gib)
+        peaks += [r["peak_gflops"] for r in runs + warm_runs if r["peak_gflops"]]
     p32 = max(peaks)
     lines[lines.index("PEAK_LINE")] = (
         f"- measured matmul peak (4000^3 sgemm, best in this run: parent best of 5 and each MMDELM child best "
@@ -510,22 +517,34 @@ def main() -> None:
         b = best["seconds"]
         floor_s = best["floor"] / (p32 * 1e9)
         ratio = b / floor_s
-        lines.append(f"| (b) MMDELM.fit N={N} L={L} k1=k2=2 d={D_RGB}+{D_DEPTH} f32 | {b:.1f} | "
-                     f"{float(np.median(secs)):.1f} | {gf:.0f} | {gf / b:.0f} | {100 * gf / b / p32:.0f}% | "
+        lines.append(f"| (b) MMDELM.fit N={N} L={L} k1=k2=2 d={D_RGB}+{D_DEPTH} f32, fresh process (cold memory) | "
+                     f"{b:.1f} | {float(np.median(secs)):.1f} | {gf:.0f} | {gf / b:.0f} | {100 * gf / b / p32:.0f}% | "
                      f"<= 1.45 x floor ({1.45 * floor_s:.1f} s) | {'yes' if ratio <= 1.45 else 'NO'} "
                      f"({ratio:.2f}x; floor {floor_s:.1f} s) |")
         strict_s = best["floor_strict"] / (p32 * 1e9)
-        lines.append(f"| (b) same fit against the strict floor (polar at 22n^3/3, not correct in float32) | | | "
-                     f"{best['floor_strict'] / 1e9:.0f} | | | <= 1.45 x ({1.45 * strict_s:.1f} s) | "
+        lines.append(f"| (b) the same fit against the strict floor (polar at 22n^3/3, not correct in float32) | "
+                     f"| | {best['floor_strict'] / 1e9:.0f} | | | <= 1.45 x ({1.45 * strict_s:.1f} s) | "
                      f"{'yes' if b / strict_s <= 1.45 else 'NO'} ({b / strict_s:.2f}x; floor {strict_s:.1f} s) |")
+        if warm_runs:
+            wb = min(warm_runs, key=lambda r: r["seconds"])
+            wf = wb["floor"] / (p32 * 1e9)
+            lines.append(f"| (b) MMDELM.fit, process memory warm ({args.warm_gib:g} GiB touched first, as in a process "
+                         f"that fitted before) | {wb['seconds']:.1f} | "
+                         f"{float(np.median([r['seconds'] for r in warm_runs])):.1f} | {wb['floor'] / 1e9:.0f} | "
+                         f"{wb['floor'] / 1e9 / wb['seconds']:.0f} | {100 * wb['floor'] / 1e9 / wb['seconds'] / p32:.0f}% | "
+                         f"<= 1.45 x floor ({1.45 * wf:.1f} s) | {'yes' if wb['seconds'] / wf <= 1.45 else 'NO'} "
+                         f"({wb['seconds'] / wf:.2f}x; strict {wb['seconds'] / (wb['floor_strict'] / (p32 * 1e9)):.2f}x) |")
         lines.append(f"| (b) MMDELM.fit peak RSS (fresh process) | {rss:.2f} GiB | | | | | < 2 GiB | "
                      f"{'yes' if rss < 2 else 'NO'} |")
         lines += ["", f"Phases of the best MMDELM fit ({b:.1f} s; executed flops of the algorithm as run, "
                   f"against the {p32:.0f} GFLOP/s peak):", ""]
         lines += phase_table(best["phases"], b, p32)
-        executed = sum(v[1] for v in best["phases"].values())
+        executed = sum(v[1] for k, v in best["phases"].items() if "/" not in k)
         notes.append(
-            f"(b) times {', '.join(f'{s:.1f}' for s in secs)} s ({dropped_b} fits disturbed by other processes "
+            f"(b) times {', '.join(f'{s:.1f}' for s in secs)} s cold, "
+            f"{', '.join('%.1f' % r['seconds'] for r in warm_runs) or '-'} s warm (touching the memory took "
+            f"{', '.join('%.1f' % r['warm_seconds'] for r in warm_runs) or '-'} s: ~2 ms/MiB on this VM's first touch) "
+            f"({dropped_b} fits disturbed by other processes "
             f"(> {CLEAN_CORES} cores) repeated; other processes took "
             f"{', '.join('%.2f' % r['foreign_cores'] for r in runs)} cores during each fit); "
             f"executed {executed / 1e9:.0f} GFLOP = {executed / best['floor']:.2f}x the floor; "

@@ -500,10 +500,10 @@ def _lu_inverse(X: np.ndarray, lu_buf: np.ndarray, out: np.ndarray) -> tuple[np.
 
 
 def _newton_update(out: np.ndarray, X: np.ndarray, Zp: np.ndarray, a: float, b: float,
-                   tile: int = 256) -> tuple[float, float]:
+                   tile: int = 256, diff: bool = True) -> tuple[float, float]:
     """``out = a X + b Zp^T`` for F-ordered square arrays, in ``tile x tile`` blocks (the
     transposed operand is read a cache-sized tile at a time), the column blocks shared by the
-    cores; returns ``(||out - X||_F, ||out||_F)``."""
+    cores; returns ``(||out - X||_F, ||out||_F)`` (the first NaN unless ``diff``)."""
     n = X.shape[0]
     dt = X.dtype.type
     a_, b_ = dt(a), dt(b)
@@ -521,12 +521,14 @@ def _newton_update(out: np.ndarray, X: np.ndarray, Zp: np.ndarray, a: float, b: 
                 np.multiply(x, a_, out=o)
                 np.multiply(Zp[j:je, i:ie].T, b_, out=t)
                 o += t
-                np.subtract(o, x, out=t)
-                ss_d += float(np.dot(t.ravel(), t.ravel()))
+                if diff:
+                    np.subtract(o, x, out=t)
+                    ss_d += float(np.dot(t.ravel(), t.ravel()))
         return ss_d
 
     parts = _parallel(cols, _spans(n, _n_threads(), tile))
-    return float(np.sqrt(sum(parts))), float(np.linalg.norm(out.reshape(-1, order="F")))
+    d = float(np.sqrt(sum(parts))) if diff else float("nan")
+    return d, float(np.linalg.norm(out.reshape(-1, order="F")))
 
 
 def _polar_newton(
@@ -596,17 +598,21 @@ def _polar_newton(
             zeta_next = 1.0 / np.sqrt((zeta + 1.0 / zeta) / 2.0)
         np.take(Z.T, pinv, axis=0, out=buf1.T, mode="clip")  # X^{-1} = Z[:, pinv], in the LU's memory
         t_up = _tic()
-        d_num, d_den = _newton_update(buf2, X, buf1, 0.5 * zeta, 0.5 / zeta)  # next iterate, in Z's memory
+        # the change of the iterate decides the stop, which needs zeta ~ 1 as well: before that
+        # (the first steps) it is not computed
+        late = abs(zeta - 1.0) < 0.1
+        d_num, d_den = _newton_update(buf2, X, buf1, 0.5 * zeta, 0.5 / zeta, diff=late)  # next iterate, in Z's memory
         _toc("polar/update", t_up, 0.0)
-        if not (np.isfinite(d_num) and np.isfinite(d_den)) or d_den == 0.0:
+        if not np.isfinite(d_den) or d_den == 0.0 or (late and not np.isfinite(d_num)):
             return None, k  # (an overflowing inverse: the caller falls back to the SVD)
         d = d_num / d_den
         deltas.append(d)
         X, buf2 = buf2, X  # the old iterate's memory becomes the next inverse buffer
         k += 1
-        err = 0.5 * d * d  # Newton: e_{k+1} ~ e_k^2 / 2 and d_{k+1} ~ e_k
-        if d <= ns_switch and abs(zeta - 1.0) < 0.1:
-            break
+        if late:
+            err = 0.5 * d * d  # Newton: e_{k+1} ~ e_k^2 / 2 and d_{k+1} ~ e_k
+            if d <= ns_switch:
+                break
     else:
         return None, k
     del buf1, buf2
