@@ -21,6 +21,7 @@ from mmdelm.evaluation.splits import fold_indices, load_splits
 from mmdelm.evaluation.staged import cross_validate_fold, fold_model_path
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import write_json, write_npz
+from mmdelm.models import reuse_random_weights
 from mmdelm.models.registry import REGISTRY
 from stages._app import hydra_app, to_dict
 
@@ -34,17 +35,18 @@ def run(cfg: DictConfig) -> None:
     start = time.perf_counter()
     arrays: dict[str, np.ndarray] = {}
     timings: dict[str, dict[str, list[dict[str, float]]]] = {name: {} for name in REGISTRY}
-    for split in cfg.evaluate.splits:
-        folds = splits[split]
-        for f in tqdm(range(int(folds.max()) + 1), desc=f"Table 1 models ({split}-wise)", unit="fold"):
-            train, test = fold_indices(folds, f)
-            fitted = cross_validate_fold(list(REGISTRY), params, patches, train, test, keep=(cfg.scorer.model,))
-            fitted[cfg.scorer.model].model.save(fold_model_path(cfg.paths.fold_models, split, f))
-            for name, pred in fitted.items():
-                arrays[f"{name}/{split}/{f}/predicted"] = pred.predicted
-                arrays[f"{name}/{split}/{f}/scores"] = pred.scores
-                timings[name].setdefault(split, []).append(
-                    {"fit_seconds": pred.fit_seconds, "predict_seconds": pred.predict_seconds})
+    with reuse_random_weights():  # every fold draws the same random weights
+        for split in cfg.evaluate.splits:
+            folds = splits[split]
+            for f in tqdm(range(int(folds.max()) + 1), desc=f"Table 1 models ({split}-wise)", unit="fold"):
+                train, test = fold_indices(folds, f)
+                fitted = cross_validate_fold(list(REGISTRY), params, patches, train, test, keep=(cfg.scorer.model,))
+                fitted[cfg.scorer.model].model.save(fold_model_path(cfg.paths.fold_models, split, f))
+                for name, pred in fitted.items():
+                    arrays[f"{name}/{split}/{f}/predicted"] = pred.predicted
+                    arrays[f"{name}/{split}/{f}/scores"] = pred.scores
+                    timings[name].setdefault(split, []).append(
+                        {"fit_seconds": pred.fit_seconds, "predict_seconds": pred.predict_seconds})
     arrays["timings"] = np.array(json.dumps(timings))
     # The hyper-parameters the predictions were made with (Table 1 is labelled from here).
     arrays["model_params"] = np.array(json.dumps(params))

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mmdelm.models import (
+    ELMAEStack,
     ELMAutoEncoder,
     NumericalWarning,
     gram,
@@ -18,8 +19,11 @@ from mmdelm.models import (
     procrustes,
     random_hidden_weights,
     random_orthonormal,
+    reuse_random_weights,
+    ridge_system,
     solve_ridge,
 )
+from mmdelm.models import autoencoder as la_ae
 from mmdelm.models import linalg as la
 from mmdelm.models.linalg import sigmoid_
 
@@ -143,11 +147,43 @@ def test_failed_cholesky_triggers_fallback(monkeypatch):
 def test_nonfinite_result_raises_instead_of_returning_nan(monkeypatch):
     H, T = _problem(30, 10)
     monkeypatch.setattr(la, "_chol_solve", lambda A, B: None)
-    monkeypatch.setattr(la, "_eigh_solve64", lambda A, B: np.full((A.shape[0], B.shape[1]), np.nan))
+    monkeypatch.setattr(la, "_eigh_solve64", lambda w, V, shift, B: np.full((V.shape[0], B.shape[1]), np.nan))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NumericalWarning)
         with pytest.raises(np.linalg.LinAlgError):
             solve_ridge(H, T, 1.0)
+
+
+@pytest.mark.parametrize("shape", [(60, 20), (20, 60)])  # primal and dual
+def test_a_shared_ridge_system_gives_each_lambda_bit_for_bit(shape):
+    # one Gram for a lambda grid (the fast path, the float64 Cholesky and the eigh fallbacks)
+    rng = np.random.default_rng(3)
+    H0 = rng.random((shape[0], shape[1] // 2)).astype(np.float32)
+    H = np.hstack([H0, H0 + 1e-3 * rng.random(H0.shape, dtype=np.float32)])  # nearly rank-deficient
+    T = rng.standard_normal((shape[0], 3)).astype(np.float32)
+    system = ridge_system(H, T)
+    gram0, rhs0 = system.gram.copy(), system.rhs.copy()
+    fallbacks = set()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumericalWarning)
+        for lam in (1.0, 1e4, 1e9, 1e30):
+            alone, info = solve_ridge(H, T, lam)
+            shared, info_shared = solve_ridge(H, T, lam, system=system)
+            np.testing.assert_array_equal(shared, alone)
+            assert info_shared.fallback == info.fallback and info_shared.rcond == info.rcond
+            fallbacks.add(info.fallback)
+    assert fallbacks == {None, "float64-cholesky", "float64-eigh"}  # every path was exercised
+    np.testing.assert_array_equal(system.gram, gram0)
+    np.testing.assert_array_equal(system.rhs, rhs0)
+
+
+def test_a_ridge_system_of_other_inputs_is_refused():
+    H, T = _problem(30, 10)
+    system = ridge_system(H, T)
+    with pytest.raises(ValueError, match="not computed from"):
+        solve_ridge(H.copy(), T, 1.0, system=system)
+    with pytest.raises(ValueError, match="not computed from"):
+        solve_ridge(H, T, 1.0, form="dual", system=system)
 
 
 def test_solve_ridge_rejects_bad_input():
@@ -477,3 +513,41 @@ def test_procrustes_may_use_its_own_matrix_and_still_matches_svd():
     np.testing.assert_allclose(Q_over, Q_keep, atol=1e-12)
     U, _s2, Vt = np.linalg.svd(M)
     np.testing.assert_allclose(Q_over, U @ Vt, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# lambda-free work shared along a lambda grid; random weights reused across folds
+
+
+def test_a_layer_fitted_from_another_lambdas_start_equals_its_own_fit():
+    X = np.random.default_rng(4).standard_normal((50, 12)).astype(np.float32)
+    start = ELMAutoEncoder(n_hidden=8, lam=1.0, random_state=3).start(X)
+    H0 = start.H.copy()
+    for lam in (1.0, 1e3, 1e9):
+        own = ELMAutoEncoder(n_hidden=8, lam=lam, random_state=3)
+        ref = own.fit_transform(X)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NumericalWarning)
+            shared = ELMAutoEncoder(n_hidden=8, lam=lam, random_state=3)
+            code = shared.fit_start(start)
+        np.testing.assert_array_equal(code, ref)
+        np.testing.assert_array_equal(shared.W_, own.W_)
+    np.testing.assert_array_equal(start.H, H0)  # left unchanged for the next lambda
+    with pytest.raises(ValueError, match="other parameters"):
+        ELMAutoEncoder(n_hidden=8, lam=1.0, random_state=4).fit_start(start)
+
+
+def test_reused_random_weights_give_the_same_model_and_respect_the_memory_bound():
+    X = np.random.default_rng(5).standard_normal((40, 10)).astype(np.float32)
+    ref = ELMAEStack((16, 16), random_state=1).fit_transform(X)
+    with reuse_random_weights():
+        first = ELMAEStack((16, 16), random_state=1).fit_transform(X)
+        again = ELMAEStack((16, 16), random_state=1).fit_transform(X[::-1].copy())  # other data, same weights
+        kept = dict(la_ae._WEIGHTS)
+    np.testing.assert_array_equal(first, ref)
+    np.testing.assert_array_equal(again, ELMAEStack((16, 16), random_state=1).fit_transform(X[::-1].copy()))
+    assert len(kept) == 2 and all(not A.flags.writeable for A, _ in kept.values())
+    assert la_ae._WEIGHTS is None  # off outside the block
+    with reuse_random_weights(max_bytes=10 * 16 * 4 + 16 * 4):  # room for the first layer's (A, b) only
+        ELMAEStack((16, 16), random_state=1).fit_transform(X)
+        assert [key[2] for key in la_ae._WEIGHTS] == [0]

@@ -6,13 +6,16 @@ import json
 import os
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from mmdelm.evaluation.splits import make_splits, save_splits
+from mmdelm.evaluation.splits import fold_indices, make_splits, save_splits
+from mmdelm.evaluation.staged import cross_validate_fold
 from mmdelm.evaluation.sweep import fit_predict_fold, point_params, readout_sweep_fold, run_sweep
+from mmdelm.models import NumericalWarning
 from tests.test_config import ROOT
 from tests.test_staged import small_patches
 
@@ -35,6 +38,27 @@ def test_classifier_scope_shortcut_equals_full_fits(data):
     for row, lam in zip(shortcut, lams):
         full = fit_predict_fold("mm_delm", point_params(BASE, 30, lam, "classifier"), patches, folds, 1, "image")
         assert row["accuracy"] == full["accuracy"] and row["lambda"] == lam and row["lambda_ae"] == 1.0
+
+
+def test_a_lambda_grid_shares_the_first_layers_and_equals_separate_fits(data, tmp_path):
+    # lam_scope=all: each modality's first layer (weights, hidden output, Gram) is computed once
+    # for the whole grid; every model is still the one fitted alone, bit for bit
+    patches, folds = data
+    train, test = fold_indices(folds, 0)
+    starts: dict = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumericalWarning)  # lambda = 1e8 takes the float64 paths
+        for lam in (1.0, 1e4, 1e8):
+            params = point_params(BASE, 30, lam, "all")
+            shared = cross_validate_fold(["mm_delm"], params, patches, train, test, starts=starts)["mm_delm"]
+            alone = cross_validate_fold(["mm_delm"], params, patches, train, test)["mm_delm"]
+            np.testing.assert_array_equal(shared.scores, alone.scores)
+    assert len(starts) == 2  # the RGB and the depth branch's first layer, not one per lambda
+    rows, _ = run_sweep("mm_delm", BASE, [30], [1.0, 1e4], "all", patches, folds, "image", tmp_path, "fp")
+    for row in rows:
+        alone = fit_predict_fold("mm_delm", point_params(BASE, 30, row["lambda"], "all"), patches, folds,
+                                 row["fold"], "image")
+        assert row["accuracy"] == alone["accuracy"]
 
 
 def test_adding_a_grid_point_computes_only_that_point(data, tmp_path):

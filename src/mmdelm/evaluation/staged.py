@@ -116,16 +116,30 @@ def _fitted_model(model: BaseModel, units: Sequence[Unit], fitted: Mapping[str, 
     return plan
 
 
+def _lam_free_key(unit: Unit) -> str:
+    """``unit``'s key with its lambda left out (the units of one lambda grid share it)."""
+    stack = unit.piece.stack
+    free = Piece(unit.piece.name, unit.inputs, unit.piece.standardizer,
+                 None if stack is None else stack.__class__(**dict(stack.get_params(), lam=None)))
+    return _unit_key(unit.inputs, free)
+
+
 def model_codes(
     names: Sequence[str], params: Mapping[str, Any], patches: PatchSet, train: np.ndarray, test: np.ndarray,
-    keep: Collection[str] = (),
+    keep: Collection[str] = (), starts: dict[str, Any] | None = None,
 ) -> Iterator[tuple[str, FoldCode, list[Piece] | None]]:
     """Each registered model's last code (its readout's input) on the rows ``train`` / ``test``,
     in the order of ``names``, fitting every unit the models share once (hyper-parameters: the
     ``model`` config group), and for the models in ``keep`` their fitted plan (else None).
 
+    ``starts``: a dict kept by the caller across calls that differ only in lambda (a lambda
+    grid on one fold): the lambda-free work of every unit that reads a modality directly
+    (:meth:`Piece.start`: random weights, hidden output, Gram) is computed by the first call and
+    reused by the others; the codes are the same bit for bit.
+
     A model's seconds count all of its units, shared ones included: they are what the model
-    costs alone. Codes nothing needs any more are released as it goes.
+    costs alone (with ``starts``, the lambda-free work counts in the call that computed it).
+    Codes nothing needs any more are released as it goes.
     """
     specs = [get_spec(name) for name in names]
     models = {spec.name: build_model(spec.name, params) for spec in specs}
@@ -136,6 +150,8 @@ def model_codes(
         readers.update(unit.inputs)
     readers.update(us[-1].key for us in units.values())
     codes: dict[str, FoldCode] = {}
+    modalities = {m for spec in specs for m in spec.inputs}
+    rows_key = hashlib.sha256(np.ascontiguousarray(train).tobytes()).hexdigest()[:16]  # starts are per fold
     for spec in specs:
         for m in spec.inputs:
             if m not in codes:
@@ -156,7 +172,13 @@ def model_codes(
             X_train = join([codes[k].train for k in unit.inputs])
             X_test = join([codes[k].test for k in unit.inputs])
             t0 = time.perf_counter()
-            H_train = unit.piece.fit_transform(X_train)
+            if starts is not None and unit.piece.stack is not None and all(k in modalities for k in unit.inputs):
+                free = _lam_free_key(unit) + rows_key
+                if free not in starts:
+                    starts[free] = unit.piece.start(X_train)
+                H_train = unit.piece.fit_start(starts[free])
+            else:
+                H_train = unit.piece.fit_transform(X_train)
             t1 = time.perf_counter()
             H_test = unit.piece.transform(X_test)
             seconds[unit.key] = (t1 - t0, time.perf_counter() - t1)
@@ -205,12 +227,14 @@ def cross_validate_fold(
     train: np.ndarray,
     test: np.ndarray,
     keep: Collection[str] = (),
+    starts: dict[str, Any] | None = None,
 ) -> dict[str, FoldPrediction]:
     """Fit the registered models ``names`` on the rows ``train`` and predict the rows ``test``,
-    computing each shared unit once; the models in ``keep`` come back fitted (``.model``)."""
+    computing each shared unit once; the models in ``keep`` come back fitted (``.model``).
+    ``starts``: see :func:`model_codes`."""
     y_train = patches.label[train]
     out = {}
-    for name, code, pieces in model_codes(names, params, patches, train, test, keep):
+    for name, code, pieces in model_codes(names, params, patches, train, test, keep, starts):
         model = build_model(name, params)
         pred = readout_prediction(code, y_train, model.make_readout())
         if pieces is not None:

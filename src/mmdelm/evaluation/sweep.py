@@ -3,13 +3,16 @@
 ``lam_scope`` says which lambda a grid point sets:
 
 - ``"all"`` (the paper's reading: Algorithm 1 sets a lambda_h for every hidden layer): every
-  ELM-AE layer and the classifier; nothing but the data is shared between grid points;
+  ELM-AE layer and the classifier; along the lambdas of one (n_hidden, fold) only what does not
+  read lambda is shared: each first layer's random weights, hidden output and Gram;
 - ``"classifier"``: the classifier's only, the ELM-AE layers keep the model's ``lam_ae``; the
   encodings then depend on n_hidden alone, so they are computed once per (fold, n_hidden) and
   only the readout is refitted for each lambda.
 
-Results are tidy rows (see :mod:`mmdelm.evaluation.results`), cached one JSON file per grid
-point and fold, so adding a grid point computes only that point.
+Random weights are drawn once per n_hidden for all folds and lambdas
+(:func:`mmdelm.models.reuse_random_weights`). Every row is the same bit for bit as the model
+fitted alone. Results are tidy rows (see :mod:`mmdelm.evaluation.results`), cached one JSON
+file per grid point and fold, so adding a grid point computes only that point.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from mmdelm.evaluation.staged import cross_validate_fold, model_codes, readout_p
 from mmdelm.evaluation.table1 import accuracy
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import sha256_file, write_json
+from mmdelm.models import reuse_random_weights
 from mmdelm.models.registry import build_model
 
 LAM_SCOPES = ("all", "classifier")
@@ -53,11 +57,14 @@ def _row(name: str, params: Mapping[str, Any], lam: float, split: str, fold: int
 
 
 def fit_predict_fold(
-    name: str, params: Mapping[str, Any], patches: PatchSet, folds: np.ndarray, fold: int, split: str
+    name: str, params: Mapping[str, Any], patches: PatchSet, folds: np.ndarray, fold: int, split: str,
+    starts: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Fit model ``name`` on a fold's training rows; the result row of its test rows."""
+    """Fit model ``name`` on a fold's training rows; the result row of its test rows.
+    ``starts``: shared by the calls of one fold's lambda grid (see
+    :func:`mmdelm.evaluation.staged.model_codes`)."""
     train, test = fold_indices(folds, fold)
-    pred = cross_validate_fold([name], params, patches, train, test)[name]
+    pred = cross_validate_fold([name], params, patches, train, test, starts=starts)[name]
     return _row(name, params, params["lam"], split, fold, accuracy(patches.label[test], pred.predicted),
                 pred.fit_seconds, pred.predict_seconds)
 
@@ -136,6 +143,16 @@ def run_sweep(
     others extend the table (Fig. 11 then reaches Table 1's n_h). Returns (rows, number of rows
     computed now).
     """
+    with reuse_random_weights():  # the same weights for every fold and lambda at one n_h
+        return _run_sweep(name, base, n_hiddens, lams, lam_scope, patches, folds, split, cache_dir,
+                          fingerprint, known, progress)
+
+
+def _run_sweep(
+    name: str, base: Mapping[str, Any], n_hiddens: Sequence[int], lams: Sequence[float], lam_scope: str,
+    patches: PatchSet, folds: np.ndarray, split: str, cache_dir: Path, fingerprint: str,
+    known: Sequence[Mapping[str, Any]], progress: Callable[[Iterable], Iterable],
+) -> tuple[list[dict[str, Any]], int]:
     given = {_point(r): dict(r) for r in known if r["model"] == name and r["split"] == split}
     n_folds = int(folds.max()) + 1
     rows: list[dict[str, Any]] = []
@@ -152,7 +169,9 @@ def run_sweep(
         if missing and lam_scope == "classifier":
             fresh = readout_sweep_fold(name, points[missing[0]], missing, patches, folds, f, split)
         else:
-            fresh = [fit_predict_fold(name, points[lam], patches, folds, f, split) for lam in missing]
+            starts: dict[str, Any] = {}  # the first layers' lambda-free work, once per (n_h, fold)
+            fresh = [fit_predict_fold(name, points[lam], patches, folds, f, split, starts) for lam in missing]
+            del starts
         for row in fresh:
             write_json(keyed[row["lambda"]], row)
         computed += len(fresh)

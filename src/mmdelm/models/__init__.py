@@ -10,15 +10,26 @@ Public, scikit-learn-style models (``fit`` / ``predict`` / ``predict_proba`` /
 
 Building blocks (for staged pipelines; composing them reproduces the models bit for bit):
 :class:`Standardizer`, :class:`ELMAutoEncoder`, :class:`ELMAEStack`, :class:`RidgeReadout`,
-:func:`layer_rng`; numerical kernels: :func:`solve_ridge`, :func:`polar_factor`,
+:func:`layer_rng`; numerical kernels: :func:`solve_ridge` (and :func:`ridge_system`, its
+lambda-free part), :func:`polar_factor`,
 :func:`procrustes`, :func:`random_orthonormal`, :func:`gram`.
 """
 
 from ._base import BaseModel, NotFittedError, clone, layer_rng, load_model, resolve_seed, stack_name_hash
-from .autoencoder import ELMAEStack, ELMAutoEncoder
+from .autoencoder import ELMAEStack, ELMAutoEncoder, LayerStart, reuse_random_weights
 from .deep import MMDELM, DeepELM, ShallowFusionELM
 from .elm import ELMClassifier, RidgeReadout, random_hidden_weights
-from .linalg import NumericalWarning, SolveInfo, gram, polar_factor, procrustes, random_orthonormal, solve_ridge
+from .linalg import (
+    NumericalWarning,
+    RidgeSystem,
+    SolveInfo,
+    gram,
+    polar_factor,
+    procrustes,
+    random_orthonormal,
+    ridge_system,
+    solve_ridge,
+)
 from .preprocessing import Standardizer
 
 load = load_model
@@ -37,6 +48,8 @@ __all__ = [
     "Standardizer",
     "ELMAutoEncoder",
     "ELMAEStack",
+    "LayerStart",
+    "reuse_random_weights",
     "RidgeReadout",
     "ELMClassifier",
     "DeepELM",
@@ -45,6 +58,8 @@ __all__ = [
     "random_hidden_weights",
     "gram",
     "solve_ridge",
+    "ridge_system",
+    "RidgeSystem",
     "polar_factor",
     "procrustes",
     "random_orthonormal",

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections import OrderedDict
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -18,9 +21,9 @@ from ._base import (
     sub_state,
 )
 from .elm import _check_choice, _check_lam, hidden_layer, random_hidden_weights
-from .linalg import SolveInfo, float_dtype, procrustes, solve_ridge
+from .linalg import RidgeSystem, SolveInfo, float_dtype, procrustes, ridge_system, solve_ridge
 
-__all__ = ["ELMAutoEncoder", "ELMAEStack"]
+__all__ = ["ELMAutoEncoder", "ELMAEStack", "LayerStart", "reuse_random_weights"]
 
 _SOLVERS = ("auto", "ridge", "procrustes")
 
@@ -29,6 +32,63 @@ def _check_int(value: Any, what: str, minimum: int) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ValueError(f"{what} must be an int >= {minimum}, got {value!r}")
     return int(value)
+
+
+# Random weights depend only on the seeding coordinates and the shapes, not on the data, so a
+# cross-validation or a lambda grid may draw each layer's weights once (reuse_random_weights).
+_WEIGHTS: "OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] | None" = None
+_WEIGHTS_MAX_BYTES = 0
+
+
+@contextmanager
+def reuse_random_weights(max_bytes: int = 3 << 29) -> Iterator[None]:
+    """Inside the block, every ELM-AE layer's random ``(A, b)`` is drawn once per seeding
+    coordinates, shape and options and then reused (the same arrays, read-only), for example
+    across the folds of a cross-validation: the weights do not depend on the data. At most
+    ``max_bytes`` (default 1.5 GiB) are kept, the least recently used dropped first. Results are
+    the same bit for bit as without it."""
+    global _WEIGHTS, _WEIGHTS_MAX_BYTES
+    outer = (_WEIGHTS, _WEIGHTS_MAX_BYTES)
+    _WEIGHTS, _WEIGHTS_MAX_BYTES = OrderedDict(), int(max_bytes)
+    try:
+        yield
+    finally:
+        _WEIGHTS, _WEIGHTS_MAX_BYTES = outer
+
+
+def _layer_weights(seed: int, name: str, layer_index: int, d: int, L: int, weights: str, bias: str,
+                   scale: float, dtype: np.dtype) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, b)`` of :func:`random_hidden_weights` from the layer's generator (kept inside
+    :func:`reuse_random_weights`)."""
+    key = (seed, name, layer_index, d, L, weights, bias, scale, dtype.str)
+    if _WEIGHTS is not None and key in _WEIGHTS:
+        _WEIGHTS.move_to_end(key)
+        return _WEIGHTS[key]
+    A, b = random_hidden_weights(layer_rng(seed, name, layer_index), d, L,
+                                 weights=weights, bias=bias, scale=scale, dtype=dtype)
+    if _WEIGHTS is not None and A.nbytes + b.nbytes <= _WEIGHTS_MAX_BYTES:
+        A.flags.writeable = b.flags.writeable = False
+        _WEIGHTS[key] = (A, b)
+        while sum(a.nbytes + c.nbytes for a, c in _WEIGHTS.values()) > _WEIGHTS_MAX_BYTES:
+            _WEIGHTS.popitem(last=False)
+    return A, b
+
+
+@dataclass(frozen=True)
+class LayerStart:
+    """What fitting an ELM-AE layer on ``X`` computes before it reads ``lam``: the checked
+    input ``X`` (n, d), the hidden output ``H = g(X A + b)`` (n, L), the bias ``b`` (L,), the
+    seed, the solver, and for a ridge layer the lambda-free :class:`RidgeSystem` of ``(H, X)``.
+    ``params``: the layer's parameters but ``lam``; any layer with those parameters can be
+    fitted from it (:meth:`ELMAutoEncoder.fit_start`), which leaves it unchanged."""
+
+    params: tuple
+    X: np.ndarray
+    H: np.ndarray
+    b: np.ndarray
+    seed: int
+    solver: str
+    system: RidgeSystem | None
 
 
 class ELMAutoEncoder(BaseModel):
@@ -119,9 +179,16 @@ class ELMAutoEncoder(BaseModel):
         self.fit_transform(X)
         return self
 
-    def fit_transform(self, X: Any, y: Any = None) -> np.ndarray:
-        """Fit on ``X`` and return the layer's training output ``g(X W + b)`` (identical to
-        ``transform(X)`` afterwards)."""
+    def _lam_free_params(self) -> tuple:
+        return tuple(sorted((k, v) for k, v in self.get_params().items() if k != "lam"))
+
+    def start(self, X: Any) -> LayerStart:
+        """The lambda-free part of fitting on ``X``: random weights, hidden output, and for a
+        ridge layer its Gram and right-hand side. ``fit_start`` of it, once per lambda, costs
+        one solve and the update instead of a whole fit."""
+        return self._start(X, with_system=True)
+
+    def _start(self, X: Any, with_system: bool) -> LayerStart:
         dtype, L, lam = self._validate()
         X = check_array(X, dtype)
         d = X.shape[1]
@@ -131,26 +198,47 @@ class ELMAutoEncoder(BaseModel):
         if solver == "procrustes" and L != d:
             raise ValueError(f"solver='procrustes' needs n_hidden == n_features, got {L} and {d}")
         seed = resolve_seed(self.random_state)
-        A, b = random_hidden_weights(
-            layer_rng(seed, self.name, self.layer_index), d, L,
-            weights=self.weights, bias=self.bias, scale=float(self.weight_scale), dtype=dtype,
-        )
+        A, b = _layer_weights(seed, self.name, self.layer_index, d, L, self.weights, self.bias,
+                              float(self.weight_scale), dtype)
         H = hidden_layer(X, A, b)
-        del A
-        if solver == "procrustes":
+        system = None
+        if with_system and solver == "ridge" and lam is not None:
+            system = ridge_system(H, X, form=self.form, check_finite=False)
+        return LayerStart(self._lam_free_params(), X, H, b, seed, solver, system)
+
+    def fit_transform(self, X: Any, y: Any = None) -> np.ndarray:
+        """Fit on ``X`` and return the layer's training output ``g(X W + b)`` (identical to
+        ``transform(X)`` afterwards)."""
+        return self._fit(self._start(X, with_system=False), private=True)
+
+    def fit_start(self, start: LayerStart) -> np.ndarray:
+        """Fit from ``start`` (:meth:`start` of a layer with the same parameters but perhaps
+        another ``lam``, on the input ``start.X``) and return the training output; the same
+        bit for bit as ``fit_transform(start.X)``."""
+        if start.params != self._lam_free_params():
+            raise ValueError("start was computed by a layer with other parameters (only lam may differ)")
+        return self._fit(start, private=False)
+
+    def _fit(self, start: LayerStart, private: bool) -> np.ndarray:
+        """``private``: ``start`` is this fit's alone, so its buffers may be reused."""
+        _dtype, _L, lam = self._validate()
+        X, H = start.X, start.H
+        if start.solver == "procrustes":
             beta, info = procrustes(H, X, method=self.polar, check_finite=False)
         else:
-            beta, info = solve_ridge(H, X, lam, form=self.form, rcond_min=self.rcond_min, check_finite=False)
+            # without a shared system the solver builds its own and uses it as scratch memory
+            beta, info = solve_ridge(H, X, lam, form=self.form, rcond_min=self.rcond_min,
+                                     check_finite=False, system=None if lam is None else start.system)
         W = beta.T  # eq. (14); C-contiguous d x L view of the F-ordered beta
-        b_eff = b if self.update_bias else np.zeros_like(b)
-        self.seed_ = seed
-        self.solver_ = solver
+        b_eff = start.b.copy() if self.update_bias else np.zeros_like(start.b)
+        self.seed_ = start.seed
+        self.solver_ = start.solver
         self.solve_info_: SolveInfo = info
         self.W_ = W
         self.b_ = b_eff
-        self.n_features_in_ = d
-        # the output is what transform(X) computes, written over H (same shape, no longer needed)
-        return hidden_layer(X, W, b_eff, out=H)
+        self.n_features_in_ = X.shape[1]
+        # the output is what transform(X) computes, written over H when no one else reads it
+        return hidden_layer(X, W, b_eff, out=H if private else None)
 
     def transform(self, X: Any) -> np.ndarray:
         self._check_fitted()
@@ -272,19 +360,31 @@ class ELMAEStack(BaseModel):
 
     def fit_transform(self, X: Any, y: Any = None) -> np.ndarray:
         """Fit layer after layer and return the last layer's training output (the code)."""
-        params = self._layer_params()
-        dtype = float_dtype(self.dtype)
+        return self._fit(check_array(X, float_dtype(self.dtype)), None)
+
+    def start(self, X: Any) -> LayerStart:
+        """:meth:`ELMAutoEncoder.start` of the first layer on ``X``."""
+        first = self._layers()[0]
+        return first.start(check_array(X, float_dtype(self.dtype)))
+
+    def fit_start(self, start: LayerStart) -> np.ndarray:
+        """Fit on ``start.X``, the first layer from ``start`` (:meth:`start` of a stack with the
+        same parameters but perhaps another ``lam``); the same bit for bit as
+        ``fit_transform(start.X)``."""
+        return self._fit(start.X, start)
+
+    def _layers(self) -> list[ELMAutoEncoder]:
         seed = resolve_seed(self.random_state)
-        H = check_array(X, dtype)
-        n_in = H.shape[1]
-        layers = []
-        for p in params:
-            layer = ELMAutoEncoder(random_state=seed, **p)
-            H = layer.fit_transform(H)
-            layers.append(layer)
-        self.seed_ = seed
+        return [ELMAutoEncoder(random_state=seed, **p) for p in self._layer_params()]
+
+    def _fit(self, X: np.ndarray, start: LayerStart | None) -> np.ndarray:
+        layers = self._layers()
+        H = X
+        for i, layer in enumerate(layers):
+            H = layer.fit_start(start) if i == 0 and start is not None else layer.fit_transform(H)
+        self.seed_ = layers[0].random_state
         self.layers_ = layers
-        self.n_features_in_ = n_in
+        self.n_features_in_ = X.shape[1]
         self.n_features_out_ = H.shape[1]
         return H
 

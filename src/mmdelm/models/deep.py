@@ -26,7 +26,7 @@ from ._base import (
     resolve_seed,
     sub_state,
 )
-from .autoencoder import ELMAEStack, _check_int
+from .autoencoder import ELMAEStack, LayerStart, _check_int
 from .elm import ReadoutPredictor, RidgeReadout, _check_lam
 from .linalg import float_dtype
 from .preprocessing import Standardizer
@@ -61,6 +61,23 @@ class Piece:
         if self.standardizer is not None:
             X = self.standardizer.fit_transform(X)
         return self.stack.fit_transform(X) if self.stack is not None else X
+
+    def start(self, X: np.ndarray) -> tuple[Standardizer | None, LayerStart]:
+        """The lambda-free part of fitting a piece with a stack on ``X``: the fitted
+        standardizer and the stack's first-layer :class:`LayerStart` (see :meth:`fit_start`)."""
+        if self.standardizer is not None:
+            X = self.standardizer.fit_transform(X)
+        return self.standardizer, self.stack.start(X)
+
+    def fit_start(self, start: tuple[Standardizer | None, LayerStart]) -> np.ndarray:
+        """Fit from :meth:`start` of a piece equal to this one but perhaps for ``lam`` (the
+        standardizer is adopted, not copied); the same code bit for bit as ``fit_transform``."""
+        standardizer, layer_start = start
+        if (standardizer is None) != (self.standardizer is None) or (
+                standardizer is not None and standardizer.get_params() != self.standardizer.get_params()):
+            raise ValueError("start was computed by a piece with another standardizer")
+        self.standardizer = standardizer
+        return self.stack.fit_start(layer_start)
 
     def transform(self, X: np.ndarray) -> np.ndarray:
         if self.standardizer is not None:

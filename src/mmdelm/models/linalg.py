@@ -40,6 +40,8 @@ __all__ = [
     "profile",
     "gram",
     "solve_ridge",
+    "ridge_system",
+    "RidgeSystem",
     "polar_factor",
     "procrustes",
     "random_orthonormal",
@@ -297,22 +299,67 @@ def _chol_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray | None:
     return X
 
 
-def _eigh_solve64(A64: np.ndarray, B64: np.ndarray) -> np.ndarray:
-    """Symmetric (pseudo-)solve in float64 by eigendecomposition; eigenvalues at or below the
-    rounding level ``n * eps * max|w|`` are treated as zero (pseudo-inverse on that subspace)."""
-    w, V = scipy.linalg.eigh(A64, lower=False, driver="evd", overwrite_a=True, check_finite=False)
-    tol = A64.shape[0] * np.finfo(np.float64).eps * max(float(np.abs(w).max(initial=0.0)), np.finfo(float).tiny)
-    inv = np.zeros_like(w)
-    keep = w > tol
-    inv[keep] = 1.0 / w[keep]
+def _eigh64(G64: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigendecomposition ``(w, V)`` of the symmetric float64 matrix whose upper triangle is
+    stored in ``G64`` (not overwritten)."""
+    return scipy.linalg.eigh(G64, lower=False, driver="evd", check_finite=False)
+
+
+def _eigh_solve64(w: np.ndarray, V: np.ndarray, shift: float, B64: np.ndarray) -> np.ndarray:
+    """``(G + shift I)^+ B`` from the eigendecomposition ``G = V diag(w) V^T`` (float64): the
+    eigenvalues of the system are ``w + shift``; those at or below the rounding level
+    ``n * eps * max|w + shift|`` are treated as zero (pseudo-inverse on that subspace)."""
+    ws = w + shift
+    tol = ws.shape[0] * np.finfo(np.float64).eps * max(float(np.abs(ws).max(initial=0.0)), np.finfo(float).tiny)
+    inv = np.zeros_like(ws)
+    keep = ws > tol
+    inv[keep] = 1.0 / ws[keep]
     return V @ (inv[:, None] * (V.T @ B64))
 
 
-def _ridge_system(H: np.ndarray, T: np.ndarray, lam: float, dual: bool) -> tuple[np.ndarray, np.ndarray]:
-    """``(I/lam + H^T H, H^T T)`` (primal) or ``(I/lam + H H^T, T)`` (dual), the matrix
-    Fortran-ordered with its upper triangle valid, the right-hand side Fortran-ordered."""
-    A = gram(H, dual=dual)
-    A.flat[:: A.shape[0] + 1] += A.dtype.type(1.0 / lam)
+@dataclass
+class RidgeSystem:
+    """The part of a ridge solve (eq. 7 / 8) for one ``(H, T)`` that does not depend on lambda.
+
+    ``gram``: the upper triangle of ``H^T H`` (primal, ``L x L``) or ``H H^T`` (dual, ``N x N``),
+    Fortran order, without the regulariser; ``rhs``: ``H^T T`` (primal, ``L x q``) or ``T``;
+    ``norm2``: the Gram's largest eigenvalue (power iteration), so the system matrix
+    ``gram + I/lam`` has ``||.||_2 = norm2 + 1/lam``. The float64 system and its
+    eigendecomposition, which only the robust fallback needs, are built on first use and kept.
+    :func:`solve_ridge` with ``system=`` solves it for one lambda; along a lambda grid the
+    projection and Gram are then computed once (see :mod:`mmdelm.evaluation.staged`).
+    """
+
+    H: np.ndarray
+    T: np.ndarray
+    dual: bool
+    gram: np.ndarray
+    rhs: np.ndarray
+    norm2: float
+    _float64: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    _eigh64: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    _overwritten: bool = field(default=False, repr=False)  # gram / rhs used as factor memory
+
+    def float64(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(gram, rhs)`` rebuilt from ``H`` and ``T`` in float64 (kept)."""
+        if self._float64 is None:
+            if self.H.dtype == np.float64 and not self._overwritten:
+                self._float64 = (self.gram, self.rhs)
+            else:
+                self._float64 = _gram_rhs(self.H.astype(np.float64), self.T.astype(np.float64), self.dual)
+        return self._float64
+
+    def eigh64(self) -> tuple[np.ndarray, np.ndarray]:
+        """Eigendecomposition of the float64 Gram (kept)."""
+        if self._eigh64 is None:
+            self._eigh64 = _eigh64(self.float64()[0])
+        return self._eigh64
+
+
+def _gram_rhs(H: np.ndarray, T: np.ndarray, dual: bool) -> tuple[np.ndarray, np.ndarray]:
+    """``(H^T H, H^T T)`` (primal) or ``(H H^T, T)`` (dual), the Gram Fortran-ordered with its
+    upper triangle valid, the right-hand side Fortran-ordered."""
+    G = gram(H, dual=dual)
     t0 = _tic()
     if dual:
         B = np.array(T, order="F", copy=True)
@@ -320,7 +367,36 @@ def _ridge_system(H: np.ndarray, T: np.ndarray, lam: float, dual: bool) -> tuple
         # (T^T H)^T: C-order (q x L) result, i.e. the F-order (L x q) matrix H^T T, no copy.
         B = (T.T @ H).T
     _toc("gram", t0, 0.0 if dual else 2.0 * H.shape[0] * H.shape[1] * T.shape[1])
-    return A, B
+    return G, B
+
+
+def _check_ridge_inputs(H: np.ndarray, T: np.ndarray, check_finite: bool) -> None:
+    if H.ndim != 2 or T.ndim != 2 or H.shape[0] != T.shape[0]:
+        raise ValueError(f"H {H.shape} and T {T.shape} must be 2-D with the same number of rows")
+    if H.dtype != T.dtype:
+        raise ValueError(f"H and T must share a dtype, got {H.dtype} and {T.dtype}")
+    if check_finite and (not np.isfinite(H).all() or not np.isfinite(T).all()):
+        raise ValueError("H or T contains NaN or infinity")
+
+
+def _dual_form(form: str, N: int, L: int) -> bool:
+    if form == "auto":
+        return N < L
+    if form in ("primal", "dual"):
+        return form == "dual"
+    raise ValueError(f"form must be 'auto', 'primal' or 'dual', got {form!r}")
+
+
+def ridge_system(H: np.ndarray, T: np.ndarray, *, form: str = "auto", check_finite: bool = True) -> RidgeSystem:
+    """The lambda-free part of :func:`solve_ridge` for ``H`` (``N x L``) and ``T`` (``N x q``):
+    Gram, right-hand side and the Gram's norm (``form`` as there)."""
+    _check_ridge_inputs(H, T, check_finite)
+    dual = _dual_form(form, *H.shape)
+    G, B = _gram_rhs(H, T, dual)
+    t0 = _tic()
+    norm2 = _sym_upper_norm2(G)
+    _toc("solve", t0, 0.0)
+    return RidgeSystem(H, T, dual, G, B, norm2)
 
 
 def solve_ridge(
@@ -331,6 +407,7 @@ def solve_ridge(
     form: str = "auto",
     rcond_min: float | None = None,
     check_finite: bool = True,
+    system: RidgeSystem | None = None,
 ) -> tuple[np.ndarray, SolveInfo]:
     """Output weights ``beta`` (``L x q``, Fortran order) minimising
     ``||beta||^2 + lam ||H beta - T||^2`` (paper eq. 5).
@@ -347,15 +424,15 @@ def solve_ridge(
       :class:`NumericalWarning`.
     * ``lam`` None or inf: eq. (6) ``pinv(H) T`` via ``?gelsd`` (minimum-norm least squares).
 
+    ``system``: :func:`ridge_system` of these ``H``, ``T`` and ``form``, computed once for
+    several lambdas (left unchanged; the result is the same bit for bit as without it).
     ``check_finite=False`` skips the NaN/inf scan of the inputs (callers that validated them);
     the result is always checked.
     """
-    if H.ndim != 2 or T.ndim != 2 or H.shape[0] != T.shape[0]:
-        raise ValueError(f"H {H.shape} and T {T.shape} must be 2-D with the same number of rows")
-    if H.dtype != T.dtype:
-        raise ValueError(f"H and T must share a dtype, got {H.dtype} and {T.dtype}")
-    if check_finite and (not np.isfinite(H).all() or not np.isfinite(T).all()):
-        raise ValueError("H or T contains NaN or infinity")
+    if system is None:
+        _check_ridge_inputs(H, T, check_finite)
+    elif system.H is not H or system.T is not T or system.dual != _dual_form(form, *H.shape):
+        raise ValueError("system was not computed from these H, T and form")
     N, L = H.shape
     dtype = H.dtype
 
@@ -368,22 +445,23 @@ def solve_ridge(
     lam = float(lam)
     if not lam > 0 or not np.isfinite(lam):
         raise ValueError(f"lam must be > 0, None or inf, got {lam!r}")
-    if form == "auto":
-        dual = N < L
-    elif form in ("primal", "dual"):
-        dual = form == "dual"
-    else:
-        raise ValueError(f"form must be 'auto', 'primal' or 'dual', got {form!r}")
     rmin = _default_rcond_min(dtype) if rcond_min is None else float(rcond_min)
-
-    A, B = _ridge_system(H, T, lam, dual)
+    private = system is None  # its arrays may be overwritten
+    if private:
+        system = ridge_system(H, T, form=form, check_finite=False)
+    dual = system.dual
     t0 = _tic()
-    n, q = A.shape[0], B.shape[1]
-    # exact spectrum of A lies in [1/lam, ||H||^2 + 1/lam]: cond(A) <= 1 + lam ||H||_2^2
-    rcond = min(1.0, 1.0 / (lam * _sym_upper_norm2(A)))
+    # exact spectrum of A = G + I/lam lies in [1/lam, ||G|| + 1/lam]: cond(A) <= 1 + lam ||G||
+    rcond = 1.0 / (1.0 + lam * system.norm2)
     info = SolveInfo(path="dual" if dual else "primal", rcond=rcond)
-    X = _chol_solve(A, B) if rcond >= rmin else None
-    del A, B
+    X = None
+    if rcond >= rmin:
+        A = system.gram if private else system.gram.copy(order="F")
+        system._overwritten = private
+        A.flat[:: A.shape[0] + 1] += A.dtype.type(1.0 / lam)
+        X = _chol_solve(A, system.rhs if private else system.rhs.copy(order="F"))
+        del A
+    n, q = system.gram.shape[0], system.rhs.shape[1]
     flops = n**3 / 3.0 + 2.0 * n * n * q  # potrf + potrs
     if X is None:
         reason = (f"condition bound 1/rcond = {1 / rcond:.2e} > {1 / rmin:.2e}" if rcond < rmin
@@ -396,7 +474,7 @@ def solve_ridge(
             NumericalWarning,
             stacklevel=2,
         )
-        X, info.fallback = _ridge_fallback64(H, T, lam, dual)
+        X, info.fallback = _ridge_fallback64(system, lam)
     if dual:
         beta = H.T @ X
         flops += 2.0 * N * L * q
@@ -409,19 +487,18 @@ def solve_ridge(
     return beta, info
 
 
-def _ridge_fallback64(H: np.ndarray, T: np.ndarray, lam: float, dual: bool) -> tuple[np.ndarray, str]:
-    """The ridge system rebuilt in float64: Cholesky while cond <= 1/(100 eps64), else (or if it
+def _ridge_fallback64(system: RidgeSystem, lam: float) -> tuple[np.ndarray, str]:
+    """The ridge system in float64: Cholesky while cond <= 1/(100 eps64), else (or if it
     fails) the eigendecomposition pseudo-solve."""
-    H64 = H if H.dtype == np.float64 else H.astype(np.float64)
-    T64 = T if T.dtype == np.float64 else T.astype(np.float64)
-    A, B = _ridge_system(H64, T64, lam, dual)
-    if H.dtype != np.float64:
-        rcond = min(1.0, 1.0 / (lam * _sym_upper_norm2(A)))
-        if rcond >= _default_rcond_min(np.dtype(np.float64)):
-            X = _chol_solve(A.copy(order="F"), B.copy(order="F"))
-            if X is not None:
-                return X, "float64-cholesky"
-    return _eigh_solve64(A, B), "float64-eigh"
+    G64, B64 = system.float64()
+    if system.H.dtype != np.float64 and 1.0 / (1.0 + lam * system.norm2) >= _default_rcond_min(np.dtype(np.float64)):
+        A = G64.copy(order="F")
+        A.flat[:: A.shape[0] + 1] += 1.0 / lam
+        X = _chol_solve(A, B64.copy(order="F"))
+        if X is not None:
+            return X, "float64-cholesky"
+    w, V = system.eigh64()
+    return _eigh_solve64(w, V, 1.0 / lam, B64), "float64-eigh"
 
 
 def _require_finite(X: np.ndarray, what: str) -> None:
