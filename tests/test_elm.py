@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from mmdelm.models import (
     ELMAEStack,
     ELMAutoEncoder,
+    RidgeReadout,
     NumericalWarning,
     gram,
     layer_rng,
@@ -551,3 +552,19 @@ def test_reused_random_weights_give_the_same_model_and_respect_the_memory_bound(
     with reuse_random_weights(max_bytes=10 * 16 * 4 + 16 * 4):  # room for the first layer's (A, b) only
         ELMAEStack((16, 16), random_state=1).fit_transform(X)
         assert [key[2] for key in la_ae._WEIGHTS] == [0]
+
+
+def test_a_readout_path_equals_separate_fits_bit_for_bit():
+    rng = np.random.default_rng(6)
+    H0 = rng.random((80, 10)).astype(np.float32)
+    H = np.hstack([H0, H0 + 1e-4 * rng.random(H0.shape, dtype=np.float32)])
+    y = (H0[:, 0] > 0.5).astype(int)
+    lams = [1.0, 1e6, 1e20, None]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumericalWarning)
+        path = RidgeReadout(lam=1.0).fit_path(H, y, lams)
+        for lam, fitted in zip(lams, path):
+            alone = RidgeReadout(lam=lam).fit(H, y)
+            assert fitted.lam == lam and fitted.solve_info_.fallback == alone.solve_info_.fallback
+            np.testing.assert_array_equal(fitted.coef_, alone.coef_)
+    assert {r.solve_info_.fallback for r in path} >= {None, "float64-eigh"}

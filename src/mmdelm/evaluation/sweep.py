@@ -6,8 +6,8 @@
   ELM-AE layer and the classifier; along the lambdas of one (n_hidden, fold) only what does not
   read lambda is shared: each first layer's random weights, hidden output and Gram;
 - ``"classifier"``: the classifier's only, the ELM-AE layers keep the model's ``lam_ae``; the
-  encodings then depend on n_hidden alone, so they are computed once per (fold, n_hidden) and
-  only the readout is refitted for each lambda.
+  encodings then depend on n_hidden alone, so they are computed once per (fold, n_hidden), and
+  the readouts of all lambdas are solved from one Gram.
 
 Random weights are drawn once per n_hidden for all folds and lambdas
 (:func:`mmdelm.models.reuse_random_weights`). Every row is the same bit for bit as the model
@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
+import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ import numpy as np
 import scipy
 
 from mmdelm.evaluation.splits import fold_indices
-from mmdelm.evaluation.staged import cross_validate_fold, model_codes, readout_prediction
+from mmdelm.evaluation.staged import cross_validate_fold, model_codes
 from mmdelm.evaluation.table1 import accuracy
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import sha256_file, write_json
@@ -73,20 +74,24 @@ def readout_sweep_fold(
     name: str, params: Mapping[str, Any], lams: Sequence[float], patches: PatchSet,
     folds: np.ndarray, fold: int, split: str,
 ) -> list[dict[str, Any]]:
-    """``lam_scope="classifier"``: encode once, refit only the readout for each lambda.
+    """``lam_scope="classifier"``: encode once, then the readout for each lambda from one Gram
+    (:meth:`RidgeReadout.fit_path`).
 
     Each row equals :func:`fit_predict_fold` with ``lam`` set to that lambda (the encoder does
-    not read ``lam`` when ``lam_ae`` is set); its fit time is the shared encoding time plus
-    that readout's.
+    not read ``lam`` when ``lam_ae`` is set); its fit time is the shared encoding time plus an
+    equal share of the readout path's.
     """
     train, test = fold_indices(folds, fold)
     (_, code, _), = model_codes([name], params, patches, train, test)
-    model = build_model(name, params)
+    t0 = time.perf_counter()
+    readouts = build_model(name, params).make_readout().fit_path(code.train, patches.label[train], lams)
+    path_seconds = (time.perf_counter() - t0) / len(lams)
     rows = []
-    for lam in lams:
-        pred = readout_prediction(code, patches.label[train], model.set_params(lam=float(lam)).make_readout())
-        rows.append(_row(name, params, lam, split, fold, accuracy(patches.label[test], pred.predicted),
-                         pred.fit_seconds, pred.predict_seconds))
+    for lam, readout in zip(lams, readouts):
+        t1 = time.perf_counter()
+        predicted = readout.predict(code.test)
+        rows.append(_row(name, params, lam, split, fold, accuracy(patches.label[test], predicted),
+                         code.fit_seconds + path_seconds, code.predict_seconds + time.perf_counter() - t1))
     return rows
 
 

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from ._base import BaseModel, check_array, check_labels, layer_rng, resolve_seed, sub_state, prefixed
+from ._base import BaseModel, check_array, check_labels, clone, layer_rng, prefixed, resolve_seed, sub_state
 from .linalg import (
+    RidgeSystem,
     SolveInfo,
     _tic,
     _toc,
@@ -16,6 +18,7 @@ from .linalg import (
     float_dtype,
     orthonormal_flops,
     random_orthonormal,
+    ridge_system,
     sigmoid_,
     solve_ridge,
     standard_normal,
@@ -114,21 +117,35 @@ class RidgeReadout(BaseModel):
         dtype, _lam = self._validate()
         return self._fit_valid(check_array(H, dtype, name="H"), y)
 
-    def _fit_valid(self, H: np.ndarray, y: Any) -> "RidgeReadout":
+    def _fit_valid(self, H: np.ndarray, y: Any, system: RidgeSystem | None = None) -> "RidgeReadout":
         """``fit`` on an ``H`` known to be a finite 2-D array of the model dtype (computed from
-        validated data, e.g. :class:`ELMClassifier`'s hidden layer): no second scan of it."""
+        validated data, e.g. :class:`ELMClassifier`'s hidden layer): no second scan of it.
+        ``system``: the :func:`ridge_system` of ``H`` and these targets, shared along a lambda path."""
         _dtype, lam = self._validate()
         y = check_labels(y, H.shape[0])
         classes = np.unique(y)
         if classes.shape[0] < 2:
             raise ValueError(f"need at least 2 classes in y, got {classes.shape[0]}")
         self.classes_ = classes
-        T = self.encode_targets(y)
-        beta, info = solve_ridge(H, T, lam, form=self.form, rcond_min=self.rcond_min, check_finite=False)
+        T = system.T if system is not None else self.encode_targets(y)
+        beta, info = solve_ridge(H, T, lam, form=self.form, rcond_min=self.rcond_min, check_finite=False,
+                                 system=None if lam is None else system)
         self.coef_ = beta
         self.solve_info_: SolveInfo = info
         self.n_features_in_ = H.shape[1]
         return self
+
+    def fit_path(self, H: Any, y: Any, lams: Sequence[float | None]) -> list["RidgeReadout"]:
+        """Copies of this readout fitted on ``(H, y)`` for each lambda of ``lams``, the Gram and
+        right-hand side (and the float64 fallback's eigendecomposition) computed once: each one
+        the same bit for bit as ``set_params(lam=lam).fit(H, y)``."""
+        dtype, _lam = self._validate()
+        H = check_array(H, dtype, name="H")
+        y = check_labels(y, H.shape[0])
+        self.classes_ = np.unique(y)
+        T = self.encode_targets(y)
+        system = ridge_system(H, T, form=self.form, check_finite=False)
+        return [clone(self).set_params(lam=lam)._fit_valid(H, y, system) for lam in lams]
 
     # -- prediction -------------------------------------------------------------------------
 
