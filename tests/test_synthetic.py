@@ -51,9 +51,9 @@ def tiny(tmp_path_factory) -> tuple[Path, dict]:
 
 
 def test_same_seed_same_bytes_other_seed_other_bytes(tiny, tmp_path: Path) -> None:
-    out, _ = tiny
+    out, _ = tiny  # written by one process
     again = tmp_path / "again"
-    generate_dataset(again, TINY, progress=False)
+    generate_dataset(again, TINY, progress=False, workers=2)  # the same bytes from two
     first, second = _digests(out), _digests(again)
     assert first == second
     other = tmp_path / "other"

@@ -12,8 +12,11 @@ on the images before it.
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import time
 from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -255,7 +258,66 @@ def _write_image(out: Path, config: SyntheticConfig, image_id: int, r: RenderedI
         image_id, r.scene.height, r.scene.mask, config.rules, r.positives_flipped, r.negatives_flipped))
 
 
-def generate_dataset(out_dir: Path, config: SyntheticConfig = SyntheticConfig(), progress: bool = True) -> dict:
+@dataclass(frozen=True)
+class _Written:
+    """What :func:`generate_dataset` tallies of one written image."""
+
+    image_id: int
+    object_id: int
+    description: str
+    session: int
+    positives: int
+    negatives: int
+    noisy: int
+    shortfall: int
+    redrawn: bool
+    reasons: tuple[str, ...]
+
+
+def _render_and_write(out: Path, config: SyntheticConfig, objects: dict[int, ObjectPlan],
+                      images: list[ImagePlan]) -> list[_Written]:
+    """Render and write ``images`` (consecutive: an object's and a session's images are
+    adjacent, so one backdrop and one object model are kept at a time)."""
+    backdrop: tuple[int, Backdrop] | None = None
+    model: tuple[int, ObjectModel] | None = None
+    written = []
+    for image in images:
+        if backdrop is None or backdrop[0] != image.session:
+            backdrop = (image.session, make_backdrop(config, image.session))
+        plan = objects[image.object_id]
+        if model is None or model[0] != plan.object_id:
+            model = (plan.object_id, make_object_model(config, plan, backdrop[1]))
+        obj = model[1]
+        r = render_image(config, image, backdrop[1], obj)
+        _write_image(out, config, image.image_id, r)
+        n = len(r.positives) + len(r.negatives)
+        written.append(_Written(image.image_id, obj.object_id, obj.description, image.session, len(r.positives),
+                                len(r.negatives), r.noisy, r.wanted - n, r.draws > 1, tuple(r.reasons)))
+    return written
+
+
+def _chunks(images: list[ImagePlan], n: int) -> list[list[ImagePlan]]:
+    """``images`` cut into about ``n`` consecutive runs, only between objects."""
+    size = max(1, -(-len(images) // n))
+    chunks: list[list[ImagePlan]] = [[]]
+    for image in images:
+        if len(chunks[-1]) >= size and image.object_id != chunks[-1][-1].object_id:
+            chunks.append([])
+        chunks[-1].append(image)
+    return [c for c in chunks if c]
+
+
+#: From this many images on, :func:`generate_dataset` renders in parallel by default.
+PARALLEL_MIN_IMAGES = 64
+
+
+def default_workers() -> int:
+    """Processes for :func:`generate_dataset`: the CPUs this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def generate_dataset(out_dir: Path, config: SyntheticConfig = SyntheticConfig(), progress: bool = True,
+                     workers: int | None = None) -> dict:
     """Write a synthetic dataset in the original Cornell layout into ``out_dir`` (created if
     missing; must be empty) and return a summary.
 
@@ -264,6 +326,12 @@ def generate_dataset(out_dir: Path, config: SyntheticConfig = SyntheticConfig(),
     (one line per labelled rectangle: positives then negatives of each image),
     ``backgroundMapping.txt`` and ``backgrounds/pcdb_XXXXr.png``; beside them, for the
     generator's own grasp judge, ``scenes/pcdXXXXscene.npz`` (:mod:`mmdelm.synthetic.oracle`).
+
+    ``workers`` processes render runs of consecutive images (default: :func:`default_workers`
+    from :data:`PARALLEL_MIN_IMAGES` images on, one below, where starting processes costs more
+    than it saves; the workers are spawned, so a script calling this needs the usual
+    ``if __name__ == "__main__":`` guard); every file is a pure function of the config, so the
+    files are the same bytes whatever the number of workers.
     """
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -272,41 +340,43 @@ def generate_dataset(out_dir: Path, config: SyntheticConfig = SyntheticConfig(),
     out.mkdir(parents=True, exist_ok=True)
     objects, images = plan_dataset(config)
     by_id = {o.object_id: o for o in objects}
-    backdrops: dict[int, Backdrop] = {}
-    models: dict[int, ObjectModel] = {}
-    z_rows: list[tuple[int, int, str, str]] = []
-    mapping: list[tuple[int, str]] = []
+    if workers is None:
+        workers = default_workers() if len(images) >= PARALLEL_MIN_IMAGES else 1
+    bar = tqdm(total=len(images), desc="synthetic images", unit="img", disable=not progress)
+    if workers <= 1:
+        written = []
+        for chunk in _chunks(images, max(1, len(images) // 8)):
+            written += _render_and_write(out, config, by_id, chunk)
+            bar.update(len(chunk))
+    else:
+        # several runs per worker balance the load; spawn: no forked BLAS or tqdm state
+        chunks = _chunks(images, 4 * workers)
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = [pool.submit(_render_and_write, out, config, by_id, chunk) for chunk in chunks]
+            for future in as_completed(futures):
+                bar.update(len(future.result()))
+        written = [w for future in futures for w in future.result()]
+    bar.close()
     fam = {f: Counter() for f in FAMILIES}
     materials: Counter = Counter()
     reasons: Counter = Counter()
-    totals = Counter()
+    totals: Counter = Counter()
     for o in objects:
         fam[o.family]["objects"] += 1
         materials[o.material] += 1
-    for image in tqdm(images, desc="synthetic images", unit="img", disable=not progress):
-        if image.session not in backdrops:
-            backdrops.clear()  # sessions are consecutive: keep one backdrop in memory
-            backdrops[image.session] = make_backdrop(config, image.session)
-        backdrop = backdrops[image.session]
-        plan = by_id[image.object_id]
-        if plan.object_id not in models:
-            models.clear()
-            models[plan.object_id] = make_object_model(config, plan, backdrop)
-        obj = models[plan.object_id]
-        r = render_image(config, image, backdrop, obj)
-        _write_image(out, config, image.image_id, r)
-        bg = background_id(image.session)
-        z_rows += [(image.image_id, obj.object_id, obj.description, bg)] * (len(r.positives) + len(r.negatives))
-        mapping.append((image.image_id, bg))
-        fam[plan.family]["images"] += 1
-        fam[plan.family]["positives"] += len(r.positives)
-        fam[plan.family]["negatives"] += len(r.negatives)
-        reasons.update(r.reasons)
-        totals["positives"] += len(r.positives)
-        totals["negatives"] += len(r.negatives)
-        totals["noisy"] += r.noisy
-        totals["shortfall"] += r.wanted - (len(r.positives) + len(r.negatives))
-        totals["redrawn"] += r.draws > 1
+    z_rows: list[tuple[int, int, str, str]] = []
+    mapping: list[tuple[int, str]] = []
+    for w in written:
+        bg = background_id(w.session)
+        z_rows += [(w.image_id, w.object_id, w.description, bg)] * (w.positives + w.negatives)
+        mapping.append((w.image_id, bg))
+        family = by_id[w.object_id].family
+        fam[family]["images"] += 1
+        fam[family]["positives"] += w.positives
+        fam[family]["negatives"] += w.negatives
+        reasons.update(w.reasons)
+        totals.update(positives=w.positives, negatives=w.negatives, noisy=w.noisy, shortfall=w.shortfall,
+                      redrawn=int(w.redrawn))
     sessions = sorted({i.session for i in images})
     for s in sessions:
         backdrop = make_backdrop(config, s)
