@@ -123,6 +123,7 @@ stages:
       - ${paths.patches}
       - ${paths.splits}
       - ${paths.predictions}   # Table 1's point of the swept model is reused, not refitted
+      - ${paths.fold_models}   # (lam_scope=classifier: its encoders too)
     params:
       - sweep
       - model.lam_ae

@@ -3,7 +3,8 @@
 Each (grid point, fold) row is cached in paths.sweep_cache under a hash of its parameters, the
 data artifacts and the library code it ran, so adding a grid point computes only that point.
 Rows Table 1's cross-validation computed (sweep.model at model.n_hidden and model.lam) are taken
-from its predictions, on the grid or beside it. The same
+from its predictions, on the grid or beside it; with lam_scope=classifier its saved fold models
+(scorer.model) encode the grid's model.n_hidden instead of fitting it again. The same
 table comes from a Hydra multirun of stages.train collected with stages.collect.
 """
 
@@ -22,7 +23,8 @@ from mmdelm.evaluation.splits import load_splits
 from mmdelm.evaluation.sweep import code_fingerprint, file_fingerprint, run_sweep
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_path, write_json
-from mmdelm.models import NumericalWarning
+from mmdelm.evaluation.staged import fold_model_path
+from mmdelm.models import BaseModel, NumericalWarning, load_model
 from stages._app import hydra_app, to_dict
 
 log = logging.getLogger(__name__)
@@ -36,6 +38,11 @@ def run(cfg: DictConfig) -> None:
     known = prediction_rows(cfg.paths.predictions, patches, splits)
     base = dict(to_dict(cfg.model), name=s.model)
     fingerprint = file_fingerprint([cfg.paths.patches, cfg.paths.splits]) + code_fingerprint()
+    def table1_model(n_hidden: int, fold: int) -> BaseModel | None:
+        """The cv stage's fold model, where it may be a point's encoder (lam_scope=classifier)."""
+        path = fold_model_path(cfg.paths.fold_models, s.split, fold)
+        return load_model(path) if n_hidden == cfg.model.n_hidden and path.exists() else None
+
     cache = Path(cfg.paths.sweep_cache)
     cache.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -46,6 +53,7 @@ def run(cfg: DictConfig) -> None:
         rows, computed = run_sweep(
             s.model, base, list(s.n_hidden), list(s.lam), s.lam_scope, patches, folds, s.split, cache,
             fingerprint, known=known, progress=lambda jobs: tqdm(jobs, desc="sweep (n_hidden, fold)", unit="job"),
+            encoders=table1_model,
         )
     numerical = [w for w in caught if issubclass(w.category, NumericalWarning)]
     for w in caught:

@@ -14,7 +14,7 @@ import pytest
 
 from mmdelm.evaluation.splits import fold_indices, make_splits, save_splits
 from mmdelm.evaluation.staged import cross_validate_fold
-from mmdelm.evaluation.sweep import fit_predict_fold, point_params, readout_sweep_fold, run_sweep
+from mmdelm.evaluation.sweep import fit_predict_fold, point_params, readout_sweep_fold, run_sweep, same_encoder
 from mmdelm.models import NumericalWarning
 from tests.test_config import ROOT
 from tests.test_staged import small_patches
@@ -59,6 +59,24 @@ def test_a_lambda_grid_shares_the_first_layers_and_equals_separate_fits(data, tm
         alone = fit_predict_fold("mm_delm", point_params(BASE, 30, row["lambda"], "all"), patches, folds,
                                  row["fold"], "image")
         assert row["accuracy"] == alone["accuracy"]
+
+
+def test_a_fitted_fold_model_encodes_instead_of_a_fit_with_the_same_rows(data):
+    patches, folds = data
+    lams = [1.0, 1e4]
+    params = point_params(BASE, 30, lams[0], "classifier")
+    train, _ = fold_indices(folds, 1)
+    fitted = cross_validate_fold(["mm_delm"], dict(params, lam=7.0), patches, train, train,
+                                 keep=("mm_delm",))["mm_delm"].model  # another readout lambda: same encoder
+    assert same_encoder(fitted, "mm_delm", params)
+    assert not same_encoder(fitted, "mm_delm", dict(params, n_hidden=31))
+    fresh = readout_sweep_fold("mm_delm", params, lams, patches, folds, 1, "image")
+    reused = readout_sweep_fold("mm_delm", params, lams, patches, folds, 1, "image", encoder=fitted)
+    assert [r["accuracy"] for r in reused] == [r["accuracy"] for r in fresh]
+    # not that point's encoder (k1 differs): it is fitted, as without one
+    other = readout_sweep_fold("mm_delm", dict(params, k1=1), lams, patches, folds, 1, "image", encoder=fitted)
+    alone = readout_sweep_fold("mm_delm", dict(params, k1=1), lams, patches, folds, 1, "image")
+    assert [r["accuracy"] for r in other] == [r["accuracy"] for r in alone]
 
 
 def test_adding_a_grid_point_computes_only_that_point(data, tmp_path):

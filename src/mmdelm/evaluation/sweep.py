@@ -29,12 +29,12 @@ import numpy as np
 import scipy
 
 from mmdelm.evaluation.splits import fold_indices
-from mmdelm.evaluation.staged import cross_validate_fold, model_codes
+from mmdelm.evaluation.staged import FoldCode, cross_validate_fold, model_codes, model_inputs
 from mmdelm.evaluation.table1 import accuracy
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import sha256_file, write_json
-from mmdelm.models import reuse_random_weights
-from mmdelm.models.registry import build_model
+from mmdelm.models import BaseModel, reuse_random_weights
+from mmdelm.models.registry import build_model, get_spec
 
 LAM_SCOPES = ("all", "classifier")
 
@@ -70,19 +70,40 @@ def fit_predict_fold(
                 pred.fit_seconds, pred.predict_seconds)
 
 
+def same_encoder(model: BaseModel, name: str, params: Mapping[str, Any]) -> bool:
+    """Whether the fitted ``model`` is model ``name`` at ``params`` but perhaps another ``lam``
+    (the readout's): then its code is that point's encoding."""
+    built = build_model(name, params)
+
+    def lam_free(p: Mapping[str, Any]) -> dict[str, Any]:
+        return {k: v for k, v in p.items() if k != "lam"}
+
+    return type(model) is type(built) and lam_free(model.get_params()) == lam_free(built.get_params())
+
+
 def readout_sweep_fold(
     name: str, params: Mapping[str, Any], lams: Sequence[float], patches: PatchSet,
-    folds: np.ndarray, fold: int, split: str,
+    folds: np.ndarray, fold: int, split: str, encoder: BaseModel | None = None,
 ) -> list[dict[str, Any]]:
     """``lam_scope="classifier"``: encode once, then the readout for each lambda from one Gram
     (:meth:`RidgeReadout.fit_path`).
 
     Each row equals :func:`fit_predict_fold` with ``lam`` set to that lambda (the encoder does
-    not read ``lam`` when ``lam_ae`` is set); its fit time is the shared encoding time plus an
-    equal share of the readout path's.
+    not read ``lam`` when ``lam_ae`` is set); its fit time is the encoding time plus an equal
+    share of the readout path's. ``encoder``: this point's model already fitted on this fold
+    (:func:`same_encoder`; Table 1's fold model), whose codes are then computed by
+    ``transform`` instead of a fit (its fit time is then that transform's).
     """
     train, test = fold_indices(folds, fold)
-    (_, code, _), = model_codes([name], params, patches, train, test)
+    if encoder is not None and same_encoder(encoder, name, params):
+        spec = get_spec(name)
+        t0 = time.perf_counter()
+        code_train = encoder.transform(model_inputs(spec, patches, train))
+        t1 = time.perf_counter()
+        code = FoldCode(code_train, encoder.transform(model_inputs(spec, patches, test)),
+                        t1 - t0, time.perf_counter() - t1)
+    else:
+        (_, code, _), = model_codes([name], params, patches, train, test)
     t0 = time.perf_counter()
     readouts = build_model(name, params).make_readout().fit_path(code.train, patches.label[train], lams)
     path_seconds = (time.perf_counter() - t0) / len(lams)
@@ -138,6 +159,7 @@ def run_sweep(
     fingerprint: str,
     known: Sequence[Mapping[str, Any]] = (),
     progress: Callable[[Iterable], Iterable] = lambda it: it,
+    encoders: Callable[[int, int], BaseModel | None] = lambda n_hidden, fold: None,
 ) -> tuple[list[dict[str, Any]], int]:
     """Every (n_hidden, lambda, fold) row of the grid, computing only the rows neither cached nor
     ``known``; then the ``known`` rows off the grid.
@@ -145,18 +167,21 @@ def run_sweep(
     ``known``: rows of model ``name`` on ``split`` computed elsewhere with the same data and
     folds (Table 1's cross-validation: the same model at ``model.n_hidden``, ``model.lam``); a
     grid point with the same n_hidden, lambda, lambda_ae and fold is taken from there, and the
-    others extend the table (Fig. 11 then reaches Table 1's n_h). Returns (rows, number of rows
-    computed now).
+    others extend the table (Fig. 11 then reaches Table 1's n_h). ``encoders(n_hidden, fold)``:
+    a model fitted elsewhere on that fold, or None (Table 1's fold models); with
+    ``lam_scope="classifier"`` one that is the point's encoder replaces its fit (see
+    :func:`readout_sweep_fold`). Returns (rows, number of rows computed now).
     """
     with reuse_random_weights():  # the same weights for every fold and lambda at one n_h
         return _run_sweep(name, base, n_hiddens, lams, lam_scope, patches, folds, split, cache_dir,
-                          fingerprint, known, progress)
+                          fingerprint, known, progress, encoders)
 
 
 def _run_sweep(
     name: str, base: Mapping[str, Any], n_hiddens: Sequence[int], lams: Sequence[float], lam_scope: str,
     patches: PatchSet, folds: np.ndarray, split: str, cache_dir: Path, fingerprint: str,
     known: Sequence[Mapping[str, Any]], progress: Callable[[Iterable], Iterable],
+    encoders: Callable[[int, int], BaseModel | None],
 ) -> tuple[list[dict[str, Any]], int]:
     given = {_point(r): dict(r) for r in known if r["model"] == name and r["split"] == split}
     n_folds = int(folds.max()) + 1
@@ -172,7 +197,7 @@ def _run_sweep(
                 write_json(keyed[lam], row)
         missing = [lam for lam, path in keyed.items() if not path.exists()]
         if missing and lam_scope == "classifier":
-            fresh = readout_sweep_fold(name, points[missing[0]], missing, patches, folds, f, split)
+            fresh = readout_sweep_fold(name, points[missing[0]], missing, patches, folds, f, split, encoders(n_h, f))
         else:
             starts: dict[str, Any] = {}  # the first layers' lambda-free work, once per (n_h, fold)
             fresh = [fit_predict_fold(name, points[lam], patches, folds, f, split, starts) for lam in missing]
