@@ -155,6 +155,22 @@ def test_nonfinite_result_raises_instead_of_returning_nan(monkeypatch):
             solve_ridge(H, T, 1.0)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("q", [1, 2, la._TRSV_MAX_Q, la._TRSV_MAX_Q + 1, 9])  # ?trsv and ?potrs paths
+def test_chol_solve_equals_the_dense_solve_for_any_number_of_right_hand_sides(dtype, q):
+    rng = np.random.default_rng(q)
+    H = rng.standard_normal((120, 40)).astype(dtype)
+    A = H.T @ H + np.eye(40, dtype=dtype)  # cond ~ 15
+    B = rng.standard_normal((40, q)).astype(dtype)
+    ref = np.linalg.solve(A.astype(np.float64), B.astype(np.float64))
+    X = la._chol_solve(np.asfortranarray(np.triu(A)), B.copy(order="F"))  # reads the upper triangle
+    assert X.shape == (40, q) and X.dtype == dtype
+    np.testing.assert_allclose(X, ref, rtol=0, atol=1e3 * np.finfo(dtype).eps * np.abs(ref).max())
+    assert la._chol_solve(np.zeros((40, 40), dtype=dtype, order="F"), B.copy(order="F")) is None  # not SPD
+    B[0, -1] = np.inf
+    assert la._chol_solve(np.asfortranarray(np.triu(A)), B.copy(order="F")) is None  # not finite
+
+
 @pytest.mark.parametrize("shape", [(60, 20), (20, 60)])  # primal and dual
 def test_a_shared_ridge_system_gives_each_lambda_bit_for_bit(shape):
     # one Gram for a lambda grid (the fast path, the float64 Cholesky and the eigh fallbacks)
@@ -414,6 +430,18 @@ def test_standard_normal_is_deterministic_thread_independent_and_dtype_free(monk
     assert abs(z.mean()) < 5 / np.sqrt(count) and abs(z.var() - 1) < 5 * np.sqrt(2 / count)
     rng = np.random.default_rng(3)
     assert not np.array_equal(la.standard_normal(rng, 100), la.standard_normal(rng, 100))  # new numbers
+
+
+@pytest.mark.parametrize("cast_block", [la._RNG_CAST_BLOCK, 1000])  # (1000 does not divide a chunk)
+def test_standard_normal_chunks_are_unbroken_draws_of_the_spawned_streams(monkeypatch, cast_block):
+    monkeypatch.setattr(la, "_RNG_CAST_BLOCK", cast_block)
+    count = 2 * la._RNG_CHUNK + 12345
+    children = np.random.default_rng(4).spawn(3)
+    ref = np.concatenate([c.standard_normal(min(la._RNG_CHUNK, count - i * la._RNG_CHUNK))
+                          for i, c in enumerate(children)])
+    np.testing.assert_array_equal(la.standard_normal(np.random.default_rng(4), count, np.float64), ref)
+    np.testing.assert_array_equal(la.standard_normal(np.random.default_rng(4), count, np.float32),
+                                  ref.astype(np.float32))
 
 
 @pytest.mark.parametrize("m,k,nb", [(300, 300, 64), (300, 200, 64), (301, 301, 512), (9, 4, 2), (5, 5, 1)])

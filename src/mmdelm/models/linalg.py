@@ -286,15 +286,35 @@ def _default_rcond_min(dtype: np.dtype) -> float:
     return 1e-2 * float(np.finfo(dtype).eps)
 
 
+#: right-hand sides up to this many are solved column by column with ``?trsv`` (see
+#: :func:`_chol_solve`)
+_TRSV_MAX_Q = 4
+
+
 def _chol_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray | None:
-    """Solve ``A X = B`` with ``A`` SPD (upper triangle), overwriting both; None when the
-    factorisation fails or the result is not finite."""
+    """Solve ``A X = B`` with ``A`` (``n x n``) SPD (upper triangle), ``B`` ``n x q``, overwriting
+    both; None when the factorisation fails or the result is not finite.
+
+    ``?potrf``, then the two triangular solves ``R^T Y = B``, ``R X = Y``: by ``?potrs`` (a BLAS-3
+    ``?trsm``) for many right-hand sides, column by column with ``?trsv`` for at most
+    ``_TRSV_MAX_Q`` (a classifier's few classes): ``?trsm`` packs the whole ``n x n`` factor for
+    each solve, several times slower than ``?trsv``'s single pass over the triangle there.
+    """
     potrf, potrs = lapack.get_lapack_funcs(("potrf", "potrs"), (A,))
     c, info = potrf(A, lower=0, overwrite_a=1, clean=0)
     if info != 0:
         return None
-    X, info = potrs(c, B, lower=0, overwrite_b=1)
-    if info != 0 or not np.isfinite(X).all():
+    if B.ndim == 2 and B.shape[1] <= _TRSV_MAX_Q:
+        trsv = blas.get_blas_funcs("trsv", (c,))
+        X = B if B.flags.f_contiguous else np.asfortranarray(B)
+        for j in range(X.shape[1]):  # (F-order: each column is contiguous and solved in place)
+            y = trsv(c, X[:, j], lower=0, trans=1, overwrite_x=1)  # R^T y = b
+            X[:, j] = trsv(c, y, lower=0, trans=0, overwrite_x=1)  # R x = y
+    else:
+        X, info = potrs(c, B, lower=0, overwrite_b=1)
+        if info != 0:
+            return None
+    if not np.isfinite(X).all():
         return None
     return X
 
@@ -1039,6 +1059,9 @@ def random_reflectors(rng: np.random.Generator, m: int, k: int, dtype: Any = np.
 #: normals per independent stream of :func:`standard_normal` (fixed: the numbers depend only on
 #: the generator and the count, never on the number of threads)
 _RNG_CHUNK = 1 << 20
+#: float64 numbers per thread buffered by :func:`standard_normal` for a cast (512 KiB: it stays
+#: in the L2 cache, instead of a chunk-sized 8 MiB of fresh memory per thread)
+_RNG_CAST_BLOCK = 1 << 16
 
 
 def standard_normal(rng: np.random.Generator, count: int, dtype: Any = np.float64) -> np.ndarray:
@@ -1046,10 +1069,12 @@ def standard_normal(rng: np.random.Generator, count: int, dtype: Any = np.float6
     ``dtype`` (float32 and float64 callers get the same numbers).
 
     Chunk ``i`` (``_RNG_CHUNK`` numbers) comes from the ``i``-th child of ``rng.spawn``, the
-    chunks drawn on all cores at once (numpy's generators release the GIL) through a small
-    float64 buffer per thread: about 4x faster than one ``rng.standard_normal(count)`` plus a
-    cast on two cores, and deterministic given ``rng`` (``spawn`` does not consume ``rng``'s
-    stream; it advances its count of children, so a second call gives new numbers).
+    chunks drawn on all cores at once (numpy's generators release the GIL): about 4x faster than
+    one ``rng.standard_normal(count)`` plus a cast on two cores, and deterministic given ``rng``
+    (``spawn`` does not consume ``rng``'s stream; it advances its count of children, so a second
+    call gives new numbers). Other dtypes go through a float64 buffer of ``_RNG_CAST_BLOCK``
+    numbers per thread, a chunk's stream drawn into it piece by piece (the same numbers as one
+    draw: the generator is sequential) and cast while it is in the cache.
     """
     dtype = np.dtype(dtype)
     count = int(count)
@@ -1061,14 +1086,16 @@ def standard_normal(rng: np.random.Generator, count: int, dtype: Any = np.float6
     n_workers = min(_n_threads(), n_chunks)
 
     def work(w: int) -> None:
-        buf = np.empty(min(_RNG_CHUNK, count), dtype=np.float64)
+        buf = np.empty(min(_RNG_CAST_BLOCK, count), dtype=np.float64)
         for i in range(w, n_chunks, n_workers):
             a, b = i * _RNG_CHUNK, min((i + 1) * _RNG_CHUNK, count)
             if dtype == np.float64:
                 children[i].standard_normal(out=out[a:b])
-            else:
-                children[i].standard_normal(out=buf[: b - a])
-                out[a:b] = buf[: b - a]
+                continue
+            for s in range(a, b, _RNG_CAST_BLOCK):
+                e = min(s + _RNG_CAST_BLOCK, b)
+                children[i].standard_normal(out=buf[: e - s])
+                out[s:e] = buf[: e - s]
 
     _parallel(work, [(w,) for w in range(n_workers)])
     return out
