@@ -20,10 +20,10 @@ from tqdm import tqdm
 
 from mmdelm.evaluation.results import prediction_rows, rows_frame
 from mmdelm.evaluation.splits import load_splits
+from mmdelm.evaluation.staged import fold_model_path
 from mmdelm.evaluation.sweep import code_fingerprint, file_fingerprint, run_sweep
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_path, write_json
-from mmdelm.evaluation.staged import fold_model_path
 from mmdelm.models import BaseModel, NumericalWarning, load_model
 from stages._app import hydra_app, to_dict
 
@@ -38,6 +38,7 @@ def run(cfg: DictConfig) -> None:
     known = prediction_rows(cfg.paths.predictions, patches, splits)
     base = dict(to_dict(cfg.model), name=s.model)
     fingerprint = file_fingerprint([cfg.paths.patches, cfg.paths.splits]) + code_fingerprint()
+
     def table1_model(n_hidden: int, fold: int) -> BaseModel | None:
         """The cv stage's fold model, where it may be a point's encoder (lam_scope=classifier)."""
         path = fold_model_path(cfg.paths.fold_models, s.split, fold)

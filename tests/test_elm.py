@@ -590,7 +590,9 @@ def test_a_readout_path_equals_separate_fits_bit_for_bit():
     lams = [1.0, 1e6, 1e20, None]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NumericalWarning)
-        path = RidgeReadout(lam=1.0).fit_path(H, y, lams)
+        template = RidgeReadout(lam=1.0)
+        path = template.fit_path(H, y, lams)
+        assert not hasattr(template, "classes_")  # the template itself stays unfitted
         for lam, fitted in zip(lams, path):
             alone = RidgeReadout(lam=lam).fit(H, y)
             assert fitted.lam == lam and fitted.solve_info_.fallback == alone.solve_info_.fallback

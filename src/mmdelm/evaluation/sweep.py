@@ -201,7 +201,6 @@ def _run_sweep(
         else:
             starts: dict[str, Any] = {}  # the first layers' lambda-free work, once per (n_h, fold)
             fresh = [fit_predict_fold(name, points[lam], patches, folds, f, split, starts) for lam in missing]
-            del starts
         for row in fresh:
             write_json(keyed[row["lambda"]], row)
         computed += len(fresh)

@@ -142,9 +142,9 @@ class RidgeReadout(BaseModel):
         dtype, _lam = self._validate()
         H = check_array(H, dtype, name="H")
         y = check_labels(y, H.shape[0])
-        self.classes_ = np.unique(y)
-        T = self.encode_targets(y)
-        system = ridge_system(H, T, form=self.form, check_finite=False)
+        coder = clone(self)  # this readout stays unfitted
+        coder.classes_ = np.unique(y)
+        system = ridge_system(H, coder.encode_targets(y), form=self.form, check_finite=False)
         return [clone(self).set_params(lam=lam)._fit_valid(H, y, system) for lam in lams]
 
     # -- prediction -------------------------------------------------------------------------
