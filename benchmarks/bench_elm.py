@@ -73,7 +73,7 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from mmdelm.io import write_text  # noqa: E402
 from mmdelm.models import MMDELM, ELMClassifier  # noqa: E402
-from mmdelm.models import linalg  # noqa: E402
+from mmdelm.models import linalg, scratch  # noqa: E402
 
 N, D_RGB, D_DEPTH, L = 6400, 1728, 576, 4000
 PHASES = ("weights", "projection", "gram", "solve", "polar")
@@ -373,6 +373,7 @@ def fit_mmdelm_child(n: int, n_hidden: int, peak_repeats: int = 3, profile_phase
                  for l in p.stack.layers_ if l.solve_info_.fallback] + (
         ["readout"] if model.readout_.solve_info_.fallback else [])
     return {"n": n, "n_hidden": n_hidden, "seconds": dt, "peak_rss_kib": rss1, "rss_before_fit_kib": rss0,
+            "scratch_kept_bytes": scratch.held_bytes(),
             "floor": floor, "floor_parts": parts, "floor_strict": floor_strict,
             "polar_floor": {k: parts[k] - parts_strict[k] + 22.0 * n_hidden**3 / 3.0 for k in kappas},
             "kappa_deflated": kappas, "phases": prof if profile_phases else {},
@@ -556,7 +557,9 @@ def main() -> None:
                 for k, kd in best["kappa_deflated"].items())
             + f"; polar/ridge steps [path, Newton, Newton-Schulz]: {best['steps']}; float64 fallbacks: "
             f"{best['fallbacks'] or 'none'}; RSS before fit (data + libraries) "
-            f"{best['rss_before_fit_kib'] / 2**20:.2f} GiB; train accuracy {best['train_acc']:.4f}.")
+            f"{best['rss_before_fit_kib'] / 2**20:.2f} GiB; scratch memory kept for the next fit after it "
+            f"(`models.scratch`, part of the peak) {best['scratch_kept_bytes'] / 2**30:.2f} GiB; "
+            f"train accuracy {best['train_acc']:.4f}.")
     lines += ["", *[f"- {n}" for n in notes], ""]
     text = "\n".join(lines)
     text = text.replace("PART_A", f"(a) {load_a.cores:.2f}" if load_a else "(a) -")

@@ -12,9 +12,11 @@ Building blocks (for staged pipelines; composing them reproduces the models bit 
 :class:`Standardizer`, :class:`ELMAutoEncoder`, :class:`ELMAEStack`, :class:`RidgeReadout`,
 :func:`layer_rng`; numerical kernels: :func:`solve_ridge` (and :func:`ridge_system`, its
 lambda-free part), :func:`polar_factor`,
-:func:`procrustes`, :func:`random_orthonormal`, :func:`gram`.
+:func:`procrustes`, :func:`random_orthonormal`, :func:`gram`; the scratch memory that fits reuse:
+:mod:`mmdelm.models.scratch`.
 """
 
+from . import scratch
 from ._base import BaseModel, NotFittedError, clone, layer_rng, load_model, resolve_seed, stack_name_hash
 from .autoencoder import ELMAEStack, ELMAutoEncoder, LayerStart, reuse_random_weights
 from .deep import MMDELM, DeepELM, ShallowFusionELM
@@ -63,4 +65,5 @@ __all__ = [
     "polar_factor",
     "procrustes",
     "random_orthonormal",
+    "scratch",
 ]

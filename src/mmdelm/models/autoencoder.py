@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from . import scratch
 from ._base import (
     BaseModel,
     _jsonable_params,
@@ -381,7 +382,11 @@ class ELMAEStack(BaseModel):
         layers = self._layers()
         H = X
         for i, layer in enumerate(layers):
-            H = layer.fit_start(start) if i == 0 and start is not None else layer.fit_transform(H)
+            code = layer.fit_start(start) if i == 0 and start is not None else layer.fit_transform(H)
+            if i > 0:
+                scratch.give(H)  # (a code between two layers: this fit's own)
+            H = code
+            del code
         self.seed_ = layers[0].random_state
         self.layers_ = layers
         self.n_features_in_ = X.shape[1]

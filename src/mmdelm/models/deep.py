@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from . import scratch
 from ._base import (
     BaseModel,
     _jsonable_params,
@@ -58,9 +59,15 @@ class Piece:
 
     def fit_transform(self, X: np.ndarray) -> np.ndarray:
         """Fit on ``X`` (n, d) and return its code (n, d_out)."""
-        if self.standardizer is not None:
-            X = self.standardizer.fit_transform(X)
-        return self.stack.fit_transform(X) if self.stack is not None else X
+        if self.standardizer is None:
+            return self.stack.fit_transform(X) if self.stack is not None else X
+        Z = self.standardizer.fit_transform(X)
+        if self.stack is None:
+            return Z
+        code = self.stack.fit_transform(Z)
+        if code is not Z:
+            scratch.give(Z)  # (the standardised copy: this fit's own)
+        return code
 
     def start(self, X: np.ndarray) -> tuple[Standardizer | None, LayerStart]:
         """The lambda-free part of fitting a piece with a stack on ``X``: the fitted
@@ -86,23 +93,35 @@ class Piece:
 
 
 def join(codes: Sequence[np.ndarray]) -> np.ndarray:
-    """Codes side by side (eq. 10); a single code as it is."""
-    return np.concatenate(codes, axis=1) if len(codes) > 1 else codes[0]
+    """Codes side by side (eq. 10; a :func:`~mmdelm.models.scratch.take` buffer); a single code
+    as it is."""
+    if len(codes) == 1:
+        return codes[0]
+    n = codes[0].shape[0]
+    dtype = np.result_type(*codes)
+    out = scratch.take((n, sum(c.shape[1] for c in codes)), dtype)
+    return np.concatenate(codes, axis=1, out=out)
 
 
 def run_plan(pieces: Sequence[Piece], inputs: Sequence[np.ndarray], fit: bool) -> np.ndarray:
     """The last piece's code of ``inputs``, fitting each piece first if ``fit``.
 
-    A code is released as soon as no later piece reads it (the n x n_h codes dominate memory).
+    A code is released as soon as no later piece reads it (the n x n_h codes dominate memory),
+    its memory kept for the next ones (:mod:`~mmdelm.models.scratch`) when the plan made it.
     """
     codes: dict[str, np.ndarray] = {input_name(j): X for j, X in enumerate(inputs)}
+    made = {piece.name for piece in pieces if piece.stack is not None or piece.standardizer is not None}
     last_use = {name: i for i, piece in enumerate(pieces) for name in piece.inputs}
     for i, piece in enumerate(pieces):
         X = join([codes[name] for name in piece.inputs])
+        # a join, or a code the plan made that no later piece reads: this run's own
+        own = len(piece.inputs) > 1 or (piece.inputs[0] in made and last_use[piece.inputs[0]] == i)
         for name in piece.inputs:
             if last_use[name] == i:
                 del codes[name]
         codes[piece.name] = piece.fit_transform(X) if fit else piece.transform(X)
+        if own:
+            scratch.give(X)
         del X
     return codes[pieces[-1].name]
 
@@ -208,7 +227,11 @@ class _DeepBase(ReadoutPredictor, BaseModel):
         mods = self._checked_inputs(X, None)
         y = _labels(y, np.shape(mods[0])[0])
         H = run_plan(pieces, self._as_dtype(mods), fit=True)
-        return self.adopt(pieces, self.make_readout().fit(H, y), [int(np.shape(M)[1]) for M in mods], seed)
+        readout = self.make_readout().fit(H, y)
+        if pieces[-1].stack is not None or pieces[-1].standardizer is not None:  # (not a model input)
+            scratch.give(H)
+        del H
+        return self.adopt(pieces, readout, [int(np.shape(M)[1]) for M in mods], seed)
 
     def adopt(self, pieces: list[Piece], readout: RidgeReadout, n_features_in: Sequence[int],
               seed: int | None = None) -> "_DeepBase":

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from . import scratch
 from ._base import BaseModel, check_array, check_labels, clone, layer_rng, prefixed, resolve_seed, sub_state
 from .linalg import (
     RidgeSystem,
@@ -258,14 +259,13 @@ def fit_input(X: Any, dtype: np.dtype, standardize: bool) -> tuple[Standardizer 
 
 
 def hidden_layer(X: np.ndarray, A: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """``g(X A + b)`` with the sigmoid: one GEMM into a new ``N x L`` buffer (or into ``out``, a
-    C-contiguous ``N x L`` array no longer needed: the same numbers, no fresh memory), then bias
-    and activation in place (:func:`~mmdelm.models.linalg.bias_sigmoid_`)."""
+    """``g(X A + b)`` with the sigmoid: one GEMM into ``out`` (a C-contiguous ``N x L`` array no
+    longer needed) or else a :func:`~mmdelm.models.scratch.take` buffer, then bias and activation
+    in place (:func:`~mmdelm.models.linalg.bias_sigmoid_`)."""
     t0 = _tic()
-    if out is not None and out.flags.c_contiguous and out.shape == (X.shape[0], A.shape[1]) and out.dtype == X.dtype:
-        H = np.matmul(X, A, out=out)
-    else:
-        H = X @ A
+    if out is None or not (out.flags.c_contiguous and out.shape == (X.shape[0], A.shape[1]) and out.dtype == X.dtype):
+        out = scratch.take((X.shape[0], A.shape[1]), np.result_type(X, A))
+    H = np.matmul(X, A, out=out)
     bias_sigmoid_(H, b)
     _toc("projection", t0, 2.0 * X.shape[0] * X.shape[1] * A.shape[1])
     return H
@@ -387,8 +387,12 @@ class ELMClassifier(ReadoutPredictor, BaseModel):
             finally:
                 A, b = future.result()
         H = hidden_layer(Xs, A, b)
+        if std is not None:
+            scratch.give(Xs)  # (the standardised copy is this fit's own)
         del Xs
         readout._fit_valid(H, y)  # H = g(X A + b) of the validated X: finite
+        scratch.give(H)
+        del H
         self.seed_ = seed
         self.standardizer_ = std
         self.input_weights_ = A

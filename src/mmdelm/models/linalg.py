@@ -32,6 +32,8 @@ import numpy as np
 import scipy.linalg
 from scipy.linalg import blas, lapack
 
+from . import scratch
+
 __all__ = [
     "NumericalWarning",
     "SolveInfo",
@@ -243,19 +245,22 @@ def sigmoid_(Z: np.ndarray) -> np.ndarray:
 def gram(H: np.ndarray, *, dual: bool = False) -> np.ndarray:
     """``H^T H`` (``dual=False``, ``L x L``) or ``H H^T`` (``dual=True``, ``N x N``) via ``?syrk``.
 
-    Only the upper triangle of the returned Fortran-ordered matrix is meaningful (the lower one
-    is left as zeros); ``?potrf(lower=0)`` reads exactly that triangle. ``H`` is used through a
+    Only the upper triangle of the returned Fortran-ordered matrix is written (the lower one is
+    undefined: the matrix is a :func:`~mmdelm.models.scratch.take` buffer); ``?potrf(lower=0)``,
+    ``?symv`` and ``eigh(lower=False)`` read exactly that triangle. ``H`` is used through a
     transposed view, so no copy is made for a C-contiguous ``H``.
     """
     syrk = blas.get_blas_funcs("syrk", (H,))
+    N, L = H.shape
+    n = N if dual else L
+    G = scratch.take((n, n), H.dtype, order="F")
     t0 = _tic()
     if H.flags.c_contiguous:
         # H.T is an F-contiguous (L x N) view: a a^T = H^T H, a^T a = H H^T
-        G = syrk(1.0, H.T, trans=1 if dual else 0)
+        G = syrk(1.0, H.T, beta=0.0, c=G, trans=1 if dual else 0, overwrite_c=1)
     else:
         # F-contiguous (or other) H: a = H, a^T a = H^T H, a a^T = H H^T
-        G = syrk(1.0, np.asfortranarray(H), trans=0 if dual else 1)
-    N, L = H.shape
+        G = syrk(1.0, np.asfortranarray(H), beta=0.0, c=G, trans=0 if dual else 1, overwrite_c=1)
     _toc("gram", t0, float(N) * N * L if dual else float(N) * L * L)
     return G
 
@@ -475,13 +480,19 @@ def solve_ridge(
     rcond = 1.0 / (1.0 + lam * system.norm2)
     info = SolveInfo(path="dual" if dual else "primal", rcond=rcond)
     X = None
+    n, q = system.gram.shape[0], system.rhs.shape[1]
     if rcond >= rmin:
-        A = system.gram if private else system.gram.copy(order="F")
+        if private:
+            A = system.gram
+        else:
+            A = scratch.take(system.gram.shape, system.gram.dtype, order="F")
+            np.copyto(A, system.gram)
         system._overwritten = private
         A.flat[:: A.shape[0] + 1] += A.dtype.type(1.0 / lam)
         X = _chol_solve(A, system.rhs if private else system.rhs.copy(order="F"))
+        if not private:
+            scratch.give(A)
         del A
-    n, q = system.gram.shape[0], system.rhs.shape[1]
     flops = n**3 / 3.0 + 2.0 * n * n * q  # potrf + potrs
     if X is None:
         reason = (f"condition bound 1/rcond = {1 / rcond:.2e} > {1 / rmin:.2e}" if rcond < rmin
@@ -503,6 +514,8 @@ def solve_ridge(
     beta = np.asfortranarray(beta, dtype=dtype)
     if dual or info.fallback is not None:  # (the fast primal result was checked by _chol_solve)
         _require_finite(beta, "ridge solution")
+    if private:
+        scratch.give(system.gram)  # (the Cholesky factor, or the unused Gram: this solve's own)
     _toc("solve", t0, flops)
     return beta, info
 
@@ -655,9 +668,9 @@ def _polar_newton(
     if overwrite and M.flags.f_contiguous:  # (M is the caller's scratch: scale it in place)
         X = np.divide(M, dtype.type(a), out=M)
     else:
-        X = np.asfortranarray(M / dtype.type(a))
-    buf1 = np.empty((n, n), dtype=dtype, order="F")
-    buf2 = np.empty((n, n), dtype=dtype, order="F")
+        X = np.divide(M, dtype.type(a), out=scratch.take((n, n), dtype, order="F"))
+    buf1 = scratch.take((n, n), dtype, order="F")
+    buf2 = scratch.take((n, n), dtype, order="F")
     deltas: list[float] = trace if trace is not None else []
     zeta: float | None = None
     zeta_next = 1.0
@@ -712,15 +725,20 @@ def _polar_newton(
                 break
     else:
         return None, k
+    scratch.give(buf1)
+    scratch.give(buf2)
     del buf1, buf2
     symm, syrk = blas.get_blas_funcs(("symm", "syrk"), (X,))
     ns = 0
     t_ns = _tic()
     while err > tol and ns < 4:
-        S = syrk(1.0, X, trans=1)  # X^T X (upper triangle)
-        P = symm(-0.5, S, X, side=1, lower=0)  # -0.5 X S  (B and C must not alias in BLAS)
+        S = syrk(1.0, X, beta=0.0, c=scratch.take((n, n), dtype, order="F"), trans=1, overwrite_c=1)  # X^T X (upper)
+        # -0.5 X S (B and C must not alias in BLAS)
+        P = symm(-0.5, S, X, beta=0.0, c=scratch.take((n, n), dtype, order="F"), side=1, lower=0, overwrite_c=1)
+        scratch.give(S)
         del S
         P += dtype.type(1.5) * X
+        scratch.give(X)
         X = P
         err = 1.5 * err * err
         ns += 1
@@ -912,13 +930,15 @@ def _polar_deflated(
     if not off <= DEFLATE_MAX_OFF * eps * norm_m:
         restore()
         return None, None, 0
-    B22 = np.array(B[k:, k:], order="F")
+    B22 = scratch.take((n - k, n - k), dtype, order="F")
+    np.copyto(B22, B[k:, k:])
     B11 = B[:k, :k].astype(np.float64)
     _toc("polar/split", t_split, 12.0 * n * n * p + 8.0 * n * n * k)
     Q22, its = _polar_newton(B22, max_iter, ns_switch, trace, norm2=float(s[k]),  # ||B22|| ~ sigma_{k+1}
                              overwrite=True)
-    del B22
     if Q22 is None:
+        scratch.give(B22)
+        del B22
         restore()
         return None, its, k
     U11, _s, V11t = np.linalg.svd(B11)
@@ -927,7 +947,11 @@ def _polar_deflated(
     Q[k:, :k] = 0
     Q[:k, :k] = U11 @ V11t
     Q[k:, k:] = Q22
-    del Q22, B
+    if not np.shares_memory(Q22, B22):  # (the iterate may end in B22's memory)
+        scratch.give(Q22)
+    del Q22
+    scratch.give(B22)
+    del B22, B
     t_back = _tic()
     _ut_apply(Vu, Tu, Q, right=False, trans=False)  # Q_u diag(...)
     _ut_apply(Vv, Tv, Q, right=True, trans=True)  # ... Q_v^T
@@ -987,7 +1011,7 @@ def procrustes(
     if H.shape != T.shape:
         raise ValueError(f"Procrustes needs H and T of equal shape, got {H.shape} and {T.shape}")
     t0 = _tic()
-    M = (T.T @ H).T  # F-order H^T T without a transposed copy
+    M = np.matmul(T.T, H, out=scratch.take((T.shape[1], H.shape[1]), np.result_type(H, T))).T  # F-order H^T T
     _toc("gram", t0, 2.0 * H.shape[0] * H.shape[1] * T.shape[1])
     return polar_factor(M, method=method, check_finite=check_finite, overwrite_m=True)  # (M is ours)
 

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from . import scratch
 from ._base import BaseModel, check_array
 
 __all__ = ["Standardizer"]
@@ -85,7 +86,8 @@ class Standardizer(BaseModel):
         A = self._checked_input(X)
         self._fit_checked(A)
         if A.dtype == self._dtype() or getattr(X, "dtype", None) in (np.float16, np.float32, np.float64):
-            Z = A.astype(self._dtype(), order="C", copy=True)  # the cast transform() makes
+            Z = scratch.take(A.shape, self._dtype())
+            np.copyto(Z, A, casting="unsafe")  # the cast transform() makes (as astype)
         else:  # (e.g. int64 -> float32 directly, exactly as transform() casts)
             Z = check_array(X, self._dtype()).copy()
         return self._apply(Z)
