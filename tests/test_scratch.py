@@ -66,11 +66,13 @@ def test_give_leaves_alone_what_something_else_still_reads(pool):
     assert pool.held_bytes() == 30 * 30 * 8
 
 
-def test_small_arrays_are_left_to_malloc():
+def test_small_arrays_are_left_to_malloc(monkeypatch):
     scratch.clear()
-    small = np.ones(scratch.MIN_BYTES // 8 - 1)
+    monkeypatch.setattr(scratch, "MIN_BYTES", 1 << 16)
+    small = np.ones((1 << 13) - 1)  # one float64 below the threshold
     scratch.give(small)
     assert scratch.held_bytes() == 0
+    assert scratch.take(small.shape, np.float64).base is None
 
 
 def test_the_pool_keeps_at_most_max_bytes_dropping_the_least_recent(pool, monkeypatch):
@@ -83,10 +85,12 @@ def test_the_pool_keeps_at_most_max_bytes_dropping_the_least_recent(pool, monkey
     assert pool.held_bytes() == 0
 
 
-def _poison(shapes_bytes: list[int]) -> None:
-    """Fill the pool with NaN buffers of these sizes (every take then gets NaN memory)."""
-    for nbytes in shapes_bytes:
-        scratch.give(np.full(nbytes // 8 + 1, np.nan))
+def _poison(copies: int = 3) -> None:
+    """Fill the pool with NaN buffers of 256 B to 4 MiB in steps of sqrt(2), ``copies`` of each:
+    every take of this test's sizes then gets NaN memory (a buffer in [n, 2n) exists for any n)."""
+    for nbytes in np.unique(np.round(2.0 ** np.arange(8, 22.5, 0.5))).astype(int):
+        for _ in range(copies):
+            scratch.give(np.full(nbytes // 8, np.nan))
 
 
 @pytest.mark.parametrize("kind", ["elm", "stack", "mmdelm"])
@@ -111,8 +115,7 @@ def test_fits_are_the_same_bit_for_bit_on_reused_nan_filled_memory(pool, kind):
         mp.setattr(scratch, "MAX_BYTES", 0)  # no reuse at all
         clean = [np.array(r) for r in fit()]
     for _ in range(2):
-        _poison([b for b in (300 * 64 * 4, 64 * 64 * 4, 300 * 40 * 4, 300 * 48 * 4, 300 * 96 * 4, 48 * 48 * 4)
-                 for _ in range(3)])
+        _poison()
         again = fit()
         for c, r in zip(clean, again):
             np.testing.assert_array_equal(c, r)
@@ -125,6 +128,6 @@ def test_polar_newton_on_reused_nan_filled_memory(pool):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(scratch, "MAX_BYTES", 0)
         clean = polar_factor(M.copy(), method="newton")[0]
-    _poison([n * n * 4] * 6)
+    _poison(6)
     again = polar_factor(M.copy(), method="newton")[0]
     np.testing.assert_array_equal(clean, again)

@@ -202,6 +202,8 @@ class ELMAutoEncoder(BaseModel):
         A, b = _layer_weights(seed, self.name, self.layer_index, d, L, self.weights, self.bias,
                               float(self.weight_scale), dtype)
         H = hidden_layer(X, A, b)
+        scratch.give(A)  # (unless reuse_random_weights keeps it: then read-only, left alone)
+        del A
         system = None
         if with_system and solver == "ridge" and lam is not None:
             system = ridge_system(H, X, form=self.form, check_finite=False)

@@ -1058,6 +1058,7 @@ def _random_orthonormal_stewart(rng: np.random.Generator, m: int, k: int, dtype:
     """Stewart's (1980) Haar matrix: ``k`` Gaussian reflectors of lengths ``m, m-1, ...``."""
     G, tau, sign = random_reflectors(rng, m, k, dtype)
     Q = _householder_q(G, tau)
+    scratch.give(G)
     del G
     Q *= sign[None, :]
     return Q
@@ -1070,7 +1071,8 @@ def random_reflectors(rng: np.random.Generator, m: int, k: int, dtype: Any = np.
     dtype = float_dtype(dtype)
     lengths = np.arange(m, m - k, -1)
     z = standard_normal(rng, int(lengths.sum()), dtype)
-    G = np.zeros((m, k), dtype=dtype, order="F")
+    G = scratch.take((m, k), dtype, order="F")
+    G.fill(0)
     start = 0
     for j, n_j in enumerate(lengths):  # column j, rows j.. (F-order columns are contiguous)
         G[j:, j] = z[start : start + n_j]
@@ -1153,8 +1155,8 @@ def _householder_q(G: np.ndarray, tau: np.ndarray, nb: int = _HOUSEHOLDER_BLOCK)
     m, k = G.shape
     syrk, trsm, gemm = blas.get_blas_funcs(("syrk", "trsm", "gemm"), (G,))
     # two flat buffers hold the growing trailing blocks in turn (contiguous F-order prefixes):
-    # allocated, and page-faulted in, once
-    bufs = [np.empty(m * k, dtype=G.dtype), np.empty(m * k, dtype=G.dtype)]
+    # taken once
+    bufs = [scratch.take((m * k,), G.dtype), scratch.take((m * k,), G.dtype)]
     C: np.ndarray | None = None  # Q[e:, e:] accumulated so far (F-order)
     for step, j in enumerate(reversed(range(0, k, nb))):
         e = min(j + nb, k)
@@ -1179,6 +1181,9 @@ def _householder_q(G: np.ndarray, tau: np.ndarray, nb: int = _HOUSEHOLDER_BLOCK)
         assert np.shares_memory(C, D)
         del D, V, W
     assert C is not None
+    spare = bufs.pop(0 if np.shares_memory(bufs[1], C) else 1)
+    del bufs
+    scratch.give(spare)
     return C
 
 
