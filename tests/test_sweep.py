@@ -108,6 +108,23 @@ def test_table1_rows_are_reused_on_the_grid_and_extend_it(data, tmp_path):
     assert computed2 == 3
 
 
+_DVC_PATH = """
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from mmdelm.evaluation.sweep import run_sweep
+from mmdelm.features.dataset import PatchSet
+from tests.test_sweep import BASE
+data, out = sys.argv[1], sys.argv[2]
+folds = np.load(f"{data}/splits.npz")["image"]
+rows, _ = run_sweep("mm_delm", BASE, [20, 30], [1.0, 1e4], "all", PatchSet.load(f"{data}/patches.npz"), folds,
+                    "image", Path(f"{out}.cache"), "fp")
+pd.DataFrame(rows).to_csv(out, index=False)
+"""
+
+
 @pytest.mark.slow
 def test_hydra_multirun_with_joblib_gives_the_dvc_sweep_table(data, tmp_path):
     patches, _ = data
@@ -116,18 +133,22 @@ def test_hydra_multirun_with_joblib_gives_the_dvc_sweep_table(data, tmp_path):
     patches.save(data_dir / "patches.npz")
     save_splits(data_dir / "splits.npz", make_splits(patches.image_id, patches.object_id, patches.label, 3, 0))
     sweep_dir = tmp_path / "multirun"
+    # Bit-identical only at the same BLAS thread count (OpenBLAS's products are not the same
+    # with 1 and 2 threads on every CPU), and joblib's workers get cpu_count // n_jobs threads
+    # unless it is set: both paths run single-threaded here.
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1")
     cmd = [sys.executable, "-m", "stages.train", "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
            f"hydra.sweep.dir={sweep_dir}", f"paths.data={data_dir}", "evaluate.splits=[image]",
            "model.n_hidden=20,30", "model.lam=1,1e4"]
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
     subprocess.run(cmd, cwd=ROOT, env=env, check=True, capture_output=True, timeout=300)
     out = tmp_path / "multirun.csv"
     subprocess.run([sys.executable, "-m", "stages.collect", str(sweep_dir), "--out", str(out)],
                    cwd=ROOT, env=env, check=True, capture_output=True, timeout=120)
     multirun = pd.read_csv(out)
-    folds = np.load(data_dir / "splits.npz")["image"]
-    rows, _ = run_sweep("mm_delm", BASE, [20, 30], [1.0, 1e4], "all", patches, folds, "image", tmp_path / "cache", "fp")
-    dvc = pd.DataFrame(rows)
+    dvc_out = tmp_path / "dvc.csv"
+    subprocess.run([sys.executable, "-c", _DVC_PATH, str(data_dir), str(dvc_out)],
+                   cwd=ROOT, env=env, check=True, capture_output=True, timeout=300)
+    dvc = pd.read_csv(dvc_out)
     key = ["n_hidden", "lambda", "fold"]
     merged = multirun.merge(dvc, on=key, suffixes=("_multirun", "_dvc"))
     assert len(merged) == len(multirun) == 12

@@ -102,7 +102,8 @@ def detect(
     for name, stage in scorer.stages():
         if name == "final" and scorer.prune is not None:
             best = np.argsort(-scores, kind="stable")[: settings.cascade_keep]
-            rows = rows[best]
+            # (in candidate order, so that the final model's ties break as without the cascade)
+            rows = rows[np.sort(best)]
         with _timed(timings, f"patches_{name}"):
             features = cut_patches(views, candidates, scorer.patches, stage.spec.inputs, rows)
         with _timed(timings, f"score_{name}"):

@@ -45,6 +45,7 @@ __all__ = [
     "ridge_system",
     "RidgeSystem",
     "polar_factor",
+    "polar_target",
     "procrustes",
     "random_orthonormal",
     "float_dtype",
@@ -641,6 +642,13 @@ def _newton_update(out: np.ndarray, X: np.ndarray, Zp: np.ndarray, a: float, b: 
     return d, float(np.linalg.norm(out.reshape(-1, order="F")))
 
 
+def polar_target(n: int, dtype: Any) -> float:
+    """How far from 1 the Newton path leaves the singular values of an ``n x n`` polar factor:
+    ``10 sqrt(n) eps``, the rounding level of an ``n x n`` product (so ``|Q^T Q - I|`` is within
+    about twice that)."""
+    return 10.0 * np.sqrt(n) * float(np.finfo(dtype).eps)
+
+
 def _polar_newton(
     M: np.ndarray, max_iter: int, ns_switch: float, trace: list[float] | None = None,
     norm2: float | None = None, overwrite: bool = False,
@@ -658,8 +666,7 @@ def _polar_newton(
     n = M.shape[0]
     dtype = M.dtype
     eps = float(np.finfo(dtype).eps)
-    # target deviation of the singular values from 1: the rounding level of an n x n product
-    tol = 10.0 * np.sqrt(n) * eps
+    tol = polar_target(n, dtype)
     a = _power_norm2(M) if norm2 is None else float(norm2)  # (norm2: an estimate of ||M||_2 known already)
     if a == 0.0:
         return np.eye(n, dtype=dtype, order="F"), 0
@@ -1046,10 +1053,13 @@ def random_orthonormal(rng: np.random.Generator, m: int, k: int, dtype: Any = np
     syrk = blas.get_blas_funcs("syrk", (G,))
     potrf = lapack.get_lapack_funcs("potrf", (G,))
     trsm = blas.get_blas_funcs("trsm", (G,))
-    C = syrk(1.0, G, trans=1)
-    R, info = potrf(C, lower=0, overwrite_a=1, clean=1)
+    C = syrk(1.0, G, beta=0.0, c=scratch.take((k, k), dtype, order="F"), trans=1, overwrite_c=1)
+    R, info = potrf(C, lower=0, overwrite_a=1, clean=0)  # (trsm reads the upper triangle only)
+    del C
     if info == 0:
-        return trsm(1.0, R, G, side=1, lower=0, overwrite_b=1)
+        Q = trsm(1.0, R, G, side=1, lower=0, overwrite_b=1)
+        scratch.give(R)
+        return Q
     # (never seen for m >= 2k) the Householder construction
     return _random_orthonormal_stewart(rng, m, k, dtype)
 
@@ -1104,7 +1114,7 @@ def standard_normal(rng: np.random.Generator, count: int, dtype: Any = np.float6
     """
     dtype = np.dtype(dtype)
     count = int(count)
-    out = np.empty(count, dtype=dtype)
+    out = scratch.take((count,), dtype)
     n_chunks = -(-count // _RNG_CHUNK)
     if n_chunks == 0:
         return out
