@@ -40,6 +40,8 @@ sweep:
   fixed_n_hidden: 20
 regime:
   fraction: 0.5
+detect:
+  angles_deg: [0.0, 90.0]
 """
 
 STAGE_RAN = re.compile(r"Running stage '([^']+)'")
@@ -114,7 +116,7 @@ def run_queue(repo: Path, timeout: float = 600) -> dict[str, str]:
             if not re.search(r"\b(Queued|Running)\b", status):
                 break
             assert time.monotonic() < deadline, status
-            time.sleep(2)
+            time.sleep(5)  # (each `dvc queue status` takes a core for ~2 s from the worker)
     finally:
         dvc(repo, "queue", "stop")
     rows = [line.split() for line in status.splitlines() if line.strip() and not line.startswith(("Task", "Worker"))]
@@ -147,26 +149,10 @@ def test_a_model_key_reruns_exactly_the_stages_that_read_it(repo):
     restore_baseline(repo)
 
 
-def test_queued_experiments_reuse_the_baseline_and_shared_sweep_rows(repo):
-    dvc(repo, "exp", "run", "--queue", "-S", "model.lam=1,10,100")
-    logs = run_queue(repo)
-    assert len(logs) == 3
-    exps = experiments(repo)
-    by_lam = {float(exps[name]["params"]["model"]["lam"]): name for name in logs}
-    assert sorted(by_lam) == [1.0, 10.0, 100.0]
-    # lambda = 1 is the baseline: nothing to run
-    assert STAGE_RAN.findall(logs[by_lam[1.0]]) == []
-    for lam in (10.0, 100.0):
-        # with lam_scope=all the sweep grid sets every lambda: all its rows are the baseline's
-        assert re.search(r"\(0 computed now", logs[by_lam[lam]]), logs[by_lam[lam]]
-    # `dvc exp show` lists Table 1's accuracies per experiment
-    for name in logs:
-        table1 = exps[name]["metrics"]["metrics/table1.json"]
-        assert set(table1["image"]) == {"rgb", "depth", "shallow_fusion", "mm_delm"}
-        assert all(0 <= v <= 100 for v in table1["image"].values())
-
-
-def test_a_queued_experiment_runs_its_own_library_code(repo):
+def test_queued_experiments_reuse_the_baseline_and_run_their_own_library_code(repo):
+    # one queue run (a worker and a copy of the repository per experiment are the slow part):
+    # two parameter experiments, and one whose library code differs from the workspace's
+    dvc(repo, "exp", "run", "--queue", "-S", "model.lam=1,10")
     library = repo / "src" / "mmdelm" / "evaluation" / "table1.py"
     original = library.read_text()
     marker = "<!-- library of the queued experiment -->"
@@ -174,10 +160,22 @@ def test_a_queued_experiment_runs_its_own_library_code(repo):
     assert marker in library.read_text()
     dvc(repo, "exp", "run", "--queue", "-n", "own-code")
     library.write_text(original)  # the workspace no longer has the change; the experiment does
-    run_queue(repo)
-    rev = experiments(repo)["own-code"]["rev"]
-    assert sh(repo, "git", "show", f"{rev}:reports/table1.md").startswith(marker)
+    logs = run_queue(repo)
+    assert len(logs) == 3
+    exps = experiments(repo)
+    assert sh(repo, "git", "show", f"{exps['own-code']['rev']}:reports/table1.md").startswith(marker)
     assert marker not in library.read_text()
+    by_lam = {float(exps[name]["params"]["model"]["lam"]): name for name in logs if name != "own-code"}
+    assert sorted(by_lam) == [1.0, 10.0]
+    # lambda = 1 is the baseline: nothing to run
+    assert STAGE_RAN.findall(logs[by_lam[1.0]]) == []
+    # with lam_scope=all the sweep grid sets every lambda: all its rows are the baseline's
+    assert re.search(r"\(0 computed now", logs[by_lam[10.0]]), logs[by_lam[10.0]]
+    # `dvc exp show` lists Table 1's accuracies per experiment
+    for name in logs:
+        table1 = exps[name]["metrics"]["metrics/table1.json"]
+        assert set(table1["image"]) == {"rgb", "depth", "shallow_fusion", "mm_delm"}
+        assert all(0 <= v <= 100 for v in table1["image"].values())
 
 
 def test_local_remote_round_trip(repo, tmp_path):
