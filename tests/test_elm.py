@@ -253,7 +253,7 @@ def test_polar_newton_float32_matches_svd_objective_on_ill_conditioned_matrix():
     Q64 = Q.astype(np.float64)
     target = polar_target(n, np.float32)  # 2e-5: the iteration stops there (the SVD gets 2e-7)
     assert np.abs(Q64.T @ Q64 - np.eye(n)).max() < 2 * target
-    assert abs(s.sum() - np.sum(Q64 * M)) <= target * s.sum()  # the trace objective, as closely
+    assert abs(s.sum() - np.sum(Q64 * M)) <= 1e-5 * s.sum()  # the trace objective within float32 rounding
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
