@@ -205,6 +205,9 @@ stages:
       - model.random_state
     outs:
       - ${paths.model}
+    metrics:
+      - ${paths.metrics}/ship.json:
+          cache: false
 
   # `mmdelm predict` on the real samples with depth (a qualitative look, in the report).
   predict_real:
@@ -244,6 +247,9 @@ stages:
       - ${paths.regime_cache}:
           persist: true
       - ${paths.metrics}/regime.csv:
+          cache: false
+    metrics:
+      - ${paths.metrics}/regime.json:
           cache: false
 
   report:

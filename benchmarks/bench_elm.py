@@ -540,7 +540,7 @@ def main() -> None:
         lines += ["", f"Phases of the best MMDELM fit ({b:.1f} s; executed flops of the algorithm as run, "
                   f"against the {p32:.0f} GFLOP/s peak):", ""]
         lines += phase_table(best["phases"], b, p32)
-        executed = sum(v[1] for k, v in best["phases"].items() if "/" not in k)
+        executed = linalg.executed_gflop(best["phases"]) * 1e9
         notes.append(
             f"(b) times {', '.join(f'{s:.1f}' for s in secs)} s cold, "
             f"{', '.join('%.1f' % r['seconds'] for r in warm_runs) or '-'} s warm (touching the memory took "

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import logging
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,7 @@ from mmdelm.features.dataset import PatchSet
 from mmdelm.io import write_json, write_npz
 from mmdelm.models import reuse_random_weights
 from mmdelm.models.registry import REGISTRY
-from stages._app import hydra_app, to_dict
+from stages._app import compute_record, hydra_app, to_dict
 
 log = logging.getLogger(__name__)
 
@@ -32,10 +31,9 @@ def run(cfg: DictConfig) -> None:
     patches = PatchSet.load(cfg.paths.patches)
     splits = load_splits(cfg.paths.splits)
     params = to_dict(cfg.model)
-    start = time.perf_counter()
     arrays: dict[str, np.ndarray] = {}
     timings: dict[str, dict[str, list[dict[str, float]]]] = {name: {} for name in REGISTRY}
-    with reuse_random_weights():  # every fold draws the same random weights
+    with compute_record("cv") as record, reuse_random_weights():  # every fold draws the same random weights
         for split in cfg.evaluate.splits:
             folds = splits[split]
             for f in tqdm(range(int(folds.max()) + 1), desc=f"Table 1 models ({split}-wise)", unit="fold"):
@@ -51,7 +49,7 @@ def run(cfg: DictConfig) -> None:
     # The hyper-parameters the predictions were made with (Table 1 is labelled from here).
     arrays["model_params"] = np.array(json.dumps(params))
     write_npz(cfg.paths.predictions, **arrays)
-    write_json(Path(cfg.paths.metrics) / "cv.json", {"cv_s": round(time.perf_counter() - start, 1)})
+    write_json(Path(cfg.paths.metrics) / "cv.json", record)
     log.info("%d models x %s -> %s", len(REGISTRY), list(cfg.evaluate.splits), cfg.paths.predictions)
 
 

@@ -34,7 +34,7 @@ from mmdelm.io import atomic_path, write_json, write_text
 from mmdelm.models import load_model
 from mmdelm.synthetic.oracle import SCENE_FOLDER, load_scene
 from mmdelm.synthetic.oracle import judge as judge_grasp
-from stages._app import hydra_app, to_dict
+from stages._app import compute_record, hydra_app, to_dict
 
 log = logging.getLogger(__name__)
 
@@ -60,22 +60,25 @@ def run(cfg: DictConfig) -> None:
     # Synthetic data keeps each scene's geometry: the generator's own rule judges the top-1 grasps.
     judge = oracle(raw) if (raw / SCENE_FOLDER).is_dir() else None
     results = []
-    for split in cfg.evaluate.splits:
-        folds = splits[split]
-        for f in range(int(folds.max()) + 1):
-            train, test = fold_indices(folds, f)
-            final = load_model(fold_model_path(cfg.paths.fold_models, split, f))
-            prune = pruning_model(prune_params, patches, train)
-            results += detect_fold(
-                split, f, final, final_params["name"], prune, patches, test, samples, patch_settings, settings,
-                background, judge, progress=lambda ids: tqdm(ids, desc=f"detect ({split}-wise fold {f})", unit="image"),
-            )
+    with compute_record("detection") as record:
+        for split in cfg.evaluate.splits:
+            folds = splits[split]
+            for f in range(int(folds.max()) + 1):
+                train, test = fold_indices(folds, f)
+                final = load_model(fold_model_path(cfg.paths.fold_models, split, f))
+                prune = pruning_model(prune_params, patches, train)
+                results += detect_fold(
+                    split, f, final, final_params["name"], prune, patches, test, samples, patch_settings, settings,
+                    background, judge,
+                    progress=lambda ids: tqdm(ids, desc=f"detect ({split}-wise fold {f})", unit="image"),
+                )
     summary = summarise_detection(results)
     metrics = Path(cfg.paths.metrics)
     write_json(metrics / "detection.json", {
-        split: {"acc": round(s["accuracy"]["mean"], 2), "std": round(s["accuracy"]["std"], 2),
-                **({"oracle": round(s["oracle_graspable"], 2)} if s["oracle_graspable"] is not None else {})}
-        for split, s in summary.items()
+        **{split: {"acc": round(s["accuracy"]["mean"], 2), "std": round(s["accuracy"]["std"], 2),
+                   **({"oracle": round(s["oracle_graspable"], 2)} if s["oracle_graspable"] is not None else {})}
+           for split, s in summary.items()},
+        **record,
     })
     with atomic_path(metrics / "detection_images.csv") as tmp:
         pd.DataFrame([r.row() for r in results]).to_csv(tmp, index=False)

@@ -1,4 +1,5 @@
-"""Stage: the lambda sweep at one n_h on a quarter-size subset of the data -> metrics/regime.csv.
+"""Stage: the lambda sweep at one n_h on a quarter-size subset of the data -> metrics/regime.csv
+(and metrics/regime.json: seconds and flops).
 
 Beside the main sweep's curve at the same n_h (the full data) it shows what a data set with
 fewer training rectangles than hidden nodes does (:mod:`mmdelm.evaluation.regime`).
@@ -19,8 +20,8 @@ from mmdelm.evaluation.results import rows_frame
 from mmdelm.evaluation.splits import make_splits
 from mmdelm.evaluation.sweep import code_fingerprint, file_fingerprint, run_sweep
 from mmdelm.features.dataset import PatchSet
-from mmdelm.io import atomic_path
-from stages._app import hydra_app, to_dict
+from mmdelm.io import atomic_path, write_json
+from stages._app import compute_record, hydra_app, to_dict
 
 log = logging.getLogger(__name__)
 
@@ -35,15 +36,17 @@ def run(cfg: DictConfig) -> None:
                    + code_fingerprint())
     cache = Path(cfg.paths.regime_cache)
     cache.mkdir(parents=True, exist_ok=True)
-    rows, computed = run_sweep(
-        r.model, dict(to_dict(cfg.model), name=r.model), [r.n_hidden], list(r.lam), "all", small, folds, "image",
-        cache, fingerprint, progress=lambda jobs: tqdm(jobs, desc="regime (fold)", unit="fold"),
-    )
+    with compute_record("regime") as record:
+        rows, computed = run_sweep(
+            r.model, dict(to_dict(cfg.model), name=r.model), [r.n_hidden], list(r.lam), "all", small, folds,
+            "image", cache, fingerprint, progress=lambda jobs: tqdm(jobs, desc="regime (fold)", unit="fold"),
+        )
     frame = rows_frame(rows).assign(rectangles=len(small),
                                     train_rectangles=train_rows_per_fold(len(small), cfg.splits.n_folds))
     out = Path(cfg.paths.metrics) / "regime.csv"
     with atomic_path(out) as tmp:
         frame.to_csv(tmp, index=False)
+    write_json(Path(cfg.paths.metrics) / "regime.json", {**record, "rows_computed": computed})
     log.info("%d of %d rectangles (%d objects): %d rows (%d computed now) -> %s", len(small), len(patches),
              len(set(small.object_id.tolist())), len(rows), computed, out)
 

@@ -4,7 +4,8 @@
     python -m stages.ship scorer.prune=null    # the chosen model alone (exhaustive scoring)
 
 Writes the folder ``paths.model`` (:func:`mmdelm.predict.ship`): ``<scorer.model>.npz`` and, when
-``scorer.prune`` is set, ``<scorer.model>.prune.npz``, with the metadata ``mmdelm predict`` needs.
+``scorer.prune`` is set, ``<scorer.model>.prune.npz``, with the metadata ``mmdelm predict`` needs;
+and ``metrics/ship.json`` (seconds and flops of the fits).
 """
 
 from __future__ import annotations
@@ -16,8 +17,9 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from mmdelm.detection import DetectionSettings, scorer_params
+from mmdelm.io import write_json
 from mmdelm.predict import ship
-from stages._app import hydra_app, to_dict
+from stages._app import compute_record, hydra_app, to_dict
 
 log = logging.getLogger(__name__)
 
@@ -29,8 +31,10 @@ def run(cfg: DictConfig) -> Path:
     download_path = Path(cfg.paths.metrics) / "download.json"
     if not download_path.is_file():
         raise FileNotFoundError(f"{download_path}: no such file (run the download stage first)")
-    path = ship(Path(cfg.paths.model), final, prune, Path(cfg.paths.patches), to_dict(cfg.patches), settings,
-                json.loads(download_path.read_text(encoding="utf-8")))
+    with compute_record("ship") as record:
+        path = ship(Path(cfg.paths.model), final, prune, Path(cfg.paths.patches), to_dict(cfg.patches), settings,
+                    json.loads(download_path.read_text(encoding="utf-8")))
+    write_json(Path(cfg.paths.metrics) / "ship.json", record)
     log.info("shipped %s%s -> %s", final["name"], f" with pruning model {prune['name']}" if prune else "", path)
     return path
 

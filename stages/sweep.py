@@ -11,7 +11,6 @@ table comes from a Hydra multirun of stages.train collected with stages.collect.
 from __future__ import annotations
 
 import logging
-import time
 import warnings
 from pathlib import Path
 
@@ -25,7 +24,7 @@ from mmdelm.evaluation.sweep import code_fingerprint, file_fingerprint, run_swee
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_path, write_json
 from mmdelm.models import BaseModel, NumericalWarning, load_model
-from stages._app import hydra_app, to_dict
+from stages._app import compute_record, hydra_app, to_dict
 
 log = logging.getLogger(__name__)
 
@@ -46,10 +45,9 @@ def run(cfg: DictConfig) -> None:
 
     cache = Path(cfg.paths.sweep_cache)
     cache.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
     # Large lambdas make float32 ridge systems ill-conditioned; the solver then works in float64
     # and warns once per layer. Summarise instead of printing hundreds of warnings.
-    with warnings.catch_warnings(record=True) as caught:
+    with compute_record("sweep") as record, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", NumericalWarning)
         rows, computed = run_sweep(
             s.model, base, list(s.n_hidden), list(s.lam), s.lam_scope, patches, folds, s.split, cache,
@@ -66,10 +64,10 @@ def run(cfg: DictConfig) -> None:
     out = Path(cfg.paths.metrics) / "sweep.csv"
     with atomic_path(out) as tmp:
         rows_frame(rows).to_csv(tmp, index=False)
-    seconds = time.perf_counter() - start
     write_json(Path(cfg.paths.metrics) / "sweep.json",
-               {"sweep_s": round(seconds, 1), "rows_computed": computed, "rows_cached": len(rows) - computed})
-    log.info("%d rows (%d computed now, %d cached) in %.1f s -> %s", len(rows), computed, len(rows) - computed, seconds, out)
+               {**record, "rows_computed": computed, "rows_cached": len(rows) - computed})
+    log.info("%d rows (%d computed now, %d cached) in %.1f s (%.0f GFLOP/s) -> %s", len(rows), computed,
+             len(rows) - computed, record["sweep_s"], record["gflop_per_s"], out)
 
 
 main = hydra_app(run)

@@ -534,6 +534,12 @@ def test_profile_records_phases_and_flops():
     assert la._PROFILE is None  # off again outside the block
 
 
+def test_executed_gflop_counts_phases_not_their_parts():
+    phases = {"polar": [1.0, 3e9, 1], "polar/lu-inverse": [0.8, 2e9, 6], "gram": [0.5, 1.5e9, 2]}
+    assert la.executed_gflop(phases) == pytest.approx(4.5)
+    assert la.executed_gflop({}) == 0.0
+
+
 def test_procrustes_may_use_its_own_matrix_and_still_matches_svd():
     M, _s = _dominant_case(300, 3, 1e4, 19, np.float64)
     Q_keep, info_keep = polar_factor(M.copy(order="F"), method="newton")

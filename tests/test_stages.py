@@ -4,6 +4,7 @@ writes every output dvc.yaml declares for it (so the code and the pipeline file 
 from __future__ import annotations
 
 import importlib
+import json
 import re
 
 import pytest
@@ -38,3 +39,8 @@ def test_every_stage_runs_and_writes_its_declared_outputs(tmp_path, monkeypatch)
         importlib.import_module(f"stages.{name}").run(cfg)
         for out in declared_outputs(stage, cfg.paths):
             assert (tmp_path / out).exists(), f"stage {name} did not write {out}"
+    # the stages that fit or run models record their seconds and the flops of those kernels
+    for name in ("cv", "sweep", "detection", "ship", "regime"):
+        record = json.loads((tmp_path / "metrics" / f"{name}.json").read_text())
+        assert record[f"{name}_s"] > 0 and record["gflop"] > 0, (name, record)
+        assert record["gflop_per_s"] == pytest.approx(record["gflop"] / record[f"{name}_s"], rel=0.05, abs=0.1)

@@ -22,7 +22,7 @@ import os
 import threading
 import time
 import warnings
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -40,6 +40,7 @@ __all__ = [
     "sigmoid_",
     "bias_sigmoid_",
     "profile",
+    "executed_gflop",
     "gram",
     "solve_ridge",
     "ridge_system",
@@ -108,6 +109,12 @@ def profile() -> Iterator[dict[str, list[float]]]:
         yield _PROFILE
     finally:
         _PROFILE = outer
+
+
+def executed_gflop(phases: Mapping[str, Sequence[float]]) -> float:
+    """Total GFLOP of a :func:`profile` record: its phases, without their ``"a/b"`` parts (which
+    their phase already counts)."""
+    return sum(float(rec[1]) for name, rec in phases.items() if "/" not in name) / 1e9
 
 
 def _tic() -> float:
