@@ -66,10 +66,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
+
+import mmdelm  # noqa: E402,F401  (before numpy: see mmdelm.OPENBLAS_THREAD_TIMEOUT)
+import numpy as np  # noqa: E402
 
 from mmdelm.io import write_text  # noqa: E402
 from mmdelm.models import MMDELM, ELMClassifier  # noqa: E402
@@ -456,7 +457,7 @@ def main() -> None:
         print(json.dumps(fit_mmdelm_child(*args.child_mmdelm, warm_gib=args.child_warm)))
         return
 
-    env = {k: os.environ.get(k, "(unset)") for k in ("OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
+    env = {k: os.environ.get(k, "(unset)") for k in ("OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_THREAD_TIMEOUT")}
     wait_quiet(args.quiet_wait)
     with ForeignLoad() as load_peak:
         peak = peak_gflops()

@@ -21,10 +21,11 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
+
+import mmdelm  # noqa: E402,F401  (before numpy: see mmdelm.OPENBLAS_THREAD_TIMEOUT)
+import numpy as np  # noqa: E402
 
 from mmdelm.data.cornell import find_samples, load_sample  # noqa: E402
 from mmdelm.detection import Scorer, detect  # noqa: E402

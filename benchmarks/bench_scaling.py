@@ -34,12 +34,11 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-import scipy.optimize
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import bench_elm  # noqa: E402
+import bench_elm  # noqa: E402  (first: it imports mmdelm before numpy)
+import numpy as np  # noqa: E402
+import scipy.optimize  # noqa: E402
 from mmdelm.io import write_text  # noqa: E402
 
 

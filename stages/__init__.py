@@ -18,3 +18,5 @@ if str(SRC) not in sys.path[:1]:
 _loaded = sys.modules.get("mmdelm")
 if _loaded is not None and Path(_loaded.__file__).resolve().parent.parent != SRC:
     raise ImportError(f"mmdelm was already imported from {_loaded.__file__}, not from this checkout's {SRC}")
+
+import mmdelm  # noqa: E402,F401  (first, before numpy loads OpenBLAS: see mmdelm.OPENBLAS_THREAD_TIMEOUT)

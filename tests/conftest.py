@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+import mmdelm  # noqa: F401  (before any test module loads numpy: see mmdelm.OPENBLAS_THREAD_TIMEOUT)
+
 REPO = Path(__file__).resolve().parent.parent
 #: Real Cornell files vendored in the repository (provenance in their SOURCES.md); the same
 #: folder as ``paths.cornell_real`` in conf/paths/default.yaml.
