@@ -2,7 +2,9 @@
 
 (a) ``ELMClassifier.fit`` at N=6400, d=1728, L=4000, float32 beside hpelm 1.0.10's ELM
     (``hpelm.ELM(1728, 2, precision='single'); add_neurons(4000, 'sigm'); train(X, T)``) on the
-    same data in the same run, fits alternating (target: mmdelm <= 0.6 x hpelm, best of each).
+    same data in the same run, fits alternating (target: mmdelm <= 0.6 x hpelm, best of each);
+    then hpelm as installed, in a fresh process without the OpenBLAS setting mmdelm makes on
+    import (``mmdelm.OPENBLAS_THREAD_TIMEOUT``), so both comparisons are shown.
 (b) ``MMDELM.fit`` at the paper's size (N=6400, n_hidden=4000, k1=k2=2, d=1728+576), float32,
     each fit in a fresh subprocess: wall time against the FLOP floor below at the matrix-multiply
     peak measured in the same run (target: time <= 1.45 x floor / peak), peak RSS (< 2 GiB), and
@@ -259,6 +261,17 @@ print(json.dumps({"times": times, "hpelm": getattr(hpelm, "__version__", "1.0.10
 """
 
 
+def _hpelm_child(python: str, X: np.ndarray, T: np.ndarray, repeats: int, env: dict[str, str]) -> list[float]:
+    """Times of ``repeats`` hpelm fits (after one untimed) in a fresh process of ``python``
+    with the environment ``env``."""
+    with tempfile.TemporaryDirectory() as d:
+        data = Path(d) / "data.npz"
+        np.savez(data, X=X, T=T)
+        out = subprocess.run([python, "-c", HPELM_CHILD, str(data), str(repeats), str(L)],
+                             capture_output=True, text=True, check=True, env=dict(env))
+    return json.loads(out.stdout.strip().splitlines()[-1])["times"]
+
+
 def _hpelm_in_process():
     try:
         for name, val in (("int", int), ("float", float), ("bool", bool), ("object", object)):
@@ -309,23 +322,24 @@ def bench_a(repeats: int, hpelm_python: str, quiet_wait: float, max_attempts: in
         loads.append(load.cores)
         if t_hp is not None:
             hp_times.append(t_hp)
-    if hp is None:
-        if Path(hpelm_python).exists():
-            with tempfile.TemporaryDirectory() as d:
-                data = Path(d) / "data.npz"
-                np.savez(data, X=X, T=T)
-                out = subprocess.run([hpelm_python, "-c", HPELM_CHILD, str(data), str(repeats), str(L)],
-                                     capture_output=True, text=True, check=True)
-                hp_times = json.loads(out.stdout.strip().splitlines()[-1])["times"]
+    child_python = sys.executable if hp is not None else hpelm_python
+    hp_default: list[float] = []
+    if Path(child_python).exists():
+        if hp is None:
+            hp_times = _hpelm_child(child_python, X, T, repeats, os.environ)
             hp_note = f"subprocess {hpelm_python} (after the mmdelm fits)"
-        else:
-            hp_note = "hpelm not available"
+        # hpelm as its users run it: OpenBLAS's default idle spin (importing mmdelm shortens it)
+        hp_default = _hpelm_child(child_python, X, T, repeats,
+                                  {k: v for k, v in os.environ.items() if k != "OPENBLAS_THREAD_TIMEOUT"})
+    elif hp is None:
+        hp_note = "hpelm not available"
     assert model is not None
     with linalg.profile() as prof:
         ELMClassifier(n_hidden=L, lam=1.0, random_state=0).fit(X, y)
     return {
         "mmdelm": mm_times,
         "hpelm": hp_times,
+        "hpelm_default": hp_default,
         "loads": loads,
         "dropped": dropped,
         "hpelm_how": hp_note,
@@ -499,14 +513,21 @@ def main() -> None:
                         if a["hpelm"] else "n/a |"))
         if a["hpelm"]:
             hb, hm = min(a["hpelm"]), float(np.median(a["hpelm"]))
-            lines.append(f"| (a) hpelm 1.0.10 ELM.train, same data | {hb:.2f} | {hm:.2f} | {gf:.0f} | {gf / hb:.0f} | "
-                         f"{100 * gf / hb / p32:.0f}% | | |")
+            lines.append(f"| (a) hpelm 1.0.10 ELM.train, same data and OpenBLAS settings | {hb:.2f} | {hm:.2f} | "
+                         f"{gf:.0f} | {gf / hb:.0f} | {100 * gf / hb / p32:.0f}% | | |")
+        if a["hpelm_default"]:
+            db, dm = min(a["hpelm_default"]), float(np.median(a["hpelm_default"]))
+            lines.append(f"| (a) hpelm as installed (fresh process, OpenBLAS's default idle spin) | {db:.2f} | "
+                         f"{dm:.2f} | {gf:.0f} | {gf / db:.0f} | {100 * gf / db / p32:.0f}% | "
+                         f"mmdelm <= 0.6 x this | {'yes' if mm_b <= 0.6 * db else 'NO'} ({mm_b / db:.2f}x) |")
         notes.append(
             f"(a) hpelm timed {a['hpelm_how']}; {len(a['mmdelm'])} timed pairs after one untimed warm-up pair "
             f"(alternating when in-process; {a['dropped']} pairs disturbed by other processes (> {CLEAN_CORES} cores) "
             f"repeated); other processes took {', '.join('%.2f' % c for c in a['loads'])} cores during the kept "
             f"pairs; mmdelm times {', '.join(f'{t:.2f}' for t in a['mmdelm'])} s, hpelm "
-            f"{', '.join(f'{t:.2f}' for t in a['hpelm'])} s; ratio of medians "
+            f"{', '.join(f'{t:.2f}' for t in a['hpelm'])} s (as installed: "
+            f"{', '.join(f'{t:.2f}' for t in a['hpelm_default'])} s, a fresh process after the pairs, "
+            "OPENBLAS_THREAD_TIMEOUT unset: both of its OpenBLAS pools spin ~0.1 s after each call); ratio of medians "
             + (f"{mm_m / float(np.median(a['hpelm'])):.2f}x" if a["hpelm"] else "n/a")
             + f"; mmdelm train accuracy {a['train_acc']:.3f}; flops = projection 2NdL + syrk NL^2 + potrf L^3/3 "
             "(+ small terms), the same count for both; mmdelm phases: "
