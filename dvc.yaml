@@ -269,6 +269,11 @@ stages:
       - ${paths.metrics}/table1_folds.csv
       - ${paths.metrics}/download.json
       - ${paths.metrics}/sweep.csv
+      - ${paths.metrics}/regime.csv
+      - ${paths.metrics}/detection_images.csv
+      - ${paths.reports}/table2.md
+      - ${paths.reports}/predict
+      - ${paths.figures}/contact_sheet.png   # linked from index.md
       - ${paths.predictions}
       - ${paths.patches}
       - ${paths.splits}

@@ -92,3 +92,37 @@ def test_predict_default_model_is_where_the_ship_stage_writes_it():
 
     cfg = compose_conf()
     assert DEFAULT_MODEL == Path(cfg["paths"]["model"]) / f"{cfg['scorer']['model']}.npz"
+
+
+def _dvc_stage_files() -> dict[str, tuple[set[str], set[str]]]:
+    """stage -> (deps, outs) of dvc.yaml, ``${paths.*}`` resolved from params.yaml."""
+    paths = yaml.safe_load((ROOT / "params.yaml").read_text())["paths"]
+
+    def resolve(entry: str | dict) -> str:
+        path = entry if isinstance(entry, str) else next(iter(entry))
+        for key, value in paths.items():
+            path = path.replace("${paths.%s}" % key, value)
+        return path.rstrip("/")
+
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    return {name: ({resolve(d) for d in s.get("deps", [])},
+                   {resolve(o) for o in s.get("outs", []) + s.get("metrics", [])})
+            for name, s in stages.items()}
+
+
+def test_the_report_stage_runs_after_every_other_stage():
+    # the report reads every stage's results: each must be an ancestor of it in the DAG, or DVC
+    # may run the report first and never rerun it when that stage's results change
+    files = _dvc_stage_files()
+
+    def feeds(out: str, dep: str) -> bool:
+        return dep == out or dep.startswith(out + "/") or out.startswith(dep + "/")
+
+    parents = {s: {p for p, (_, outs) in files.items() if p != s and any(feeds(o, d) for o in outs for d in deps)}
+               for s, (deps, _) in files.items()}
+    ancestors, todo = set(), ["report"]
+    while todo:
+        for p in parents[todo.pop()] - ancestors:
+            ancestors.add(p)
+            todo.append(p)
+    assert ancestors == set(files) - {"report"}
