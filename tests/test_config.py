@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 ROOT = Path(__file__).resolve().parent.parent
+PATH_VAR = re.compile(r"\$\{paths\.(\w+)\}")
 
 
 def compose_conf(overrides: list[str] | None = None) -> dict:
@@ -94,26 +96,22 @@ def test_predict_default_model_is_where_the_ship_stage_writes_it():
     assert DEFAULT_MODEL == Path(cfg["paths"]["model"]) / f"{cfg['scorer']['model']}.npz"
 
 
-def _dvc_stage_files() -> dict[str, tuple[set[str], set[str]]]:
-    """stage -> (deps, outs) of dvc.yaml, ``${paths.*}`` resolved from params.yaml."""
-    paths = yaml.safe_load((ROOT / "params.yaml").read_text())["paths"]
-
-    def resolve(entry: str | dict) -> str:
-        path = entry if isinstance(entry, str) else next(iter(entry))
-        for key, value in paths.items():
-            path = path.replace("${paths.%s}" % key, value)
-        return path.rstrip("/")
-
-    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
-    return {name: ({resolve(d) for d in s.get("deps", [])},
-                   {resolve(o) for o in s.get("outs", []) + s.get("metrics", [])})
-            for name, s in stages.items()}
+def stage_paths(stage: dict, kinds: tuple[str, ...], paths) -> list[str]:
+    """A dvc.yaml stage's entries of ``kinds`` ("deps", "outs", "metrics", "plots"), with
+    ``${paths.<key>}`` replaced by ``paths[key]``."""
+    entries = [e for kind in kinds for e in stage.get(kind, [])]
+    names = [next(iter(e)) if isinstance(e, dict) else e for e in entries]
+    return [PATH_VAR.sub(lambda m: str(paths[m.group(1)]), name) for name in names]
 
 
 def test_the_report_stage_runs_after_every_other_stage():
     # the report reads every stage's results: each must be an ancestor of it in the DAG, or DVC
     # may run the report first and never rerun it when that stage's results change
-    files = _dvc_stage_files()
+    paths = yaml.safe_load((ROOT / "params.yaml").read_text())["paths"]
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    files = {name: ({d.rstrip("/") for d in stage_paths(s, ("deps",), paths)},
+                    {o.rstrip("/") for o in stage_paths(s, ("outs", "metrics"), paths)})
+             for name, s in stages.items()}
 
     def feeds(out: str, dep: str) -> bool:
         return dep == out or dep.startswith(out + "/") or out.startswith(dep + "/")

@@ -680,7 +680,7 @@ def test_report_stage_writes_its_declared_outputs(tmp_path):
 
     from mmdelm.evaluation.splits import fold_indices, make_splits, save_splits
     from stages import report as report_stage
-    from tests.test_config import ROOT
+    from tests.test_config import ROOT, stage_paths
 
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("config", overrides=[f"paths.data={tmp_path}/data", f"paths.metrics={tmp_path}/metrics",
@@ -717,12 +717,7 @@ def test_report_stage_writes_its_declared_outputs(tmp_path):
 
     report_stage.run(cfg)
 
-    paths = {"${paths.reports}": str(tmp_path / "reports"), "${paths.figures}": str(tmp_path / "reports/figures")}
-    outs = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]["report"]["outs"]
-    for out in outs:
-        name = next(iter(out)) if isinstance(out, dict) else out
-        for key, value in paths.items():
-            name = name.replace(key, value)
+    for name in stage_paths(yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]["report"], ("outs",), cfg.paths):
         assert Path(name).exists(), name
     text = (tmp_path / "reports" / "index.md").read_text()
     assert "| RGB | image | 82.50 +- 2.50 |" in text and f"({len(patches)} rectangles;" in text

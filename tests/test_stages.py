@@ -5,23 +5,12 @@ from __future__ import annotations
 
 import importlib
 import json
-import re
 
 import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 
-from tests.test_config import ROOT
-
-PATH_VAR = re.compile(r"\$\{paths\.(\w+)\}")
-
-
-def declared_outputs(stage: dict, paths) -> list[str]:
-    """The stage's outs, metrics and plots with ${paths.*} resolved."""
-    entries = [e for kind in ("outs", "metrics", "plots") for e in stage.get(kind, [])]
-    names = [next(iter(e)) if isinstance(e, dict) else e for e in entries]
-    return [PATH_VAR.sub(lambda m: str(paths[m.group(1)]), name) for name in names]
-
+from tests.test_config import ROOT, stage_paths
 
 @pytest.mark.slow
 def test_every_stage_runs_and_writes_its_declared_outputs(tmp_path, monkeypatch):
@@ -37,7 +26,7 @@ def test_every_stage_runs_and_writes_its_declared_outputs(tmp_path, monkeypatch)
     stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
     for name, stage in stages.items():
         importlib.import_module(f"stages.{name}").run(cfg)
-        for out in declared_outputs(stage, cfg.paths):
+        for out in stage_paths(stage, ("outs", "metrics", "plots"), cfg.paths):
             assert (tmp_path / out).exists(), f"stage {name} did not write {out}"
     # the stages that fit or run models record their seconds and the flops of those kernels
     for name in ("cv", "sweep", "detection", "ship", "regime"):
