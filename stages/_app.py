@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
-
-from mmdelm.models import linalg
 
 # Relative to this file: stages/../conf. `dvc repro` points Hydra at params.yaml instead
 # (see dvc.yaml), which is the same config composed once.
@@ -30,19 +26,3 @@ def hydra_app(run: Callable[[DictConfig], object]) -> Callable[[], None]:
 def to_dict(node: DictConfig) -> dict:
     """Plain resolved dict of a config node (for library calls and for recording with results)."""
     return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
-
-
-@contextmanager
-def compute_record(stage: str) -> Iterator[dict[str, float]]:
-    """Time the block and count the flops of the model kernels it runs
-    (:func:`mmdelm.models.linalg.profile`); at exit the yielded dict holds ``<stage>_s`` (wall
-    seconds), ``gflop`` (the kernels' analytic count) and ``gflop_per_s`` (their ratio), for the
-    stage's metrics file: how far the stage runs from the machine's matrix-multiply peak."""
-    record: dict[str, float] = {}
-    start = time.perf_counter()
-    with linalg.profile() as phases:
-        yield record
-    seconds = time.perf_counter() - start
-    gflop = linalg.executed_gflop(phases)
-    record.update({f"{stage}_s": round(seconds, 2), "gflop": round(gflop, 3),
-                   "gflop_per_s": round(gflop / seconds, 1) if seconds > 0 else 0.0})

@@ -22,7 +22,8 @@ from mmdelm.features.dataset import PatchSet
 from mmdelm.io import write_json, write_npz
 from mmdelm.models import reuse_random_weights
 from mmdelm.models.registry import REGISTRY
-from stages._app import compute_record, hydra_app, to_dict
+from stages._app import hydra_app, to_dict
+from stages._compute import compute_record
 
 log = logging.getLogger(__name__)
 

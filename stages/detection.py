@@ -34,7 +34,8 @@ from mmdelm.io import atomic_path, write_json, write_text
 from mmdelm.models import load_model
 from mmdelm.synthetic.oracle import SCENE_FOLDER, load_scene
 from mmdelm.synthetic.oracle import judge as judge_grasp
-from stages._app import compute_record, hydra_app, to_dict
+from stages._app import hydra_app, to_dict
+from stages._compute import compute_record
 
 log = logging.getLogger(__name__)
 

@@ -21,7 +21,8 @@ from mmdelm.evaluation.splits import make_splits
 from mmdelm.evaluation.sweep import code_fingerprint, file_fingerprint, run_sweep
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_path, write_json
-from stages._app import compute_record, hydra_app, to_dict
+from stages._app import hydra_app, to_dict
+from stages._compute import compute_record
 
 log = logging.getLogger(__name__)
 

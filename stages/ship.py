@@ -19,7 +19,8 @@ from omegaconf import DictConfig
 from mmdelm.detection import DetectionSettings, scorer_params
 from mmdelm.io import write_json
 from mmdelm.predict import ship
-from stages._app import compute_record, hydra_app, to_dict
+from stages._app import hydra_app, to_dict
+from stages._compute import compute_record
 
 log = logging.getLogger(__name__)
 

@@ -24,7 +24,8 @@ from mmdelm.evaluation.sweep import code_fingerprint, file_fingerprint, run_swee
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_path, write_json
 from mmdelm.models import BaseModel, NumericalWarning, load_model
-from stages._app import compute_record, hydra_app, to_dict
+from stages._app import hydra_app, to_dict
+from stages._compute import compute_record
 
 log = logging.getLogger(__name__)
 
