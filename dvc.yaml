@@ -10,10 +10,29 @@ stages:
   download:
     cmd: python -m stages.download ${hydra}
     deps:
+      # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
+      - stages/__init__.py
+      - stages/_app.py
       - stages/download.py
-      - src/mmdelm/data
-      - src/mmdelm/synthetic
-      - src/mmdelm/features/patches.py   # the generator labels rectangles with its geometry
+      - src/mmdelm/__init__.py
+      - src/mmdelm/data/__init__.py
+      - src/mmdelm/data/cornell.py
+      - src/mmdelm/data/download/__init__.py
+      - src/mmdelm/data/download/archive.py
+      - src/mmdelm/data/download/errors.py
+      - src/mmdelm/data/download/http.py
+      - src/mmdelm/data/download/layout.py
+      - src/mmdelm/data/download/prepare.py
+      - src/mmdelm/features/__init__.py
+      - src/mmdelm/features/patches.py
+      - src/mmdelm/io.py
+      - src/mmdelm/synthetic/__init__.py
+      - src/mmdelm/synthetic/config.py
+      - src/mmdelm/synthetic/dataset.py
+      - src/mmdelm/synthetic/grasps.py
+      - src/mmdelm/synthetic/objects.py
+      - src/mmdelm/synthetic/oracle.py
+      - src/mmdelm/synthetic/scene.py
     params:
       - data
     outs:
@@ -24,14 +43,23 @@ stages:
   contact_sheet:
     cmd: python -m stages.contact_sheet ${hydra}
     deps:
+      # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
+      - stages/__init__.py
+      - stages/_app.py
       - stages/contact_sheet.py
-      - src/mmdelm/report/contact_sheet.py
+      - src/mmdelm/__init__.py
+      - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
+      - src/mmdelm/features/__init__.py
+      - src/mmdelm/features/patches.py
+      - src/mmdelm/io.py
+      - src/mmdelm/report/__init__.py
+      - src/mmdelm/report/contact_sheet.py
       - ${paths.raw}
       - ${paths.cornell_real}
     params:
       - contact_sheet
-      - paths.cornell_real
+      - data.source   # the panels' labels
     outs:
       - ${paths.figures}/contact_sheet.png:
           cache: false
@@ -39,9 +67,17 @@ stages:
   patches:
     cmd: python -m stages.patches ${hydra}
     deps:
+      # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
+      - stages/__init__.py
+      - stages/_app.py
       - stages/patches.py
-      - src/mmdelm/features
+      - src/mmdelm/__init__.py
+      - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
+      - src/mmdelm/features/__init__.py
+      - src/mmdelm/features/dataset.py
+      - src/mmdelm/features/patches.py
+      - src/mmdelm/io.py
       - ${paths.raw}
     params:
       - patches
@@ -54,8 +90,19 @@ stages:
   splits:
     cmd: python -m stages.splits ${hydra}
     deps:
+      # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
+      - stages/__init__.py
+      - stages/_app.py
       - stages/splits.py
+      - src/mmdelm/__init__.py
+      - src/mmdelm/data/__init__.py
+      - src/mmdelm/data/cornell.py
+      - src/mmdelm/evaluation/__init__.py
       - src/mmdelm/evaluation/splits.py
+      - src/mmdelm/features/__init__.py
+      - src/mmdelm/features/dataset.py
+      - src/mmdelm/features/patches.py
+      - src/mmdelm/io.py
       - ${paths.patches}
     params:
       - splits
@@ -66,13 +113,34 @@ stages:
 
   # Every registered Table 1 model (mmdelm.models.registry), fitted together fold by fold so that
   # shared pieces are computed once. params: the union of the registry entries' `keys`
-  # (tests/test_pipeline_config.py checks it).
+  # (tests/test_dvc_deps.py checks every stage's params against what its module reads).
   cv:
     cmd: python -m stages.cv ${hydra}
     deps:
+      # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
+      - stages/__init__.py
+      - stages/_app.py
+      - stages/_compute.py
       - stages/cv.py
-      - src/mmdelm/models
+      - src/mmdelm/__init__.py
+      - src/mmdelm/data/__init__.py
+      - src/mmdelm/data/cornell.py
+      - src/mmdelm/evaluation/__init__.py
+      - src/mmdelm/evaluation/splits.py
       - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/features/__init__.py
+      - src/mmdelm/features/dataset.py
+      - src/mmdelm/features/patches.py
+      - src/mmdelm/io.py
+      - src/mmdelm/models/__init__.py
+      - src/mmdelm/models/_base.py
+      - src/mmdelm/models/autoencoder.py
+      - src/mmdelm/models/deep.py
+      - src/mmdelm/models/elm.py
+      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/preprocessing.py
+      - src/mmdelm/models/registry.py
+      - src/mmdelm/models/scratch.py
       - ${paths.patches}
       - ${paths.splits}
     params:
@@ -96,10 +164,31 @@ stages:
   table1:
     cmd: python -m stages.table1 ${hydra}
     deps:
+      # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
+      - stages/__init__.py
+      - stages/_app.py
       - stages/table1.py
+      - src/mmdelm/__init__.py
+      - src/mmdelm/data/__init__.py
+      - src/mmdelm/data/cornell.py
+      - src/mmdelm/evaluation/__init__.py
       - src/mmdelm/evaluation/results.py
+      - src/mmdelm/evaluation/splits.py
+      - src/mmdelm/evaluation/sweep_analysis.py
       - src/mmdelm/evaluation/table1.py
+      - src/mmdelm/features/__init__.py
+      - src/mmdelm/features/dataset.py
+      - src/mmdelm/features/patches.py
+      - src/mmdelm/io.py
+      - src/mmdelm/models/__init__.py
+      - src/mmdelm/models/_base.py
+      - src/mmdelm/models/autoencoder.py
+      - src/mmdelm/models/deep.py
+      - src/mmdelm/models/elm.py
+      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
+      - src/mmdelm/models/scratch.py
       - ${paths.patches}
       - ${paths.splits}
       - ${paths.predictions}
@@ -113,19 +202,50 @@ stages:
       - ${paths.metrics}/table1.json:
           cache: false
 
-  # The grid sets n_hidden and lambda itself, so model.n_hidden and model.lam are not deps.
+  # The grid sets n_hidden and lambda itself, so model.lam is not a param; model.n_hidden says
+  # which grid column Table 1's fold models encode (lam_scope=classifier).
   sweep:
     cmd: python -m stages.sweep ${hydra}
     deps:
+      # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
+      - stages/__init__.py
+      - stages/_app.py
+      - stages/_compute.py
       - stages/sweep.py
-      - src/mmdelm/models
-      - src/mmdelm/evaluation
+      - src/mmdelm/__init__.py
+      - src/mmdelm/data/__init__.py
+      - src/mmdelm/data/cornell.py
+      - src/mmdelm/evaluation/__init__.py
+      - src/mmdelm/evaluation/results.py
+      - src/mmdelm/evaluation/splits.py
+      - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/evaluation/sweep.py
+      - src/mmdelm/evaluation/sweep_analysis.py
+      - src/mmdelm/evaluation/table1.py
+      - src/mmdelm/features/__init__.py
+      - src/mmdelm/features/dataset.py
+      - src/mmdelm/features/patches.py
+      - src/mmdelm/io.py
+      - src/mmdelm/models/__init__.py
+      - src/mmdelm/models/_base.py
+      - src/mmdelm/models/autoencoder.py
+      - src/mmdelm/models/deep.py
+      - src/mmdelm/models/elm.py
+      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/preprocessing.py
+      - src/mmdelm/models/registry.py
+      - src/mmdelm/models/scratch.py
       - ${paths.patches}
       - ${paths.splits}
       - ${paths.predictions}   # Table 1's point of the swept model is reused, not refitted
       - ${paths.fold_models}   # (lam_scope=classifier: its encoders too)
     params:
-      - sweep
+      - sweep.model
+      - sweep.n_hidden
+      - sweep.lam
+      - sweep.lam_scope
+      - sweep.split
+      - model.n_hidden
       - model.lam_ae
       - model.k1
       - model.k2
@@ -148,12 +268,45 @@ stages:
   detection:
     cmd: python -m stages.detection ${hydra}
     deps:
+      # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
+      - stages/__init__.py
+      - stages/_app.py
+      - stages/_compute.py
       - stages/detection.py
-      - src/mmdelm/detection
+      - src/mmdelm/__init__.py
+      - src/mmdelm/data/__init__.py
+      - src/mmdelm/data/cornell.py
+      - src/mmdelm/detection/__init__.py
+      - src/mmdelm/detection/candidates.py
+      - src/mmdelm/detection/detector.py
+      - src/mmdelm/detection/region.py
+      - src/mmdelm/detection/scoring.py
+      - src/mmdelm/detection/settings.py
+      - src/mmdelm/evaluation/__init__.py
       - src/mmdelm/evaluation/detection.py
       - src/mmdelm/evaluation/detection_cv.py
-      - src/mmdelm/data/cornell.py
+      - src/mmdelm/evaluation/splits.py
+      - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/features/__init__.py
+      - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/io.py
+      - src/mmdelm/models/__init__.py
+      - src/mmdelm/models/_base.py
+      - src/mmdelm/models/autoencoder.py
+      - src/mmdelm/models/deep.py
+      - src/mmdelm/models/elm.py
+      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/preprocessing.py
+      - src/mmdelm/models/registry.py
+      - src/mmdelm/models/scratch.py
+      - src/mmdelm/synthetic/__init__.py
+      - src/mmdelm/synthetic/config.py
+      - src/mmdelm/synthetic/dataset.py
+      - src/mmdelm/synthetic/grasps.py
+      - src/mmdelm/synthetic/objects.py
+      - src/mmdelm/synthetic/oracle.py
+      - src/mmdelm/synthetic/scene.py
       - ${paths.raw}
       - ${paths.patches}
       - ${paths.splits}
@@ -162,6 +315,7 @@ stages:
       - detect
       - scorer
       - evaluate
+      - data.source   # Table 2's title
       - patches.size
       - patches.depth_outlier_sigma
       - patches.depth_std_floor
@@ -185,10 +339,39 @@ stages:
   ship:
     cmd: python -m stages.ship ${hydra}
     deps:
+      # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
+      - stages/__init__.py
+      - stages/_app.py
+      - stages/_compute.py
       - stages/ship.py
-      - src/mmdelm/models
-      - src/mmdelm/predict.py
+      - src/mmdelm/__init__.py
+      - src/mmdelm/data/__init__.py
+      - src/mmdelm/data/cornell.py
+      - src/mmdelm/detection/__init__.py
+      - src/mmdelm/detection/candidates.py
+      - src/mmdelm/detection/detector.py
+      - src/mmdelm/detection/region.py
+      - src/mmdelm/detection/scoring.py
       - src/mmdelm/detection/settings.py
+      - src/mmdelm/evaluation/__init__.py
+      - src/mmdelm/evaluation/detection.py
+      - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/features/__init__.py
+      - src/mmdelm/features/dataset.py
+      - src/mmdelm/features/patches.py
+      - src/mmdelm/io.py
+      - src/mmdelm/models/__init__.py
+      - src/mmdelm/models/_base.py
+      - src/mmdelm/models/autoencoder.py
+      - src/mmdelm/models/deep.py
+      - src/mmdelm/models/elm.py
+      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/preprocessing.py
+      - src/mmdelm/models/registry.py
+      - src/mmdelm/models/scratch.py
+      - src/mmdelm/predict.py
+      - src/mmdelm/report/__init__.py
+      - src/mmdelm/report/contact_sheet.py
       - ${paths.patches}
       - ${paths.metrics}/download.json
     params:
@@ -213,9 +396,38 @@ stages:
   predict_real:
     cmd: python -m stages.predict_real ${hydra}
     deps:
+      # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
+      - stages/__init__.py
+      - stages/_app.py
       - stages/predict_real.py
+      - src/mmdelm/__init__.py
+      - src/mmdelm/data/__init__.py
+      - src/mmdelm/data/cornell.py
+      - src/mmdelm/detection/__init__.py
+      - src/mmdelm/detection/candidates.py
+      - src/mmdelm/detection/detector.py
+      - src/mmdelm/detection/region.py
+      - src/mmdelm/detection/scoring.py
+      - src/mmdelm/detection/settings.py
+      - src/mmdelm/evaluation/__init__.py
+      - src/mmdelm/evaluation/detection.py
+      - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/features/__init__.py
+      - src/mmdelm/features/dataset.py
+      - src/mmdelm/features/patches.py
+      - src/mmdelm/io.py
+      - src/mmdelm/models/__init__.py
+      - src/mmdelm/models/_base.py
+      - src/mmdelm/models/autoencoder.py
+      - src/mmdelm/models/deep.py
+      - src/mmdelm/models/elm.py
+      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/preprocessing.py
+      - src/mmdelm/models/registry.py
+      - src/mmdelm/models/scratch.py
       - src/mmdelm/predict.py
-      - src/mmdelm/detection
+      - src/mmdelm/report/__init__.py
+      - src/mmdelm/report/contact_sheet.py
       - ${paths.model}
       - ${paths.cornell_real}
     params:
@@ -230,9 +442,35 @@ stages:
   regime:
     cmd: python -m stages.regime ${hydra}
     deps:
+      # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
+      - stages/__init__.py
+      - stages/_app.py
+      - stages/_compute.py
       - stages/regime.py
-      - src/mmdelm/models
-      - src/mmdelm/evaluation
+      - src/mmdelm/__init__.py
+      - src/mmdelm/data/__init__.py
+      - src/mmdelm/data/cornell.py
+      - src/mmdelm/evaluation/__init__.py
+      - src/mmdelm/evaluation/regime.py
+      - src/mmdelm/evaluation/results.py
+      - src/mmdelm/evaluation/splits.py
+      - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/evaluation/sweep.py
+      - src/mmdelm/evaluation/sweep_analysis.py
+      - src/mmdelm/evaluation/table1.py
+      - src/mmdelm/features/__init__.py
+      - src/mmdelm/features/dataset.py
+      - src/mmdelm/features/patches.py
+      - src/mmdelm/io.py
+      - src/mmdelm/models/__init__.py
+      - src/mmdelm/models/_base.py
+      - src/mmdelm/models/autoencoder.py
+      - src/mmdelm/models/deep.py
+      - src/mmdelm/models/elm.py
+      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/preprocessing.py
+      - src/mmdelm/models/registry.py
+      - src/mmdelm/models/scratch.py
       - ${paths.patches}
     params:
       - regime
@@ -255,17 +493,46 @@ stages:
   report:
     cmd: python -m stages.report ${hydra}
     deps:
+      # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
+      - stages/__init__.py
+      - stages/_app.py
       - stages/report.py
-      - src/mmdelm/report/figures
-      - src/mmdelm/report/index.py
-      - src/mmdelm/report/provenance.py
-      - src/mmdelm/report/contact_sheet.py
-      - src/mmdelm/evaluation/sweep_analysis.py
+      - src/mmdelm/__init__.py
+      - src/mmdelm/data/__init__.py
+      - src/mmdelm/data/cornell.py
+      - src/mmdelm/evaluation/__init__.py
       - src/mmdelm/evaluation/regime.py
       - src/mmdelm/evaluation/results.py
-      - src/mmdelm/evaluation/detection_cv.py
+      - src/mmdelm/evaluation/splits.py
+      - src/mmdelm/evaluation/sweep_analysis.py
       - src/mmdelm/evaluation/table1.py
+      - src/mmdelm/features/__init__.py
+      - src/mmdelm/features/dataset.py
+      - src/mmdelm/features/patches.py
+      - src/mmdelm/io.py
+      - src/mmdelm/models/__init__.py
+      - src/mmdelm/models/_base.py
+      - src/mmdelm/models/autoencoder.py
+      - src/mmdelm/models/deep.py
+      - src/mmdelm/models/elm.py
+      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
+      - src/mmdelm/models/scratch.py
+      - src/mmdelm/report/__init__.py
+      - src/mmdelm/report/contact_sheet.py
+      - src/mmdelm/report/figures/__init__.py
+      - src/mmdelm/report/figures/bars.py
+      - src/mmdelm/report/figures/detections.py
+      - src/mmdelm/report/figures/fig10.py
+      - src/mmdelm/report/figures/fig11_12.py
+      - src/mmdelm/report/figures/fig9_verdicts.py
+      - src/mmdelm/report/figures/regime.py
+      - src/mmdelm/report/figures/style.py
+      - src/mmdelm/report/figures/table1.py
+      - src/mmdelm/report/figures/timings.py
+      - src/mmdelm/report/index.py
+      - src/mmdelm/report/provenance.py
       - ${paths.metrics}/table1_folds.csv
       - ${paths.metrics}/download.json
       - ${paths.metrics}/sweep.csv
@@ -279,7 +546,8 @@ stages:
       - ${paths.splits}
       - ${paths.raw}
     params:
-      - report
+      - report.n_verdict_images
+      - report.n_detection_images
       - data
       - patches
       - splits

@@ -46,20 +46,6 @@ def test_dvc_config_enables_hydra_composition():
     assert "[hydra]" in text and "enabled = true" in text
 
 
-def dvc_stage_params(stage: str) -> list[str]:
-    return yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"][stage]["params"]
-
-
-def test_cv_stage_depends_on_exactly_the_model_keys_the_registry_reads():
-    from mmdelm.models.registry import REGISTRY
-
-    keys = {f"model.{k}" for spec in REGISTRY.values() for k in spec.keys}
-    params = dvc_stage_params("cv")
-    assert {p for p in params if p.startswith("model.")} == keys
-    # the sweep grid sets n_hidden and lambda itself
-    assert {p for p in dvc_stage_params("sweep") if p.startswith("model.")} == keys - {"model.n_hidden", "model.lam"}
-
-
 def test_every_registered_model_has_its_config_file():
     from mmdelm.models.registry import REGISTRY, build_model
 
