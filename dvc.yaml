@@ -1,6 +1,8 @@
 # download -> patches -> splits -> cross-validation of the Table 1 models -> table1
 # -> sensitivity sweeps -> report. Each stage is `python -m stages.<name>` on params.yaml
-# (conf/ composed by Hydra; `dvc exp run -S` recomposes it) and lists the params it reads.
+# (conf/ composed by Hydra; `dvc exp run -S` recomposes it) and lists the params it reads and, as
+# its first deps, every project file it imports (written by `python -m stages.dvcyaml`; run it
+# after changing imports). tests/test_dvc_deps.py checks both.
 vars:
   - hydra: >-
       --config-dir=. --config-name=params hydra.run.dir=. hydra.output_subdir=null

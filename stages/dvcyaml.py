@@ -174,13 +174,14 @@ def config_reads(path: Path) -> set[ConfigRead]:
         if not isinstance(node, ast.Name) or node.id not in (CONFIG, *aliases) or not isinstance(node.ctx, ast.Load):
             continue
         top = node
-        while isinstance(parents.get(top), (ast.Attribute, ast.Subscript)) and _chain(parents[top], aliases) is not None:
+        while (isinstance(parents.get(top), (ast.Attribute, ast.Subscript))
+               and _chain(parents[top], aliases) is not None):
             top = parents[top]
         if top in alias_values:
             continue
         keys = _chain(top, aliases)
         parent = parents.get(top)
-        if isinstance(parent, ast.Call) and parent.func is top:  # cfg.x.items(): a method of the node
+        if isinstance(parent, ast.Call) and parent.func is top and isinstance(top, ast.Attribute):  # cfg.x.items()
             keys, top, parent = keys[:-1], top.value, parents.get(top.value)
         if isinstance(parent, ast.Call) and _dotted(parent.func) == "to_dict":
             top, parent = parent, parents.get(parent)

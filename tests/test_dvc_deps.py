@@ -3,6 +3,7 @@ module its cmd runs (stages.dvcyaml), its params exactly the config keys that mo
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import importlib
 import json
@@ -146,9 +147,14 @@ def read_keys(stage: str) -> set[str]:
 
 @pytest.mark.parametrize("stage", list(STAGES))
 def test_stage_params_are_exactly_the_keys_it_reads(stage):
+    # the reads are found by the config's name: a stage naming it otherwise would read nothing
+    tree = ast.parse(dvcyaml.module_file(dvcyaml.stage_module(STAGES[stage]["cmd"])).read_text())
+    runs = [f.args.args[0].arg for f in tree.body if isinstance(f, ast.FunctionDef) and f.name == "run"]
+    assert runs == [dvcyaml.CONFIG], f"{stage}: no run({dvcyaml.CONFIG}) function"
     listed = {leaf for param in STAGES[stage].get("params", []) for leaf in leaves(param)}
     reads = read_keys(stage)
-    assert listed == reads, f"dvc.yaml {stage} params: missing {sorted(reads - listed)}, not read {sorted(listed - reads)}"
+    assert listed == reads, (f"dvc.yaml {stage} params: missing {sorted(reads - listed)}, "
+                             f"not read {sorted(listed - reads)}")
 
 
 @pytest.mark.parametrize("stage", list(STAGES))
