@@ -14,6 +14,10 @@ paths:
   metrics: metrics
   cornell_real: tests/data/cornell-real
 data:
+  limits:
+    max_bytes: 68719476736
+    max_members: 50000
+    max_ratio: 200.0
   source: synthetic
   path: null
   urls: []

@@ -2,7 +2,8 @@
 
 `data.source` picks where it comes from: `synthetic` (the embedded default, generated here in
 the exact Cornell format), `cornell` (the real release, downloaded from `data.urls`) or `local`
-(`data.path`: an archive or an extracted folder you already have).
+(`data.path`: an archive or an extracted folder you already have). `data.limits` bounds what
+the archives may expand to.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from mmdelm.data.download import prepare_raw
+from mmdelm.data.download import ExtractLimits, prepare_raw
 from mmdelm.synthetic import SyntheticConfig, generate_dataset
 from mmdelm.io import write_json
 from stages._app import hydra_app, to_dict
@@ -37,6 +38,7 @@ def run(cfg: DictConfig) -> None:
         cache_dir=Path(cfg.paths.download_cache),
         local_path=Path(data["path"]) if data["path"] else None,
         populate=populate,
+        limits=ExtractLimits(**data["limits"]),
     )
     write_json(
         Path(cfg.paths.metrics) / "download.json",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
@@ -9,6 +10,8 @@ import os
 import posixpath
 import stat
 import struct
+import subprocess
+import sys
 import tarfile
 import threading
 import zipfile
@@ -22,6 +25,8 @@ import pytest
 
 from mmdelm.data.download import (
     DownloadError,
+    ExtractBudget,
+    ExtractLimits,
     UnsafeArchiveError,
     build_manifest,
     fetch,
@@ -31,6 +36,8 @@ from mmdelm.data.download import (
     safe_extract,
 )
 from mmdelm.data.download import http as dl_http
+from mmdelm.data.download import prepare as dl_prepare
+from tests.test_config import compose_conf
 
 # --------------------------------------------------------------------------------------------
 # tiny fake Cornell files
@@ -483,6 +490,12 @@ UNSAFE_TARS = {
         "a/b/s/l",
     ),
     "device": ([_dev("dev/null")], "dev/null"),
+    # Linux's link() would hardlink the symlink itself: at the root, ../../x leaves the target
+    "hardlink_to_symlink": (
+        [_link("a/b/s", "../../01/pcd0100cpos.txt", tarfile.SYMTYPE),
+         _link("h", "a/b/s", tarfile.LNKTYPE)],
+        "h",
+    ),
 }
 
 
@@ -515,6 +528,18 @@ def test_safe_extract_refuses_unsafe_zip(tmp_path: Path, kind: str, bad: str) ->
         safe_extract(archive, work / "out")
     assert str(archive) in str(err.value) and bad in str(err.value)
     assert list(work.iterdir()) == []
+
+
+def test_safe_extract_refuses_zip_symlink_target_past_path_max(tmp_path: Path) -> None:
+    """A zip symlink's target is its content: read no further than PATH_MAX (not a bomb)."""
+    archive = _zip_symlink(tmp_path / "a.zip", "01/link", "x/" * 4000)
+    with pytest.raises(UnsafeArchiveError) as err:
+        safe_extract(archive, tmp_path / "out")
+    assert str(err.value) == (
+        f"{archive}: member '01/link' is a symlink whose target is longer than 4096 bytes; "
+        "refusing to extract"
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.zip"]
 
 
 def test_safe_extract_refuses_symlink_chain_past_path_max(tmp_path: Path) -> None:
@@ -581,7 +606,7 @@ def test_safe_extract_tar_links_inside_are_kept(tmp_path: Path) -> None:
     assert (root / "01/hard.txt").read_bytes() == CPOS
     assert (root / "up/pcd0100cpos.txt").read_bytes() == CPOS
     # locate does not follow the symlinked folder "up", so nothing is found twice
-    assert locate_cornell_root(root) == [root / "01/pcd0100cpos.txt"]
+    assert list(locate_cornell_root(root)) == [root / "01/pcd0100cpos.txt"]
 
 
 def test_atomic_dir_restores_previous_version_when_swap_fails(
@@ -865,3 +890,302 @@ def test_prepare_raw_on_the_real_sample_files(real_dir: Path, tmp_path: Path) ->
     entry = next(f for f in manifest["files"] if f["path"] == "01/pcd0100d.tiff")
     assert entry["sha256"] == hashlib.sha256((real_dir / "pcd0100d.tiff").read_bytes()).hexdigest()
     assert (out / "03/pcd0312cpos.txt").read_bytes() == (real_dir / "pcd0312cpos.txt").read_bytes()
+
+
+# --------------------------------------------------------------------------------------------
+# hostile archives: links, malformed tar headers, limits
+# --------------------------------------------------------------------------------------------
+
+
+def make_linked(path: Path, members: dict[str, bytes | str]) -> Path:
+    """A .tar.gz or .zip (by ``path``'s name) of ``members``: bytes a file, str a symlink to it."""
+    if path.name.endswith(".zip"):
+        with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+            for name, value in members.items():
+                info = zipfile.ZipInfo(name)
+                info.create_system = 3
+                is_link = isinstance(value, str)
+                info.external_attr = ((stat.S_IFLNK | 0o777) if is_link else 0o100644) << 16
+                zf.writestr(info, value)
+        return path
+    with tarfile.open(path, "w:gz") as tar:
+        for name, value in members.items():
+            if isinstance(value, str):
+                tar.addfile(_link(name, value, tarfile.SYMTYPE))
+            else:
+                info = tarfile.TarInfo(name)
+                info.size = len(value)
+                tar.addfile(info, io.BytesIO(value))
+    return path
+
+
+def links_under(root: Path) -> list[str]:
+    """Every symlink under ``root`` (files and folders), relative posix paths."""
+    return [p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_symlink()]
+
+
+IMAGE = {"01/pcd0100r.png": png_1x1()}
+
+# Symlinks that stay inside the archive: each resolved to a regular file with pcd0100cpos.txt's
+# bytes, whatever the depth of the link and of its target.
+LINKED = {
+    "root_into_subfolder": {"pcd0100cpos.txt": "sub/real.txt", "sub/real.txt": CPOS},
+    # the issue's escape: inside the archive root, but two folders up from where it lands
+    # (raw/01/), so linked as it was it would read data/secret.txt beside data/raw
+    "nested_up_other_depth": {"a/b/pcd0100cpos.txt": "../../secret.txt", "secret.txt": CPOS},
+    # beside its target, named no dataset file: linked as it was, it dangled (FileNotFoundError)
+    "same_folder": {"01/pcd0100cpos.txt": "cpos.orig", "01/cpos.orig": CPOS},
+    "chain": {"x/y/pcd0100cpos.txt": "l1", "x/y/l1": "../l2", "x/l2": "../r/c", "r/c": CPOS},
+    "through_folder_link": {
+        "01/pcd0100cpos.txt": "../alias/c.txt", "alias": "deep/er", "deep/er/c.txt": CPOS,
+    },
+    "folder_link_to_dataset": {"02": "d/01", "d/01/pcd0100cpos.txt": CPOS},
+}
+
+
+@pytest.mark.parametrize("suffix", [".tar.gz", ".zip"])
+@pytest.mark.parametrize("case", sorted(LINKED))
+def test_prepare_raw_resolves_links_inside_archives(tmp_path: Path, case: str, suffix: str) -> None:
+    archive = make_linked(tmp_path / f"links{suffix}", {**IMAGE, **LINKED[case]})
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data/secret.txt").write_bytes(b"outside the tree")
+    out = tmp_path / "data/raw"
+    manifest = prepare_raw(out, "local", local_path=archive)
+    assert links_under(out) == []
+    assert tree(out) == {"01/pcd0100r.png", "01/pcd0100cpos.txt", "manifest.json"}
+    assert (out / "01/pcd0100cpos.txt").read_bytes() == CPOS
+    entry = next(f for f in manifest["files"] if f["path"] == "01/pcd0100cpos.txt")
+    assert entry["sha256"] == sha(CPOS) and entry["size"] == len(CPOS)
+    assert sorted(p.name for p in (tmp_path / "data").iterdir()) == ["raw", "secret.txt"]
+
+
+@pytest.mark.parametrize("suffix", [".tar.gz", ".zip"])
+def test_prepare_raw_refuses_dangling_link_by_name(tmp_path: Path, suffix: str) -> None:
+    archive = make_linked(tmp_path / f"d{suffix}", {**IMAGE, "a/01/pcd0100cpos.txt": "gone.txt"})
+    out = tmp_path / "data/raw"
+    with pytest.raises(DownloadError) as err:
+        prepare_raw(out, "local", local_path=archive)
+    msg = str(err.value)
+    assert str(archive) in msg and "'a/01/pcd0100cpos.txt' does not resolve" in msg
+    assert "\n" not in msg
+    assert list((tmp_path / "data").iterdir()) == []  # no out, no staging, no temporary out
+
+
+def test_prepare_raw_local_folder_links(tmp_path: Path) -> None:
+    """data=local with a folder: a symlink is read only when it leads inside the folder."""
+    (tmp_path / "outside.txt").write_bytes(b"root:x:0:0:root:/root:/bin/bash\n")
+    src = write_tree(tmp_path / "mine", {**IMAGE, "keep/c.txt": CPOS})
+    (src / "01/pcd0100cpos.txt").symlink_to("../keep/c.txt")  # inside: read, copied
+    out = tmp_path / "data/raw"
+    prepare_raw(out, "local", local_path=src)
+    assert links_under(out) == [] and (out / "01/pcd0100cpos.txt").read_bytes() == CPOS
+
+    for name in ("01/pcd0101cpos.txt", "data01.tar.gz"):  # a dataset file, an archive
+        link = src / name
+        link.symlink_to(tmp_path / "outside.txt")
+        with pytest.raises(DownloadError) as err:
+            prepare_raw(out, "local", local_path=src)
+        assert str(err.value) == (
+            f"{src}: {name!r} is a symlink leading outside {src} (to {tmp_path / 'outside.txt'}); "
+            "refusing to read it"
+        )
+        assert [p.name for p in (tmp_path / "data").iterdir()] == ["raw"]  # as it was
+        link.unlink()
+    os.mkfifo(src / "01/pcd0102cpos.txt")  # would block a reader forever
+    with pytest.raises(DownloadError, match=r"'01/pcd0102cpos.txt' is no regular file"):
+        prepare_raw(out, "local", local_path=src)
+    assert [p.name for p in (tmp_path / "data").iterdir()] == ["raw"]
+
+
+def test_prepare_raw_refuses_a_link_placed_in_out(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The last check before the manifest: no symlink under out, whatever placed it."""
+    real_normalise = dl_prepare.normalise_layout
+
+    def normalise_and_link(files, out, link_ok):
+        real_normalise(files, out, link_ok)
+        (out / "01/pcd0100cneg.txt").symlink_to("/etc/passwd")
+
+    monkeypatch.setattr(dl_prepare, "normalise_layout", normalise_and_link)
+    out = tmp_path / "data/raw"
+    with pytest.raises(DownloadError) as err:
+        prepare_raw(out, "local", local_path=write_tree(tmp_path / "src", flat()))
+    assert f"{out}: '01/pcd0100cneg.txt' would be a symlink" in str(err.value)
+    assert list((tmp_path / "data").iterdir()) == []
+
+
+def _gnu_negative_size(path: Path) -> Path:
+    """A tar whose second header has the size -512 (base-256): its data 'ends' at its header."""
+    with tarfile.open(path, "w", format=tarfile.GNU_FORMAT) as tar:
+        ok = tarfile.TarInfo("01/pcd0100r.png")
+        ok.size = len(IMAGE["01/pcd0100r.png"])
+        tar.addfile(ok, io.BytesIO(IMAGE["01/pcd0100r.png"]))
+        bad = tarfile.TarInfo("01/loop.txt")
+        bad.size = -512
+        tar.fileobj.write(bad.tobuf(tarfile.GNU_FORMAT, "utf-8", "surrogateescape"))
+        tar.offset += tarfile.BLOCKSIZE
+    return path
+
+
+def _pax_negative_size(path: Path) -> Path:
+    """A tar whose pax record sets the size -1536: the next header is the pax header again."""
+    with tarfile.open(path, "w", format=tarfile.PAX_FORMAT) as tar:
+        ok = tarfile.TarInfo("01/pcd0100cpos.txt")
+        ok.size = len(CPOS)
+        tar.addfile(ok, io.BytesIO(CPOS))
+        bad = tarfile.TarInfo("01/loop.txt")
+        bad.pax_headers = {"size": "-1536"}
+        buf = bad.tobuf(tarfile.PAX_FORMAT, "utf-8", "surrogateescape")
+        tar.fileobj.write(buf)
+        tar.offset += len(buf)
+    return path
+
+
+def _long_name_header(path: Path) -> Path:
+    """A tar.gz whose GNU long-name header claims 2 GiB, to be read into memory whole."""
+    with tarfile.open(path, "w:gz") as tar:
+        head = tarfile.TarInfo("././@LongLink")
+        head.type = tarfile.GNUTYPE_LONGNAME
+        head.size = 2 << 30
+        tar.fileobj.write(head.tobuf(tarfile.GNU_FORMAT, "utf-8", "surrogateescape"))
+    return path
+
+
+MALFORMED_TARS = {  # Python 3.11.7's tarfile reads the first two forever
+    "negative_size": (_gnu_negative_size, "member '01/loop.txt' has a negative size (-512)"),
+    "pax_negative_size": (_pax_negative_size, "member '01/loop.txt' has a negative size (-1536)"),
+    "long_name_header": (
+        _long_name_header,
+        "member '././@LongLink' has an extended header of 2147483648 bytes (more than 1048576)",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MALFORMED_TARS))
+def test_prepare_raw_refuses_malformed_tar_headers(tmp_path: Path, case: str) -> None:
+    """Run in a child process with a timeout, so that a tar read forever fails, not hangs."""
+    build, problem = MALFORMED_TARS[case]
+    archive = build(tmp_path / "data01.tar.gz")
+    out = tmp_path / "data/raw"
+    code = (
+        "import sys\n"
+        "from mmdelm.data.download import UnsafeArchiveError, prepare_raw\n"
+        "try:\n"
+        f"    prepare_raw({str(out)!r}, 'local', local_path={str(archive)!r})\n"
+        "except UnsafeArchiveError as exc:\n"
+        "    sys.exit(str(exc))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1, done.stderr
+    assert done.stderr == f"{archive}: {problem}; refusing to extract\n"
+    assert list((tmp_path / "data").iterdir()) == []
+
+
+def _zeros_zip(path: Path, sizes: dict[str, int]) -> Path:
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, size in sizes.items():
+            zf.writestr(name, bytes(size))
+    return path
+
+
+def _check_refused(tmp_path: Path, archive: Path, message: str, limits=None) -> None:
+    """prepare_raw of ``archive`` fails with ``message`` (one line) and leaves nothing."""
+    with pytest.raises(UnsafeArchiveError) as err:
+        prepare_raw(tmp_path / "data/raw", "local", local_path=archive, limits=limits)
+    assert str(err.value) == message
+    assert list((tmp_path / "data").iterdir()) == []
+
+
+def test_zip_member_expanding_past_max_ratio(tmp_path: Path) -> None:
+    """A zip bomb in miniature: 8 MiB of zeros deflate to 8 kB (ratio ~1000)."""
+    archive = _zeros_zip(tmp_path / "bomb.zip", {"01/pcd0100r.png": 0, "01/pcd0100.txt": 8 << 20})
+    packed = zipfile.ZipFile(archive).getinfo("01/pcd0100.txt").compress_size
+    # refused at the first chunk of 1 MiB past 200 x its compressed size
+    written = -(-200 * packed // (1 << 20)) * (1 << 20)
+    _check_refused(tmp_path, archive, (
+        f"{archive}: member '01/pcd0100.txt' expands from {packed} to {written} bytes and more, "
+        "over the limit data.limits.max_ratio = 200 times; refusing to extract"
+    ))
+
+
+def test_zip_archive_expanding_past_max_ratio(tmp_path: Path) -> None:
+    """Each member within the free first MiB, the archive as a whole far past the ratio."""
+    archive = _zeros_zip(tmp_path / "many.zip", {f"0{i}/pcd0{i}00.txt": 1 << 20 for i in range(4)})
+    size = archive.stat().st_size
+    _check_refused(tmp_path, archive, (
+        f"{archive} (up to member '01/pcd0100.txt') expands from {size} to {2 << 20} bytes and "
+        "more, over the limit data.limits.max_ratio = 200 times; refusing to extract"
+    ))
+
+
+def test_tar_gz_expanding_past_max_ratio_is_refused_before_writing(tmp_path: Path) -> None:
+    archive = make_targz(tmp_path / "bomb.tar.gz", {"01/pcd0100.txt": bytes(8 << 20)})
+    size = archive.stat().st_size
+    _check_refused(tmp_path, archive, (
+        f"{archive} (up to member '01/pcd0100.txt') expands from {size} to {8 << 20} bytes and "
+        "more, over the limit data.limits.max_ratio = 200 times; refusing to extract"
+    ))
+
+
+@pytest.mark.parametrize("suffix", [".tar.gz", ".zip"])
+def test_archives_past_max_bytes_all_together(tmp_path: Path, suffix: str) -> None:
+    """The limit holds for all the archives of a run: here two nested in a third."""
+    make = make_zip if suffix == ".zip" else make_targz
+    (tmp_path / "src").mkdir()
+    inner = {
+        f"data0{i}{suffix}": make(tmp_path / "src" / f"data0{i}{suffix}", {
+            f"0{i}/pcd0{i}00r.png": os.urandom(600),
+        }).read_bytes()
+        for i in (1, 2)
+    }
+    outer = make(tmp_path / f"outer{suffix}", inner)
+    # the outer archive and data01 fit, data02's member does not
+    limit = sum(len(b) for b in inner.values()) + 600 + 599
+    with pytest.raises(UnsafeArchiveError) as err:
+        prepare_raw(tmp_path / "data/raw", "local", local_path=outer,
+                    limits=ExtractLimits(max_bytes=limit))
+    assert str(err.value).endswith(
+        f"data02{suffix}: member '02/pcd0200r.png' takes what the archives write past the limit "
+        f"data.limits.max_bytes = {limit} bytes; refusing to extract"
+    )
+    assert list((tmp_path / "data").iterdir()) == []
+
+
+@pytest.mark.parametrize("suffix", [".tar.gz", ".zip"])
+def test_archive_past_max_members(tmp_path: Path, suffix: str) -> None:
+    members = {f"01/pcd01{i:02d}cpos.txt": CPOS for i in range(6)}
+    archive = (make_zip if suffix == ".zip" else make_targz)(tmp_path / f"m{suffix}", members)
+    _check_refused(tmp_path, archive, (
+        f"{archive}: member '01/pcd0105cpos.txt' is archive member number 6, past the limit "
+        "data.limits.max_members = 5; refusing to extract"
+    ), limits=ExtractLimits(max_members=5))
+
+
+def test_extract_limits_defaults_are_the_configs() -> None:
+    """One definition: every conf/data option composes data.limits to ExtractLimits' defaults,
+    which refuse the issue's 100,000 members and leave the real release (about 4,200 members,
+    at most 16 GB, z.txt deflated 43x) a margin of 4x or more."""
+    defaults = dataclasses.asdict(ExtractLimits())
+    for option in ("synthetic", "synthetic_small", "cornell", "local"):
+        assert compose_conf([f"data={option}"])["data"]["limits"] == defaults, option
+    limits = ExtractLimits()
+    assert 4 * 4_200 <= limits.max_members < 100_000
+    assert limits.max_bytes >= 4 * 16e9 and limits.max_ratio >= 4 * 43
+    with pytest.raises(ValueError, match="data.limits.max_ratio must be > 0, got 0"):
+        ExtractLimits(max_ratio=0)
+
+
+def test_interrupted_extraction_leaves_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A KeyboardInterrupt while a member is written: staging and temporary out removed."""
+    archive = make_zip(tmp_path / "a.zip", original_release())
+
+    def interrupt(self, name, n):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ExtractBudget, "add_bytes", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        prepare_raw(tmp_path / "data/raw", "local", local_path=archive)
+    assert list((tmp_path / "data").iterdir()) == []

@@ -2,6 +2,9 @@
 # copy of the list): ten dataNN.tar.gz archives (folders 01..10) and processedData.zip (z.txt,
 # backgroundMapping.txt). Add a sha256 to an entry to have its download verified; each run records
 # the archives' sha256 in data/raw/manifest.json under "archives".
+defaults:
+  - limits: default
+  - _self_
 source: cornell
 path: null
 urls:

@@ -1,6 +1,9 @@
 # A small synthetic dataset in the exact Cornell file format (60 objects, ~240 images, ~1900
 # rectangles, a quarter of the real set): for tests and quick looks. The default, data=synthetic,
 # has the real set's size.
+defaults:
+  - limits: default
+  - _self_
 source: synthetic
 path: null
 urls: []

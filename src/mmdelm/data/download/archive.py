@@ -13,6 +13,21 @@ are done by hand, before anything is written, because the filter does not cover 
 
 Zip archives are checked by hand in full: ``zipfile`` has no filter (``ZipFile.extract``
 rewrites absolute and ``..`` names instead of refusing them and knows no symlinks).
+
+Links that stay inside are extracted as links; the layout step
+(:func:`~mmdelm.data.download.layout.locate_cornell_root`) resolves them to regular files, so
+``data/raw`` never holds a link. A tar hardlink to a symlink is refused: Linux's ``link()``
+links the symlink itself, which at another depth points elsewhere.
+
+What an archive may expand to is bounded (:class:`ExtractLimits`, ``data.limits`` in the config):
+
+- tar: the reader is driven member by member (:func:`_scan_tar`) with every header size checked
+  before ``tarfile`` uses it, because Python 3.11.7's ``tarfile`` loops forever, its member list
+  growing without bound, on a header whose size is negative (the next header offset does not
+  advance). Members and bytes are counted from the checked headers before anything is written:
+  ``tarfile`` copies exactly a member's header size.
+- zip: members are counted from the central directory, bytes as they are written (the
+  declared sizes are not trusted), each member's against its compressed size.
 """
 
 from __future__ import annotations
@@ -20,10 +35,10 @@ from __future__ import annotations
 import logging
 import os
 import re
-import shutil
 import stat
 import tarfile
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -34,8 +49,93 @@ logger = logging.getLogger(__name__)
 
 _TAR_SUFFIXES = (".tar.gz", ".tgz", ".tar.bz2", ".tbz2", ".tar.xz", ".txz", ".tar")
 _MAX_LINK_HOPS = 64  # symlinks followed while resolving one path; more is treated as a loop
+# Every member and archive may write this much whatever its compression ratio: small files of
+# repeated text (z.txt: 198 kB, deflated 43x) are no bomb.
+_RATIO_FREE_BYTES = 1 << 20
+# Extended headers (GNU long names, pax records) are read into memory whole: a name or a pax
+# record set past this is refused (real ones are a few hundred bytes).
+_MAX_EXTENDED_HEADER_BYTES = 1 << 20
+_EXTENDED_HEADER_TYPES = (
+    tarfile.GNUTYPE_LONGNAME, tarfile.GNUTYPE_LONGLINK, tarfile.XHDTYPE, tarfile.XGLTYPE,
+    tarfile.SOLARIS_XHDTYPE,
+)
+_MAX_LINK_TARGET_BYTES = 4096  # PATH_MAX: no longer symlink target can be created
+_CHUNK_BYTES = 1 << 20
 
 _ZipKind = Literal["file", "dir", "symlink", "device", "other"]
+
+
+@dataclass(frozen=True)
+class ExtractLimits:
+    """What the archives of one run (all of them, nested ones included) may expand to.
+
+    ``conf/data/limits/default.yaml`` (``data.limits``) mirrors these defaults. The real release
+    (ten archives of about 1,035 images: a 640x480 PNG of ~0.4 MB and a point cloud of ~300,000
+    lines, 10-15 MB, each) unpacks to 11-16 GB in about 4,200 members, its largest ratio is
+    z.txt's 43x; see the README's Data section.
+    """
+
+    max_bytes: int = 64 << 30
+    """Bytes of member content written, all archives together (64 GiB: 4-6x the real release)."""
+    max_members: int = 50_000
+    """Archive members (files, folders, links), all archives together (12x the real release)."""
+    max_ratio: float = 200.0
+    """Bytes written per byte of archive: for each zip member (uncompressed / compressed) and
+    for each archive (written / archive size); the first MiB of each is free."""
+
+    def __post_init__(self) -> None:
+        for name in ("max_bytes", "max_members", "max_ratio"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"data.limits.{name} must be > 0, got {getattr(self, name)!r}")
+
+
+class ExtractBudget:
+    """What is left of :class:`ExtractLimits` while the archives of one run are extracted."""
+
+    def __init__(self, limits: ExtractLimits | None = None) -> None:
+        self.limits = limits or ExtractLimits()
+        self.members = 0  # seen, all archives
+        self.bytes = 0  # written, all archives
+        self.archive = Path()  # the archive being extracted
+        self.archive_size = 0  # bytes of the archive being extracted
+        self.archive_bytes = 0  # bytes it wrote so far
+
+    def start(self, archive: Path) -> None:
+        """Count what follows against ``archive`` (for its ratio)."""
+        self.archive, self.archive_size, self.archive_bytes = archive, archive.stat().st_size, 0
+
+    def add_member(self, name: str) -> None:
+        """Count the member ``name``; refused past ``max_members``."""
+        self.members += 1
+        if self.members > self.limits.max_members:
+            raise UnsafeArchiveError(
+                f"{_member(self.archive, name)} is archive member number {self.members}, past "
+                f"the limit data.limits.max_members = {self.limits.max_members}; refusing to "
+                "extract"
+            )
+
+    def add_bytes(self, name: str, n: int) -> None:
+        """Count ``n`` bytes written for member ``name``; refused past ``max_bytes`` or when the
+        archive expands more than ``max_ratio`` times its size."""
+        self.bytes += n
+        self.archive_bytes += n
+        if self.bytes > self.limits.max_bytes:
+            raise UnsafeArchiveError(
+                f"{_member(self.archive, name)} takes what the archives write past the limit "
+                f"data.limits.max_bytes = {self.limits.max_bytes} bytes; refusing to extract"
+            )
+        _check_ratio(f"{self.archive} (up to member {name!r})", self.archive_bytes,
+                     self.archive_size, self.limits.max_ratio)
+
+
+def _check_ratio(what: str, written: int, packed: int, max_ratio: float) -> None:
+    """Refuse (:class:`UnsafeArchiveError`) when ``what``, ``packed`` bytes, wrote ``written``
+    bytes: more than ``max_ratio`` times its size and more than the free first MiB."""
+    if written > max(max_ratio * packed, _RATIO_FREE_BYTES):
+        raise UnsafeArchiveError(
+            f"{what} expands from {packed} to {written} bytes and more, over the limit "
+            f"data.limits.max_ratio = {max_ratio:g} times; refusing to extract"
+        )
 
 
 def is_archive_name(path: Path) -> bool:
@@ -130,6 +230,11 @@ class _LinkTree:
             )
         return folder
 
+    def _symlink_at(self, parts: list[str]) -> bool:
+        """Whether the member path ``parts`` names a symlink itself (its folder resolved)."""
+        folder = self.resolve(parts[:-1])
+        return folder is not None and "/".join(folder + parts[-1:]) in self._symlinks
+
     def add_link(self, name: str, target: str, hard: bool) -> None:
         """Check the symlink (or hardlink, ``hard``) member ``name -> target``; record symlinks.
 
@@ -142,6 +247,11 @@ class _LinkTree:
                 f"{where} is a {kind} to the absolute path {target!r}; refusing to extract"
             )
         folder = self.real_folder(name)
+        if hard and self._symlink_at(_split_member(target)):
+            raise UnsafeArchiveError(
+                f"{where} is a hardlink to the symlink {target!r} (it would be linked as a "
+                "symlink, at another depth); refusing to extract"
+            )
         # a hardlink names another member (from the root), a symlink is relative to its folder
         start = [] if hard else folder
         if self.resolve(start + _split_member(target)) is None:
@@ -152,19 +262,73 @@ class _LinkTree:
             self._symlinks["/".join(folder + _split_member(name)[-1:])] = target
 
 
-def _extract_tar(archive: Path, dest: Path) -> None:
+class _HeaderError(Exception):
+    """A tar header whose size ``tarfile`` must not use (the message names the member)."""
+
+
+class _CheckedTarInfo(tarfile.TarInfo):
+    """A :class:`tarfile.TarInfo` whose size is checked as soon as its header is parsed.
+
+    This runs before ``tarfile`` seeks or reads by the size, extended headers included (a GNU
+    long name or pax record set is read into memory whole).
+    """
+
+    @classmethod
+    def frombuf(cls, buf: bytes, encoding: str, errors: str) -> _CheckedTarInfo:
+        info = super().frombuf(buf, encoding, errors)
+        if info.size < 0:
+            raise _HeaderError(f"member {info.name!r} has a negative size ({info.size})")
+        if info.type in _EXTENDED_HEADER_TYPES and info.size > _MAX_EXTENDED_HEADER_BYTES:
+            raise _HeaderError(
+                f"member {info.name!r} has an extended header of {info.size} bytes (more than "
+                f"{_MAX_EXTENDED_HEADER_BYTES})"
+            )
+        return info
+
+
+def _scan_tar(tar: tarfile.TarFile, archive: Path, budget: ExtractBudget) -> list[tarfile.TarInfo]:
+    """The members of ``tar``, read one by one, each checked before the next is read.
+
+    Each must start past the previous one (so the loop ends), have a size >= 0 (a pax record
+    can set it) and fit the ``budget``, which counts it: the data ``tarfile`` will skip to reach
+    the next header (and write, for a file) is checked before it is decompressed.
+    """
+    members: list[tarfile.TarInfo] = []
+    last_offset = -1
+    while (m := tar.next()) is not None:
+        if m.offset <= last_offset:
+            raise UnsafeArchiveError(
+                f"{_member(archive, m.name)} does not start past the member before it (a "
+                "malformed archive that would be read forever); refusing to extract"
+            )
+        if m.size < 0:
+            raise UnsafeArchiveError(
+                f"{_member(archive, m.name)} has a negative size ({m.size}); refusing to extract"
+            )
+        last_offset = m.offset
+        budget.add_member(m.name)
+        if m.isreg() or m.type not in tarfile.SUPPORTED_TYPES:  # the ones with data
+            budget.add_bytes(m.name, m.size)
+        members.append(m)
+    return members
+
+
+def _extract_tar(archive: Path, dest: Path, budget: ExtractBudget) -> None:
     """Extract a tar archive into the empty folder ``dest`` (see the module docstring)."""
-    with tarfile.open(archive, "r:*") as tar:
-        members = tar.getmembers()
-        links = _LinkTree(archive)
-        for m in members:
-            _refuse_absolute(archive, m.name)
-            if m.issym() or m.islnk():
-                links.add_link(m.name, m.linkname, hard=m.islnk())
-        try:
-            tar.extractall(dest, members=members, filter="data")
-        except tarfile.FilterError as exc:  # its message names the member and the problem
-            raise UnsafeArchiveError(f"{archive}: {exc}; refusing to extract") from exc
+    try:
+        with tarfile.open(archive, "r:*", tarinfo=_CheckedTarInfo) as tar:
+            members = _scan_tar(tar, archive, budget)
+            links = _LinkTree(archive)
+            for m in members:
+                _refuse_absolute(archive, m.name)
+                if m.issym() or m.islnk():
+                    links.add_link(m.name, m.linkname, hard=m.islnk())
+            try:
+                tar.extractall(dest, members=members, filter="data")
+            except tarfile.FilterError as exc:  # its message names the member and the problem
+                raise UnsafeArchiveError(f"{archive}: {exc}; refusing to extract") from exc
+    except _HeaderError as exc:
+        raise UnsafeArchiveError(f"{archive}: {exc}; refusing to extract") from exc
 
 
 def _zip_kind(info: zipfile.ZipInfo) -> _ZipKind:
@@ -198,9 +362,11 @@ def _check_zip_member(links: _LinkTree, name: str, kind: _ZipKind, target: str |
 
 
 def _write_zip_member(
-    zf: zipfile.ZipFile, info: zipfile.ZipInfo, kind: _ZipKind, target: str | None, dest: Path
+    zf: zipfile.ZipFile, info: zipfile.ZipInfo, kind: _ZipKind, target: str | None, dest: Path,
+    budget: ExtractBudget,
 ) -> None:
-    """Write one checked member (file, folder or symlink) under ``dest``."""
+    """Write one checked member (file, folder or symlink) under ``dest``, its bytes counted in
+    ``budget`` as they are written and its ratio checked against its compressed size."""
     parts = _split_member(info.filename)
     if not parts:
         return  # the root itself ("./")
@@ -214,24 +380,43 @@ def _write_zip_member(
             out.unlink()
         os.symlink((target or "").replace("\\", "/"), out)
         return
+    where = _member(budget.archive, info.filename)
+    written = 0
     with zf.open(info) as src, open(out, "wb") as fh:
-        shutil.copyfileobj(src, fh)
+        while chunk := src.read(_CHUNK_BYTES):
+            written += len(chunk)
+            _check_ratio(where, written, info.compress_size, budget.limits.max_ratio)
+            budget.add_bytes(info.filename, len(chunk))
+            fh.write(chunk)
 
 
-def _extract_zip(archive: Path, dest: Path) -> None:
+def _zip_link_target(zf: zipfile.ZipFile, info: zipfile.ZipInfo, archive: Path) -> str:
+    """The target of the zip symlink ``info`` (its content), refused past PATH_MAX bytes."""
+    with zf.open(info) as src:
+        raw = src.read(_MAX_LINK_TARGET_BYTES + 1)
+    if len(raw) > _MAX_LINK_TARGET_BYTES:
+        raise UnsafeArchiveError(
+            f"{_member(archive, info.filename)} is a symlink whose target is longer than "
+            f"{_MAX_LINK_TARGET_BYTES} bytes; refusing to extract"
+        )
+    return raw.decode("utf-8", errors="surrogateescape")
+
+
+def _extract_zip(archive: Path, dest: Path, budget: ExtractBudget) -> None:
     """Extract a zip archive into the empty folder ``dest``, every member checked first."""
     with zipfile.ZipFile(archive) as zf:
         links = _LinkTree(archive)
         members: list[tuple[zipfile.ZipInfo, _ZipKind, str | None]] = []
         for info in zf.infolist():
+            budget.add_member(info.filename)
             kind = _zip_kind(info)
             target = None
             if kind == "symlink":  # a zip symlink's target is the member's content
-                target = zf.read(info).decode("utf-8", errors="surrogateescape")
+                target = _zip_link_target(zf, info, archive)
             _check_zip_member(links, info.filename, kind, target)
             members.append((info, kind, target))
         for info, kind, target in members:
-            _write_zip_member(zf, info, kind, target, dest)
+            _write_zip_member(zf, info, kind, target, dest, budget)
 
 
 def _files_under(root: Path) -> list[Path]:
@@ -243,15 +428,17 @@ def _files_under(root: Path) -> list[Path]:
     return sorted(found)
 
 
-def safe_extract(archive: Path, target: Path) -> list[Path]:
+def safe_extract(archive: Path, target: Path, budget: ExtractBudget | None = None) -> list[Path]:
     """Extract a .zip or .tar (.gz, .bz2, .xz) archive into the new folder ``target``.
 
     Absolute paths, ``..`` escapes, symlinks or hardlinks whose target leaves ``target``
-    (symlink chains inside the archive are followed) and device files/FIFOs are refused with
-    :class:`UnsafeArchiveError` naming the archive and the member. The archive is extracted
-    into a temporary folder beside ``target`` that is renamed onto it only when complete, so
-    a refused or broken archive leaves nothing behind. An existing ``target`` is refused with
-    :class:`DownloadError`.
+    (symlink chains inside the archive are followed), hardlinks to symlinks, device
+    files/FIFOs, malformed tar headers and archives past the limits of ``budget`` (what is
+    left for this run, counted here; default: a fresh one of the default
+    :class:`ExtractLimits`) are refused with :class:`UnsafeArchiveError` naming the archive
+    and the member. The archive is extracted into a temporary folder beside ``target`` that is
+    renamed onto it only when complete, so a refused or broken archive leaves nothing behind.
+    An existing ``target`` is refused with :class:`DownloadError`.
 
     Returns the paths (inside ``target``) of the extracted files and symlinks, sorted.
     """
@@ -264,9 +451,11 @@ def safe_extract(archive: Path, target: Path) -> list[Path]:
         raise DownloadError(f"{archive}: not a .zip, .tar, .tar.gz or .tgz archive")
     if os.path.lexists(target):
         raise DownloadError(f"{archive}: cannot extract into {target}: it already exists")
+    budget = budget or ExtractBudget()
+    budget.start(archive)
     with atomic_dir(target) as tmp:
         try:
-            (_extract_zip if kind == "zip" else _extract_tar)(archive, tmp)
+            (_extract_zip if kind == "zip" else _extract_tar)(archive, tmp, budget)
         except DownloadError:
             raise
         except Exception as exc:

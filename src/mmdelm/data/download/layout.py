@@ -9,6 +9,11 @@ Normalised layout (``XX`` = first two digits of the 4-digit image id, 0100 -> ``
 
     out/XX/pcdXXXXr.png  pcdXXXXd.tiff  pcdXXXX.txt  pcdXXXXcpos.txt  pcdXXXXcneg.txt
     out/z.txt  out/backgroundMapping.txt  out/backgrounds/pcdb_XXXXr.png
+
+Every file placed is a regular file, never a link: a dataset file found as a symlink is read
+through its resolved path, which must be a regular file inside the folder searched (an
+extracted archive, or the user's own folder for ``data=local``); one that leads outside it,
+does not resolve or is no regular file is refused by name (:func:`resolve_inside`).
 """
 
 from __future__ import annotations
@@ -18,7 +23,8 @@ import logging
 import os
 import re
 import shutil
-from collections.abc import Callable, Iterable, Iterator
+import stat
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
 from tqdm import tqdm
@@ -40,7 +46,8 @@ _SKIP_DIRS = {"__MACOSX", ".git"}
 def walk_files(root: Path) -> Iterator[Path]:
     """Files under ``root`` in sorted order, skipping ``__MACOSX`` and hidden folders.
 
-    Symlinked folders are not entered (so nothing is found twice); symlinked files are listed.
+    Symlinked folders are not entered (so nothing is found twice); anything else that is no
+    folder (a symlink, a FIFO, ...) is listed.
     """
     for dirpath, dirnames, filenames in os.walk(root):
         dirnames[:] = sorted(d for d in dirnames if d not in _SKIP_DIRS and not d.startswith("."))
@@ -62,60 +69,94 @@ def _normalised_name(name: str) -> str | None:
     return None
 
 
-def locate_cornell_root(folder: Path) -> list[Path]:
-    """The Cornell dataset files anywhere under ``folder``, whatever the nesting, sorted by path.
+def resolve_inside(path: Path, root: Path, label: str | None = None) -> Path:
+    """The regular file that ``path`` (found under ``root``) is: itself, or where its symlinks
+    lead, which must lie inside ``root``.
 
+    Raises :class:`DownloadError` naming ``label`` (how messages name ``root``, e.g. the
+    archive it was extracted from; default ``root``) and ``path`` relative to it when ``path``
+    leads outside ``root``, does not resolve (dangling, a loop, too long) or is no regular file.
+    """
+    where = f"{label or root}: {path.relative_to(root).as_posix()!r}"
+    try:
+        real = Path(os.path.realpath(path, strict=True))  # strict: no half-resolved path
+    except OSError as exc:
+        raise DownloadError(f"{where} does not resolve to a file ({exc.strerror})") from exc
+    if not real.is_relative_to(os.path.realpath(root)):
+        raise DownloadError(
+            f"{where} is a symlink leading outside {label or root} (to {real}); refusing to read it"
+        )
+    if not stat.S_ISREG(os.lstat(real).st_mode):
+        raise DownloadError(f"{where} is no regular file (a FIFO, socket or device)")
+    return real
+
+
+def locate_cornell_root(folder: Path, label: str | None = None) -> dict[Path, Path]:
+    """The Cornell dataset files anywhere under ``folder``, whatever the nesting.
+
+    Returns path found (its name decides its place in the layout) -> the regular file it is
+    (:func:`resolve_inside`: itself, or its symlinks' target inside ``folder``), sorted by path.
     Archives are not opened here (see :func:`mmdelm.data.download.prepare.prepare_raw`).
-    Raises :class:`DownloadError` when ``folder`` is not a folder.
+    Raises :class:`DownloadError` when ``folder`` is not a folder, or naming ``label`` (how
+    messages name ``folder``) and the file when a dataset file is refused.
     """
     folder = Path(folder)
     if not folder.is_dir():
         raise DownloadError(f"{folder}: not a folder, cannot look for the Cornell dataset in it")
-    found = sorted(
-        p for p in walk_files(folder) if _normalised_name(p.name) is not None and p.is_file()
-    )
+    found = {
+        p: resolve_inside(p, folder, label)
+        for p in sorted(walk_files(folder)) if _normalised_name(p.name) is not None
+    }
     logger.info("%s: found %d Cornell dataset files", folder, len(found))
     return found
 
 
-def _plan_layout(files: Iterable[Path]) -> dict[str, Path]:
-    """Map normalised relative path -> source file; byte-identical duplicates are merged.
+def _plan_layout(files: Mapping[Path, Path]) -> dict[str, Path]:
+    """Map normalised relative path -> regular file to read (``files``: found -> real file);
+    byte-identical duplicates are merged.
 
     Raises :class:`DownloadError` naming both files when two different files claim one name.
     """
     plan: dict[str, Path] = {}
-    for path in files:
+    found_as: dict[str, Path] = {}
+    for path, real in files.items():
         rel = _normalised_name(path.name)
         if rel is None:
             continue
-        other = plan.setdefault(rel, path)
-        if other != path and not filecmp.cmp(other, path, shallow=False):
+        other = plan.setdefault(rel, real)
+        first = found_as.setdefault(rel, path)
+        if other != real and not filecmp.cmp(other, real, shallow=False):
             raise DownloadError(
-                f"two different files claim {rel!r} in the normalised layout: {other} and {path}"
+                f"two different files claim {rel!r} in the normalised layout: {first} and {path}"
             )
     return plan
 
 
 def _link_or_copy(src: Path, dst: Path) -> None:
-    """Hardlink ``src`` to ``dst`` if the file system allows (a symlinked ``src`` is followed to
-    the real file), else copy it."""
+    """Hardlink the regular file ``src`` to ``dst`` if the file system allows, else copy it.
+
+    ``src`` must not be a symlink: Linux's ``link()`` (which ``os.link`` calls) would link the
+    symlink itself, whose relative target then resolves from ``dst``'s folder.
+    """
     try:
-        os.link(src, dst)
+        os.link(src, dst, follow_symlinks=False)
     except OSError:
         shutil.copy2(src, dst)
 
 
 def normalise_layout(
-    files: Iterable[Path], out: Path, link_ok: Callable[[Path], bool] = lambda _: False
+    files: Mapping[Path, Path], out: Path, link_ok: Callable[[Path], bool] = lambda _: False
 ) -> None:
-    """Place the dataset ``files`` (e.g. from :func:`locate_cornell_root`) under ``out``.
+    """Place the dataset ``files`` (path found -> regular file, as :func:`locate_cornell_root`
+    returns them) under ``out``.
 
-    Each file goes to its place in the normalised layout (module docstring); other files are
-    ignored. A file for which ``link_ok(file)`` is true is hardlinked where possible (same file
-    system), every other one copied. Byte-identical duplicates are merged; two different files
-    claiming one normalised name raise :class:`DownloadError` naming both, before anything is
-    written. Files already in ``out`` under a planned name are replaced; this function is not
-    atomic (see :func:`mmdelm.data.download.prepare.prepare_raw`).
+    Each file goes to its place in the normalised layout (module docstring), named by the path
+    found and read from its regular file; other files are ignored. A regular file for which
+    ``link_ok(file)`` is true is hardlinked where possible (same file system), every other one
+    copied. Byte-identical duplicates are merged; two different files claiming one normalised
+    name raise :class:`DownloadError` naming both, before anything is written. Files already in
+    ``out`` under a planned name are replaced; this function is not atomic (see
+    :func:`mmdelm.data.download.prepare.prepare_raw`).
     """
     plan = _plan_layout(files)
     out = Path(out)
@@ -130,3 +171,16 @@ def normalise_layout(
             _link_or_copy(src, dst)
         else:
             shutil.copy2(src, dst)
+
+
+def refuse_links(root: Path, label: str) -> None:
+    """Raise :class:`DownloadError` naming ``label`` (how messages name ``root``) and the first
+    symlink under ``root``, if there is one."""
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in sorted(dirnames + filenames):
+            path = Path(dirpath, name)
+            if path.is_symlink():
+                raise DownloadError(
+                    f"{label}: {path.relative_to(root).as_posix()!r} would be a symlink; "
+                    "refusing to keep it"
+                )

@@ -6,7 +6,8 @@ re-release, or the synthetic generator) goes through one code path::
     files  ->  safe_extract  ->  locate_cornell_root  ->  normalise_layout  ->  build_manifest
 
 :func:`prepare_raw` builds it in a temporary folder beside ``out`` that replaces ``out`` only
-when complete, ``out/manifest.json`` written last.
+when complete, ``out/manifest.json`` written last. What the archives of one run may expand to
+is bounded (:class:`mmdelm.data.download.archive.ExtractLimits`); no link is placed in ``out``.
 """
 
 from __future__ import annotations
@@ -26,7 +27,12 @@ from typing import Any
 
 from tqdm import tqdm
 
-from mmdelm.data.download.archive import is_archive_name, safe_extract
+from mmdelm.data.download.archive import (
+    ExtractBudget,
+    ExtractLimits,
+    is_archive_name,
+    safe_extract,
+)
 from mmdelm.data.download.errors import DownloadError
 from mmdelm.data.download.http import fetch
 from mmdelm.data.download.layout import (
@@ -34,6 +40,8 @@ from mmdelm.data.download.layout import (
     PCD_RE,
     locate_cornell_root,
     normalise_layout,
+    refuse_links,
+    resolve_inside,
     walk_files,
 )
 from mmdelm.io import atomic_dir, sha256_file, write_json
@@ -96,7 +104,7 @@ class _Inputs:
     """Where one source's dataset files are, once fetched and extracted."""
 
     copy_roots: list[Path]  # the user's own folders: copied, never hardlinked
-    link_roots: list[Path]  # folders inside the staging folder: hardlinked into place
+    link_roots: dict[Path, str]  # folders inside staging (hardlinked) -> how messages name them
     what: str  # how error messages name the source
     archives: list[dict[str, Any]] | None  # the archives given directly, for the manifest
 
@@ -114,19 +122,20 @@ def _archive_record(path: Path, url: str | None = None) -> dict[str, Any]:
     return record
 
 
-def _expand_archives(roots: list[Path], staging: Path) -> list[Path]:
+def _expand_archives(roots: list[Path], staging: Path, budget: ExtractBudget) -> dict[Path, str]:
     """Safely extract the archives ``roots`` and those found in them into ``staging``.
 
-    A root is an archive or a folder searched for archives (by name); archives found in what
-    was extracted are extracted too, up to :data:`_MAX_ARCHIVE_DEPTH` levels.
-    Returns the folders the archives were extracted into.
+    A root is an archive or a folder searched for archives (by name; a symlinked one must lead
+    inside the folder, :func:`resolve_inside`); archives found in what was extracted are
+    extracted too, up to :data:`_MAX_ARCHIVE_DEPTH` levels, all of them within ``budget``.
+    Returns the folders the archives were extracted into -> the archive (for messages).
     """
-    extracted: list[Path] = []
+    extracted: dict[Path, str] = {}
     pending = [(r, 0) for r in roots]
     while pending:
         root, depth = pending.pop(0)
         found = [root] if root.is_file() else [
-            p for p in walk_files(root) if is_archive_name(p) and p.is_file()
+            resolve_inside(p, root) for p in walk_files(root) if is_archive_name(p)
         ]
         for archive in found:
             if depth >= _MAX_ARCHIVE_DEPTH:
@@ -134,8 +143,8 @@ def _expand_archives(roots: list[Path], staging: Path) -> list[Path]:
                     f"{archive}: archives nested more than {_MAX_ARCHIVE_DEPTH} deep"
                 )
             dest = staging / f"{len(extracted) + 1:03d}_{archive.name}"
-            safe_extract(archive, dest)
-            extracted.append(dest)
+            safe_extract(archive, dest, budget)
+            extracted[dest] = str(archive)
             pending.append((dest, depth + 1))
     return extracted
 
@@ -149,7 +158,9 @@ def _cache_name(url: str, taken: set[str]) -> str:
     return name
 
 
-def _cornell_inputs(urls: list[dict[str, Any]], cache: Path, staging: Path) -> _Inputs:
+def _cornell_inputs(
+    urls: list[dict[str, Any]], cache: Path, staging: Path, budget: ExtractBudget
+) -> _Inputs:
     """Fetch each ``{"url", "sha256"}`` archive into ``cache`` and extract it into ``staging``.
 
     The cache is kept across runs, so a re-run resumes or skips the downloads.
@@ -162,25 +173,28 @@ def _cornell_inputs(urls: list[dict[str, Any]], cache: Path, staging: Path) -> _
     ]
     records = [_archive_record(p, str(e["url"])) for p, e in zip(paths, urls, strict=True)]
     what = f"{len(urls)} download(s) ({', '.join(str(e['url']) for e in urls)})"
-    return _Inputs([], _expand_archives(paths, staging), what, records)
+    return _Inputs([], _expand_archives(paths, staging, budget), what, records)
 
 
-def _local_inputs(local: Path, staging: Path) -> _Inputs:
+def _local_inputs(local: Path, staging: Path, budget: ExtractBudget) -> _Inputs:
     """A local archive, or a folder with dataset files and/or archives (extracted into staging)."""
     if local.is_dir():
-        return _Inputs([local], _expand_archives([local], staging), str(local), None)
+        return _Inputs([local], _expand_archives([local], staging, budget), str(local), None)
     if local.is_file():
-        return _Inputs([], _expand_archives([local], staging), str(local), [_archive_record(local)])
+        expanded = _expand_archives([local], staging, budget)
+        return _Inputs([], expanded, str(local), [_archive_record(local)])
     raise DownloadError(f"source 'local': {local} does not exist")
 
 
-def _synthetic_inputs(populate: Callable[[Path], None], staging: Path) -> _Inputs:
+def _synthetic_inputs(
+    populate: Callable[[Path], None], staging: Path, budget: ExtractBudget
+) -> _Inputs:
     """The files ``populate(folder)`` writes into an empty folder inside ``staging``."""
     src = staging / "src"
     src.mkdir()
     populate(src)
     what = "the folder written by the synthetic generator"
-    return _Inputs([], [src, *_expand_archives([src], staging)], what, None)
+    return _Inputs([], {src: what, **_expand_archives([src], staging, budget)}, what, None)
 
 
 def _gatherer(
@@ -189,8 +203,8 @@ def _gatherer(
     cache_dir: Path | None,
     local_path: Path | None,
     populate: Callable[[Path], None] | None,
-) -> Callable[[Path], _Inputs]:
-    """The function gathering ``source``'s files into a staging folder.
+) -> Callable[[Path, ExtractBudget], _Inputs]:
+    """The function gathering ``source``'s files into a staging folder, within a budget.
 
     Raises ``ValueError`` (before anything is written) for an unknown source or an argument
     the source needs that is missing.
@@ -218,6 +232,7 @@ def prepare_raw(
     cache_dir: Path | None = None,
     local_path: Path | None = None,
     populate: Callable[[Path], None] | None = None,
+    limits: ExtractLimits | None = None,
 ) -> dict[str, Any]:
     """Build ``out`` (normalised raw dataset + ``manifest.json``) atomically; return the manifest.
 
@@ -232,11 +247,13 @@ def prepare_raw(
       extracted too. No network.
     - ``"synthetic"``: ``populate(folder)`` writes the files into an empty temporary folder.
 
-    All sources then go through the same path: archives safely extracted (nested ones too) into
-    a staging folder beside ``out``, :func:`locate_cornell_root`, :func:`normalise_layout` into
+    All sources then go through the same path: archives safely extracted (nested ones too,
+    all of them within ``limits``, default :class:`ExtractLimits`) into a staging folder beside
+    ``out``, :func:`locate_cornell_root` (symlinks resolved to regular files inside the folder
+    they were found in, else refused), :func:`normalise_layout` into
     a temporary folder beside ``out`` (:func:`mmdelm.io.atomic_dir`), :func:`build_manifest`,
     ``manifest.json`` written last. ``out`` is replaced only when all of that succeeded; any
-    failure leaves it as it was and removes the temporary folders.
+    failure (interrupts included) leaves it as it was and removes the temporary folders.
 
     Raises :class:`DownloadError` when no ``pcdXXXXr.png`` image is found, and ``ValueError``
     for an unknown source or missing arguments.
@@ -248,15 +265,17 @@ def prepare_raw(
         staging = Path(stack.enter_context(tempfile.TemporaryDirectory(
             prefix=f".{out.name}.", suffix=".staging", dir=out.parent
         )))
-        inputs = gather(staging)
+        inputs = gather(staging, ExtractBudget(limits))
         in_old_out = _inside([out])  # a previous `out` inside a local folder is no source
-        files = [
-            f for root in inputs.copy_roots + inputs.link_roots
-            for f in locate_cornell_root(root) if not in_old_out(f)
-        ]
+        roots = {root: str(root) for root in inputs.copy_roots} | inputs.link_roots
+        files = {
+            found: real for root, label in roots.items()
+            for found, real in locate_cornell_root(root, label).items() if not in_old_out(real)
+        }
         tmp = stack.enter_context(atomic_dir(out))
         # files extracted into staging are ours: hardlinked, the user's own are copied
-        normalise_layout(files, tmp, link_ok=_inside(inputs.link_roots))
+        normalise_layout(files, tmp, link_ok=_inside(list(inputs.link_roots)))
+        refuse_links(tmp, str(out))  # normalise_layout places none: checked all the same
         manifest = build_manifest(tmp, source, inputs.archives)
         if manifest["counts"]["images"] == 0:
             raise DownloadError(
