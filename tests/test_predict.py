@@ -16,7 +16,7 @@ import pytest
 from mmdelm.cli import main
 from mmdelm.data.cornell import read_depth_tiff, read_rgb, write_depth_tiff, write_point_cloud
 from mmdelm.models import RidgeReadout
-from mmdelm.models._base import load_model_with_metadata
+from mmdelm.models._base import ModelFileError, load_model_with_metadata
 from tests.conftest import REAL_DIR, REPO
 from tests.test_ship import compose_cfg, rewrite_meta, ship_inputs, tiny_model
 from tests.test_staged import small_patches
@@ -87,92 +87,317 @@ def test_predict_reads_a_point_cloud(tmp_path, model, capsys):
 
 
 def test_folder_predicts_every_image_and_reports_each_bad_one(tmp_path, model, capsys):
-    folder = tmp_path / "cornell" / "01"
-    folder.mkdir(parents=True)
+    folder = tmp_path / "cornell"
     for name in ("pcd0100r.png", "pcd0100d.tiff", "pcd0101r.png"):  # pcd0101 without its depth
-        shutil.copy(REAL_DIR / name, folder / name)
-    status, err = predict(capsys, "--folder", tmp_path / "cornell", "--model", model, "--out", tmp_path / "out",
-                          "--top-k", TOP_K)
+        (folder / "01").mkdir(parents=True, exist_ok=True)
+        shutil.copy(REAL_DIR / name, folder / "01" / name)
+    (folder / "02").mkdir()
+    shutil.copy(RGB, folder / "02" / "pcd0200r.png")
+    write_depth_tiff(folder / "02" / "pcd0200d.tiff", read_depth_tiff(DEPTH) * 1000)  # millimetres
+    shutil.copy(RGB, folder / "02" / "pcd0201r.png")
+    shutil.copy(DEPTH, folder / "02" / "pcd0201d.tiff")
+    (tmp_path / "out" / "pcd0201r.json").mkdir(parents=True)  # its JSON cannot be written
+    status, err = predict(capsys, "--folder", folder, "--model", model, "--out", tmp_path / "out", "--top-k", TOP_K)
     assert status == 2
-    lines = [line for line in err if "error" in line]
-    assert lines == [f"mmdelm predict: error: {folder / 'pcd0101d.tiff'}: no such file",
-                     f"mmdelm predict: error: {tmp_path / 'cornell'}: 1 of 2 images failed (nothing written for them)"]
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["pcd0100r.json", "pcd0100r.png"]
+    err = [line for line in err if line.startswith("mmdelm predict: ")]  # (not the progress bar)
+    assert err[:3] == [
+        f"mmdelm predict: error: {folder / '01' / 'pcd0101d.tiff'}: no such file",
+        f"mmdelm predict: error: {folder / '02' / 'pcd0200d.tiff'}: depth median 1204 m (range 33.21-2035) after "
+        "reading the TIFF file, expected metres of a tabletop scene (median 0.3-3 m); looks like millimetres: "
+        "divide by 1000",
+        f"mmdelm predict: error: {tmp_path / 'out' / 'pcd0201r.json'}: cannot write the prediction (Is a directory)",
+    ]
+    assert err[3:] == [f"mmdelm predict: {folder}: 1 done, 3 skipped: 1 no such file, 1 depth units, 1 cannot write"]
+    # The others are still predicted; nothing of the skipped ones is left behind.
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["pcd0100r.json", "pcd0100r.png", "pcd0201r.json"]
+    assert not any((tmp_path / "out" / "pcd0201r.json").iterdir())
     check_prediction(tmp_path / "out" / "pcd0100r.json", model)
+
+
+# ---------------------------------------------------------------------------------------------
+# the outputs
+
+
+def test_a_new_prediction_replaces_the_pair_json_last(tmp_path, model, capsys, monkeypatch):
+    """The old JSON goes first and the new one comes last, each file and the folder fsynced:
+    an interrupt before the JSON leaves a PNG alone (no prediction), never a mixed pair."""
+    import mmdelm.io
+    import mmdelm.predict
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "pcd0100r.json").write_text("{}")
+    (out / "pcd0100r.png").write_bytes(b"old")
+    synced: list[tuple[str, bool]] = []
+
+    def fsync(path):  # what was fsynced, and whether the old JSON was there at that moment
+        synced.append((Path(path).name, (out / "pcd0100r.json").exists()))
+
+    written = []
+
+    def write(path, data):
+        if path.suffix == ".json":
+            raise KeyboardInterrupt
+        real_write(path, data)
+        written.append(path.name)
+
+    real_write = mmdelm.predict._write
+    monkeypatch.setattr(mmdelm.io, "fsync_path", fsync)
+    monkeypatch.setattr(mmdelm.predict, "fsync_path", fsync)
+    monkeypatch.setattr(mmdelm.predict, "_write", write)
+    with pytest.raises(KeyboardInterrupt):
+        predict(capsys, "--rgb", RGB, "--depth", DEPTH, "--model", model, "--out", out)
+    assert written == ["pcd0100r.png"] and sorted(p.name for p in out.iterdir()) == ["pcd0100r.png"]
+    assert (out / "pcd0100r.png").read_bytes() != b"old"
+    # The folder after the old JSON's removal, then the PNG's temporary file before its rename, the folder after.
+    assert [name for name, _ in synced] == ["out", synced[1][0], "out"] and synced[1][0].endswith(".tmp.png")
+    assert not any(json_there for _, json_there in synced)
+    monkeypatch.setattr(mmdelm.predict, "_write", real_write)
+    status, err = predict(capsys, "--rgb", RGB, "--depth", DEPTH, "--model", model, "--out", out)
+    assert (status, err) == (0, [])
+    assert [name.endswith(".tmp.json") for name, _ in synced[-2:]] == [True, False]  # the JSON last, then the folder
+    check_prediction(out / "pcd0100r.json", model, k=5)
+
+
+def test_outputs_are_strict_json(tmp_path):
+    from mmdelm.predict import write_outputs
+
+    with pytest.raises(ValueError, match="Out of range float values are not JSON compliant"):
+        write_outputs(tmp_path / "out", "x", {"score": float("nan")}, read_rgb(RGB))
+    assert not (tmp_path / "out").exists()
+
+
+def test_non_finite_scores_are_refused(tmp_path, model, capsys):
+    """Finite weights so large that the scores overflow: refused, nothing written."""
+    shutil.copytree(model.parent, tmp_path / "huge")
+    craft(model, tmp_path / "huge" / model.name, lambda doc, arrays: arrays["readout.coef"].__setitem__(
+        (slice(None), 1), np.float32(3e38)))
+    status, err = predict(capsys, "--rgb", RGB, "--depth", DEPTH, "--model", tmp_path / "huge" / model.name,
+                          "--out", tmp_path / "out")
+    assert status == 2 and len(err) == 1, err
+    assert err[0].startswith(f"mmdelm predict: error: {tmp_path / 'huge' / model.name}: gives non-finite scores (")
+    assert err[0].endswith(f") on {RGB}: a broken model")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("case", ["a file", "under a file"])
+def test_an_unusable_out_is_refused_before_anything(tmp_path, model, capsys, case):
+    (tmp_path / "file").write_text("keep")
+    out = tmp_path / "file" if case == "a file" else tmp_path / "file" / "sub" / "out"
+    problem = "is not a folder" if case == "a file" else f"cannot be created: {tmp_path / 'file'} is not a folder"
+    for args in (["--rgb", RGB, "--depth", DEPTH], ["--folder", REAL_DIR]):
+        status, err = predict(capsys, *args, "--model", model, "--out", out)
+        assert (status, err) == (2, [f"mmdelm predict: error: {out}: --out {problem}"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"] and (tmp_path / "file").read_text() == "keep"
 
 
 # ---------------------------------------------------------------------------------------------
 # bad input
 
 
-def _corrupt_png(tmp: Path, model: Path) -> tuple[list, Path]:
+def _corrupt_png(tmp: Path, model: Path) -> tuple[list, Path, str]:
     (tmp / "bad.png").write_bytes(RGB.read_bytes()[:5000])  # truncated: no IEND chunk
-    return ["--rgb", tmp / "bad.png", "--depth", DEPTH, "--model", model], tmp / "bad.png"
+    return ["--rgb", tmp / "bad.png", "--depth", DEPTH, "--model", model], tmp / "bad.png", "truncated PNG"
 
 
-def _small_depth(tmp: Path, model: Path) -> tuple[list, Path]:
+def _small_depth(tmp: Path, model: Path) -> tuple[list, Path, str]:
     write_depth_tiff(tmp / "small.tiff", np.ones((120, 160), np.float32))
-    return ["--rgb", RGB, "--depth", tmp / "small.tiff", "--model", model], tmp / "small.tiff"
+    return (["--rgb", RGB, "--depth", tmp / "small.tiff", "--model", model], tmp / "small.tiff",
+            f"depth is 160 x 120 px, the RGB image {RGB} 640 x 480 px")
 
 
-def _unknown_depth_format(tmp: Path, model: Path) -> tuple[list, Path]:
+def _unknown_depth_format(tmp: Path, model: Path) -> tuple[list, Path, str]:
     shutil.copy(DEPTH, tmp / "depth.npy")
-    return ["--rgb", RGB, "--depth", tmp / "depth.npy", "--model", model], tmp / "depth.npy"
+    return ["--rgb", RGB, "--depth", tmp / "depth.npy", "--model", model], tmp / "depth.npy", "unknown depth format"
 
 
-def _other_format(tmp: Path, model: Path) -> tuple[list, Path]:
+def _millimetre_tiff(tmp: Path, model: Path) -> tuple[list, Path, str]:
+    write_depth_tiff(tmp / "mm.tiff", read_depth_tiff(DEPTH) * 1000)
+    return (["--rgb", RGB, "--depth", tmp / "mm.tiff", "--model", model], tmp / "mm.tiff",
+            "depth median 1204 m (range 33.21-2035) after reading the TIFF file, expected metres of a tabletop scene "
+            "(median 0.3-3 m); looks like millimetres: divide by 1000")
+
+
+def _metre_point_cloud(tmp: Path, model: Path) -> tuple[list, Path, str]:
+    depth = read_depth_tiff(DEPTH) / 1000  # written as if millimetres: the file holds metres
+    depth[60:] = np.nan  # (fewer rows to write: 12.5 % of the pixels, still enough)
+    write_point_cloud(tmp / "m.txt", depth, read_rgb(RGB), 525.0, 525.0, 319.5, 239.5)
+    return (["--rgb", RGB, "--depth", tmp / "m.txt", "--model", model], tmp / "m.txt",
+            "after reading the PCD file, expected metres of a tabletop scene (median 0.3-3 m); looks like metres, "
+            "but a PCD file holds millimetres: multiply by 1000")
+
+
+def _sparse_depth(tmp: Path, model: Path) -> tuple[list, Path, str]:
+    depth = read_depth_tiff(DEPTH)
+    depth[:, 6:] = np.nan  # 6 of 640 columns left
+    write_depth_tiff(tmp / "sparse.tiff", depth)
+    return (["--rgb", RGB, "--depth", tmp / "sparse.tiff", "--model", model], tmp / "sparse.tiff",
+            "only 2880 of 307200 pixels (0.9%) have a depth (finite, > 0), fewer than 10%: too little to find grasps on")
+
+
+def _huge_png_header(tmp: Path, model: Path) -> tuple[list, Path, str]:
+    data = bytearray(RGB.read_bytes())
+    data[16:24] = (8000).to_bytes(4, "big") * 2  # IHDR says 8000 x 8000 (the pixels are not there: not decoded)
+    (tmp / "huge.png").write_bytes(bytes(data))
+    return (["--rgb", tmp / "huge.png", "--depth", DEPTH, "--model", model], tmp / "huge.png",
+            "64000000 pixels, more than the limit of 4000000 (--max-pixels)")
+
+
+def _big_tiff(tmp: Path, model: Path) -> tuple[list, Path, str]:
+    write_depth_tiff(tmp / "big.tiff", np.ones((481, 640), np.float32))
+    return (["--rgb", RGB, "--depth", tmp / "big.tiff", "--model", model, "--max-pixels", 640 * 480], tmp / "big.tiff",
+            "307840 pixels, more than the limit of 307200 (--max-pixels)")
+
+
+def _big_point_cloud(tmp: Path, model: Path) -> tuple[list, Path, str]:
+    header = "FIELDS x y z rgb index\nCOUNT 1 1 1 1 1\nWIDTH 400000\nHEIGHT 1\nPOINTS 400000\nDATA ascii\n"
+    (tmp / "big.pcd").write_text(header)  # no data rows: the header alone is read
+    return (["--rgb", RGB, "--depth", tmp / "big.pcd", "--model", model, "--max-pixels", 640 * 480], tmp / "big.pcd",
+            "400000 points, more than the limit of 307200 (--max-pixels)")
+
+
+def _other_format(tmp: Path, model: Path) -> tuple[list, Path, str]:
     rewrite_meta(model, tmp / "v2.npz", format="mmdelm.models/2")
-    return ["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "v2.npz"], tmp / "v2.npz"
+    return (["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "v2.npz"], tmp / "v2.npz",
+            "unsupported format 'mmdelm.models/2' (expected 'mmdelm.models/1')")
 
 
-def _no_metadata(tmp: Path, model: Path) -> tuple[list, Path]:
+def _no_metadata(tmp: Path, model: Path) -> tuple[list, Path, str]:
     tiny_model(small_patches()).save(tmp / "plain.npz")
-    return ["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "plain.npz"], tmp / "plain.npz"
+    return ["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "plain.npz"], tmp / "plain.npz", "no shipping metadata"
 
 
-def _not_a_registry_model(tmp: Path, model: Path) -> tuple[list, Path]:
+def _not_a_registry_model(tmp: Path, model: Path) -> tuple[list, Path, str]:
     patches = small_patches()
     readout = RidgeReadout().fit(patches.x_depth, patches.label)
     readout.save(tmp / "readout.npz", metadata=load_model_with_metadata(model)[1])
-    return ["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "readout.npz"], tmp / "readout.npz"
+    return (["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "readout.npz"], tmp / "readout.npz",
+            "not the registry model 'mm_delm'")
 
 
-def _missing_prune(tmp: Path, model: Path) -> tuple[list, Path]:
+def _missing_prune(tmp: Path, model: Path) -> tuple[list, Path, str]:
     (tmp / "alone").mkdir()
     shutil.copy(model, tmp / "alone" / model.name)
-    return ["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "alone" / model.name], tmp / "alone" / "mm_delm.prune.npz"
+    return (["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "alone" / model.name],
+            tmp / "alone" / "mm_delm.prune.npz", "no such file")
 
 
-def _changed_prune(tmp: Path, model: Path) -> tuple[list, Path]:
+def _changed_prune(tmp: Path, model: Path) -> tuple[list, Path, str]:
     shutil.copytree(model.parent, tmp / "changed")
     tiny_model(small_patches()).save(tmp / "changed" / "mm_delm.prune.npz")
-    return ["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "changed" / model.name], tmp / "changed" / "mm_delm.prune.npz"
+    return (["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "changed" / model.name],
+            tmp / "changed" / "mm_delm.prune.npz", "sha256 differs")
 
 
 BAD_INPUTS = {
-    "missing rgb": lambda tmp, model: (["--rgb", tmp / "nope.png", "--depth", DEPTH, "--model", model], tmp / "nope.png"),
+    "missing rgb": lambda tmp, model: (["--rgb", tmp / "nope.png", "--depth", DEPTH, "--model", model],
+                                       tmp / "nope.png", "no such file"),
     "missing depth": lambda tmp, model: (["--rgb", RGB, "--depth", tmp / "nope.tiff", "--model", model],
-                                         tmp / "nope.tiff"),
+                                         tmp / "nope.tiff", "no such file"),
     "unreadable rgb": _corrupt_png,
     "depth of another size": _small_depth,
     "unknown depth format": _unknown_depth_format,
+    "depth tiff in millimetres": _millimetre_tiff,
+    "point cloud in metres": _metre_point_cloud,
+    "depth with too few valid pixels": _sparse_depth,
+    "rgb over the size limit": _huge_png_header,
+    "depth tiff over the size limit": _big_tiff,
+    "point cloud over the size limit": _big_point_cloud,
     "missing model": lambda tmp, model: (["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "nope.npz"],
-                                         tmp / "nope.npz"),
+                                         tmp / "nope.npz", "no such file"),
     "model of another format version": _other_format,
     "model without shipping metadata": _no_metadata,
     "model not a registry model": _not_a_registry_model,
     "pruning model missing": _missing_prune,
     "pruning model changed": _changed_prune,
-    "missing folder": lambda tmp, model: (["--folder", tmp / "nowhere", "--model", model], tmp / "nowhere"),
+    "missing folder": lambda tmp, model: (["--folder", tmp / "nowhere", "--model", model], tmp / "nowhere",
+                                          "no such folder"),
 }
 
 
 @pytest.mark.parametrize("case", BAD_INPUTS)
 def test_bad_input_is_one_line_naming_the_file_and_writes_nothing(tmp_path, model, capsys, case):
-    args, culprit = BAD_INPUTS[case](tmp_path, model)
+    args, culprit, problem = BAD_INPUTS[case](tmp_path, model)
     status, err = predict(capsys, *args, "--out", tmp_path / "out")
     assert status == 2
-    assert len(err) == 1 and err[0].startswith(f"mmdelm predict: error: {culprit}"), err
+    assert len(err) == 1 and err[0].startswith(f"mmdelm predict: error: {culprit}: ") and problem in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# crafted model files
+
+
+def craft(source: Path, target: Path, edit) -> None:
+    """Copy the model file ``source`` to ``target`` after ``edit(doc, arrays)`` changed its
+    ``__meta__`` description ``doc`` or its ``arrays`` in place."""
+    with np.load(source) as z:
+        doc = json.loads(str(z["__meta__"][()]))
+        arrays = {k: z[k] for k in z.files if k != "__meta__"}
+    edit(doc, arrays)
+    meta = arrays.pop("__meta__", np.array(json.dumps(doc)))
+    with open(target, "wb") as fh:
+        np.savez(fh, __meta__=meta, **arrays)
+
+
+def _set(mapping: dict, key: str, value) -> None:
+    mapping[key] = value
+
+
+W0 = "piece0.stack.layer0.W"
+MODEL_FILES = {  # case -> (edit, the problem the message names)
+    "array missing": (lambda doc, a: a.pop("readout.coef"), "state.readout.state: array 'readout.coef' is missing"),
+    "junk member": (lambda doc, a: _set(a, "junk", np.zeros(3)), "members ['junk'] belong to no part of the MMDELM"),
+    "unknown parameter": (lambda doc, a: _set(doc["params"], "colour", "red"), "params: unknown 'colour'"),
+    "parameter missing": (lambda doc, a: doc["params"].pop("lam"), "params: missing 'lam'"),
+    "metadata not an object": (lambda doc, a: _set(doc, "metadata", ["mm_delm"]),
+                               "metadata: expected a JSON object, got ['mm_delm']"),
+    "unknown description key": (lambda doc, a: _set(doc, "extra", 1), "description: unknown 'extra'"),
+    "state value of the wrong type": (lambda doc, a: _set(doc["state"], "n_features_code", "24"),
+                                      "state.n_features_code: expected an int >= 1, got '24'"),
+    "unknown state entry": (lambda doc, a: _set(doc["state"]["pieces"][0], "colour", 1),
+                            "state.pieces[0]: unknown 'colour'"),
+    "array of another dtype": (lambda doc, a: _set(a, W0, a[W0].astype(np.float64)),
+                               f"array '{W0}' is float64 (1728, 24), expected float32 (1728, 24)"),
+    "array of another shape": (lambda doc, a: _set(a, "piece0.stack.layer0.b", np.zeros(25, np.float32)),
+                               "array 'piece0.stack.layer0.b' is float32 (25,), expected float32 (24,)"),
+    "layers that do not chain": (lambda doc, a: _set(a, "piece2.stack.layer0.W", np.zeros((24, 24), np.float32)),
+                                 "array 'piece2.stack.layer0.W' is float32 (24, 24), expected float32 (48, 24)"),
+    "a piece reading a later one": (lambda doc, a: _set(doc["state"]["pieces"][0], "inputs", ["shared"]),
+                                    "state.pieces[0]: reads ['shared'] that no earlier step makes"),
+    "pieces not the plan": (lambda doc, a: [_set(doc["state"]["pieces"][0], "name", "colour"),
+                                            _set(doc["state"]["pieces"][2], "inputs", ["colour", "depth"])],
+                            "pieces are not this model's plan"),
+    "object array": (lambda doc, a: _set(a, "readout.classes", np.array([0, 1], dtype=object)),
+                     "member 'readout.classes' is an object array, which needs pickle"),
+    "NaN weights": (lambda doc, a: a["readout.coef"].__setitem__((0, 0), np.nan),
+                    "array 'readout.coef' holds 1 NaN or infinite values"),
+    "labels not sorted": (lambda doc, a: _set(a, "readout.classes", a["readout.classes"][::-1].copy()),
+                          "expected sorted distinct labels"),
+    "__meta__ not a string": (lambda doc, a: _set(a, "__meta__", np.zeros(2)),
+                              "__meta__ is float64 (2,), expected a 0-d string"),
+    "shipping metadata of the wrong type": (lambda doc, a: _set(doc["metadata"], "prune", "mm_delm.prune.npz"),
+                                            "shipping metadata of the wrong type (prune is str)"),
+    "pruning model outside the folder": (lambda doc, a: _set(doc["metadata"]["prune"], "file", "../x.npz"),
+                                         "the pruning model's file '../x.npz' is not a plain file name"),
+    "patch settings of the wrong type": (lambda doc, a: _set(doc["metadata"]["patches"], "size", "24"),
+                                         "the metadata's patches have size of the wrong type"),
+}
+
+
+@pytest.mark.parametrize("case", MODEL_FILES)
+def test_a_crafted_model_file_is_refused_by_name(tmp_path, model, capsys, case):
+    edit, problem = MODEL_FILES[case]
+    shutil.copytree(model.parent, tmp_path / "ship")  # with its pruning model
+    crafted = tmp_path / "ship" / model.name
+    craft(model, crafted, edit)
+    if "metadata" not in problem and "pruning" not in problem and "patches" not in problem:  # the model file itself
+        with pytest.raises(ModelFileError, match=f"^{crafted}: ") as info:
+            load_model_with_metadata(crafted)
+        assert problem in str(info.value) and "\n" not in str(info.value)
+    status, err = predict(capsys, "--rgb", RGB, "--depth", DEPTH, "--model", crafted, "--out", tmp_path / "out")
+    assert status == 2
+    assert len(err) == 1 and err[0].startswith(f"mmdelm predict: error: {crafted}: ") and problem in err[0], err
     assert not (tmp_path / "out").exists()
 
 

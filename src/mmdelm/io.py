@@ -35,12 +35,25 @@ def chmod_default(path: str | os.PathLike[str]) -> None:
     os.chmod(path, base & ~_UMASK)
 
 
+def fsync_path(path: str | os.PathLike[str]) -> None:
+    """Flush the file or folder ``path`` to the disk (a folder: the names in it)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 @contextlib.contextmanager
-def atomic_path(target: str | os.PathLike[str]) -> Iterator[Path]:
+def atomic_path(target: str | os.PathLike[str], durable: bool = False) -> Iterator[Path]:
     """Yield a temporary path beside ``target``; on success rename it onto ``target``.
 
     On an exception the temporary file is removed and ``target`` is left untouched.
     The temporary name keeps the target's suffix so writers that dispatch on it work.
+    ``durable``: fsync the file before the rename and the folder after it, so that after a
+    power cut ``target`` is the old file or the new one, complete. Opt-in: about 1.2 ms per
+    small file on this machine's ext4 disk against 0.1-0.4 ms without, and the data stage
+    writes some 5000 files, which a rerun regenerates anyway.
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -52,7 +65,11 @@ def atomic_path(target: str | os.PathLike[str]) -> Iterator[Path]:
     try:
         yield tmp_path
         chmod_default(tmp_path)
+        if durable:
+            fsync_path(tmp_path)
         os.replace(tmp_path, target)
+        if durable:
+            fsync_path(target.parent)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()

@@ -20,10 +20,15 @@ A shipped model is a model file of :mod:`mmdelm.models` (one npz) whose metadata
 - ``prune``: the cascade's pruning model, ``{"file": name beside this file, "model": registry
   name, "sha256": of that file}``, or null (the pruning model's own file has null here).
 
-Bad input (a missing or unreadable file, depth of another size than the RGB image, a model
-file of another format version or without shipping metadata, a model that is not the registry
-model its metadata names) raises :class:`InputError`: one line that begins with the offending
-file; nothing is written for that image.
+A user error raises :class:`InputError`: one line that begins with the offending file, with
+nothing written for that image. The kinds, each with its :attr:`InputError.reason`: a missing
+or unreadable file; an image of more than ``max_pixels`` pixels (read from the file's header,
+before decoding); depth of another size than the RGB image, not in metres of a tabletop scene
+(:data:`TABLETOP_DEPTH_M`), or with too few valid pixels (:data:`MIN_VALID_DEPTH_FRACTION`); a
+model file that is not a valid model file of its format version
+(:class:`~mmdelm.models._base.ModelFileError`), without shipping metadata or with metadata of
+the wrong types, or not the registry model its metadata names; a model that gives non-finite
+scores; an output that cannot be written.
 """
 
 from __future__ import annotations
@@ -31,6 +36,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
+import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -39,14 +46,22 @@ from typing import Any
 
 import cv2
 import numpy as np
+import tifffile
 
 from mmdelm import __version__
-from mmdelm.data.cornell import fill_missing_depth, find_samples, read_depth_tiff, read_point_cloud, read_rgb
+from mmdelm.data.cornell import (
+    fill_missing_depth,
+    find_samples,
+    point_cloud_points,
+    read_depth_tiff,
+    read_point_cloud,
+    read_rgb,
+)
 from mmdelm.detection import Detection, DetectionSettings, Grasp, Scorer, ScoringModel, detect
 from mmdelm.evaluation.staged import model_inputs
 from mmdelm.features.dataset import PatchSet
 from mmdelm.features.patches import PatchSettings
-from mmdelm.io import atomic_dir, atomic_path, sha256_file
+from mmdelm.io import atomic_dir, atomic_path, fsync_path, sha256_file
 from mmdelm.models._base import BaseModel, load_model_with_metadata
 from mmdelm.models.registry import build_model, get_spec
 from mmdelm.report.contact_sheet import CLOSING_EDGES, PLATE_EDGES, plate_thickness
@@ -60,13 +75,29 @@ DEFAULT_MODEL = Path("data/model/mm_delm.npz")
 #: Depth file suffix -> reader: Kaggle-style float32 TIFF in metres, or a PCD v.7 ASCII cloud
 #: (Cornell names theirs pcdXXXX.txt).
 DEPTH_FORMATS = {".tiff": "tiff", ".tif": "tiff", ".pcd": "pcd", ".txt": "pcd"}
+#: Default largest image, pixels (``--max-pixels``): 4 megapixels, 13 times Cornell's 640 x 480
+#: (an 8000 x 8000 image took 30 s and 8.4 GB, a 12000 x 12000 one ran out of memory).
+DEFAULT_MAX_PIXELS = 4_000_000
+#: Median of the valid depth of a tabletop Kinect scene, metres: Cornell's pcd0100d.tiff has
+#: 1.20 m (0.03-2.03 m), the synthetic scenes' camera is 0.62-0.76 m above the table. The same
+#: depth in millimetres has a median in the hundreds or thousands.
+TABLETOP_DEPTH_M = (0.3, 3.0)
+#: Fewest valid depth pixels (finite, > 0) an image may have, as a fraction: with fewer, the
+#: inpainting would invent most of the scene (the real Cornell depth is 100 % valid).
+MIN_VALID_DEPTH_FRACTION = 0.1
 
 BEST_RGB = (0, 255, 0)
 OTHER_RGB = (255, 200, 0)
 
 
 class InputError(Exception):
-    """Bad input to ``mmdelm predict``: a one-line message that begins with the offending file."""
+    """A user error of ``mmdelm predict`` (a bad input file, an output that cannot be written):
+    a one-line message that begins with the offending file. ``reason``: its kind, a few words,
+    which a batch counts its skipped images by."""
+
+    def __init__(self, message: str, reason: str = "bad input"):
+        super().__init__(message)
+        self.reason = reason
 
 
 def one_line(exc: BaseException) -> str:
@@ -93,60 +124,84 @@ class ShippedModel:
         return {"file": str(self.path), **{k: self.metadata[k] for k in keys}}
 
 
-def _require(path: Path, metadata: dict[str, Any], keys: Sequence[str]) -> None:
-    """InputError naming ``path`` unless ``metadata`` has every key."""
+#: Key -> JSON type of a shipped model's metadata (the module docstring), but ``schema``.
+SHIP_KEYS: dict[str, type | tuple[type, ...]] = {
+    "model": str, "model_config": dict, "patches": dict, "detect": dict, "data": dict, "mmdelm_version": str,
+    "prune": (dict, type(None)),
+}
+#: Key -> JSON type of its ``prune`` entry.
+PRUNE_KEYS: dict[str, type] = {"file": str, "model": str, "sha256": str}
+
+
+def _require(path: Path, metadata: dict[str, Any], keys: Mapping[str, type | tuple[type, ...]]) -> None:
+    """InputError naming ``path`` unless ``metadata`` has every key, of its type."""
     missing = [k for k in keys if k not in metadata]
     if missing:
-        raise InputError(f"{path}: incomplete shipping metadata (missing {', '.join(missing)})")
+        raise InputError(f"{path}: incomplete shipping metadata (missing {', '.join(missing)})", "model file")
+    wrong = [f"{k} is {type(metadata[k]).__name__}" for k, kind in keys.items() if not isinstance(metadata[k], kind)]
+    if wrong:
+        raise InputError(f"{path}: shipping metadata of the wrong type ({', '.join(wrong)})", "model file")
 
 
 def _scoring_model(path: Path) -> tuple[ScoringModel, dict[str, Any]]:
     """The registry model in the shipped file ``path`` and the file's metadata."""
     try:
         model, metadata = load_model_with_metadata(path)
-    except (OSError, ValueError) as exc:
-        raise InputError(one_line(exc)) from None
+    except FileNotFoundError as exc:
+        raise InputError(one_line(exc), "no such file") from None
+    except (OSError, ValueError) as exc:  # ValueError: ModelFileError
+        raise InputError(one_line(exc), "model file") from None
     schema = metadata.get("schema")
     if schema != SHIP_SCHEMA:
         found = "no shipping metadata" if schema is None else f"shipping metadata {schema!r}"
         raise InputError(
-            f"{path}: a {type(model).__name__} with {found}, not {SHIP_SCHEMA!r}; ship one with `python -m stages.ship`"
+            f"{path}: a {type(model).__name__} with {found}, not {SHIP_SCHEMA!r}; ship one with `python -m stages.ship`",
+            "model file",
         )
-    _require(path, metadata, ("model", "model_config", "patches", "detect", "data", "mmdelm_version", "prune"))
+    _require(path, metadata, SHIP_KEYS)
     name = metadata["model"]
     try:
         spec = get_spec(name)
     except ValueError as exc:
-        raise InputError(f"{path}: metadata names {one_line(exc)}") from None
+        raise InputError(f"{path}: metadata names {one_line(exc)}", "model file") from None
     try:
         expected = spec.build(metadata["model_config"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"{path}: model_config cannot build {name!r} ({one_line(exc)})") from None
+        raise InputError(f"{path}: model_config cannot build {name!r} ({one_line(exc)})", "model file") from None
     # The class and the parameters: a DeepELM of the rgb entry is not one of the depth entry.
     if type(model) is not type(expected) or model.get_params() != expected.get_params():
-        raise InputError(f"{path}: holds {model!r}, not the registry model {name!r} its metadata names ({expected!r})")
+        raise InputError(f"{path}: holds {model!r}, not the registry model {name!r} its metadata names ({expected!r})",
+                         "model file")
     return ScoringModel(model, spec), metadata
 
 
 def _patch_settings(path: Path, patches: dict[str, Any]) -> PatchSettings:
     """The :class:`PatchSettings` of the ``patches`` config group recorded in ``path``."""
     try:
-        return PatchSettings.from_config(patches)
+        settings = PatchSettings.from_config(patches)
     except KeyError as exc:
-        raise InputError(f"{path}: the metadata's patches lack {exc}") from None
+        raise InputError(f"{path}: the metadata's patches lack {exc}", "model file") from None
+    # (bool is an int in Python, but not a size)
+    wrong = [f.name for f in dataclasses.fields(settings) if isinstance(getattr(settings, f.name), bool)
+             or not isinstance(getattr(settings, f.name), int if isinstance(f.default, int) else (int, float))]
+    if wrong:
+        raise InputError(f"{path}: the metadata's patches have {', '.join(wrong)} of the wrong type", "model file")
+    return settings
 
 
 def _prune_model(path: Path, reference: dict[str, Any], patches: dict[str, Any]) -> ScoringModel:
     """The pruning model that ``reference`` (the final model's ``prune`` entry) points to."""
-    _require(path, reference, ("file", "model", "sha256"))
+    _require(path, reference, PRUNE_KEYS)
+    if Path(reference["file"]).name != reference["file"]:  # beside the model, nowhere else
+        raise InputError(f"{path}: the pruning model's file {reference['file']!r} is not a plain file name", "model file")
     prune_path = path.parent / reference["file"]
     if not prune_path.is_file():
-        raise InputError(f"{prune_path}: no such file (the pruning model of {path})")
+        raise InputError(f"{prune_path}: no such file (the pruning model of {path})", "no such file")
     if sha256_file(prune_path) != reference["sha256"]:
-        raise InputError(f"{prune_path}: not the pruning model {path} was shipped with (sha256 differs)")
+        raise InputError(f"{prune_path}: not the pruning model {path} was shipped with (sha256 differs)", "model file")
     prune, metadata = _scoring_model(prune_path)
     if metadata["patches"] != patches:
-        raise InputError(f"{prune_path}: its patch settings differ from those of {path}")
+        raise InputError(f"{prune_path}: its patch settings differ from those of {path}", "model file")
     return prune
 
 
@@ -154,12 +209,13 @@ def load_shipped(path: str | Path) -> ShippedModel:
     """The shipped model at ``path`` and its pruning model, if it has one; InputError otherwise."""
     path = Path(path)
     final, metadata = _scoring_model(path)
+    patches = _patch_settings(path, metadata["patches"])
     prune = _prune_model(path, metadata["prune"], metadata["patches"]) if metadata["prune"] else None
     try:
         settings = DetectionSettings.from_config(metadata["detect"])
     except (TypeError, ValueError) as exc:
-        raise InputError(f"{path}: {one_line(exc)}") from None
-    scorer = Scorer(final=final, prune=prune, patches=_patch_settings(path, metadata["patches"]))
+        raise InputError(f"{path}: {one_line(exc)}", "model file") from None
+    scorer = Scorer(final=final, prune=prune, patches=patches)
     return ShippedModel(path, metadata, scorer, settings)
 
 
@@ -167,37 +223,108 @@ def load_shipped(path: str | Path) -> ShippedModel:
 # images
 
 
-def read_depth(path: Path, shape: tuple[int, int], rgb_path: Path) -> np.ndarray:
-    """(H, W) float32 metres from a TIFF or a point cloud, missing pixels filled as the patches
-    stage fills them (:func:`~mmdelm.data.cornell.fill_missing_depth`). ``shape``: the RGB
-    image's (H, W), which the depth must have."""
+def _reader_error(exc: Exception, kind: str) -> InputError:
+    """The InputError of a reader's OSError or ValueError (which begin with the file)."""
+    return InputError(one_line(exc), "no such file" if isinstance(exc, FileNotFoundError) else f"unreadable {kind}")
+
+
+def _png_pixels(path: Path) -> int | None:
+    """Width x height of a PNG from its IHDR chunk (the first 24 bytes); None if not a PNG,
+    which :func:`~mmdelm.data.cornell.read_rgb` then reports."""
+    with open(path, "rb") as fh:
+        head = fh.read(24)
+    if len(head) < 24 or not head.startswith(b"\x89PNG\r\n\x1a\n") or head[12:16] != b"IHDR":
+        return None
+    return int.from_bytes(head[16:20], "big") * int.from_bytes(head[20:24], "big")
+
+
+def _tiff_pixels(path: Path) -> int:
+    """Values in a TIFF's first image (what tifffile.imread reads), from its header: no pixel
+    data is read."""
+    try:
+        with tifffile.TiffFile(path) as tif:
+            shape = tif.series[0].shape if tif.series else None
+    except ValueError as exc:  # tifffile.TiffFileError
+        raise ValueError(f"{path}: unreadable TIFF ({one_line(exc)})") from None
+    if shape is None:
+        raise ValueError(f"{path}: unreadable TIFF (no image in it)")
+    return math.prod(shape)
+
+
+def check_size(path: Path, kind: str, max_pixels: int) -> None:
+    """InputError unless the image file ``path`` (``kind``: "rgb", "tiff" or "pcd", whose size is
+    its point count) holds at most ``max_pixels`` pixels, read from its header before decoding."""
+    what = "image" if kind == "rgb" else "depth"
+    try:
+        pixels = {"rgb": _png_pixels, "tiff": _tiff_pixels, "pcd": point_cloud_points}[kind](path)
+    except FileNotFoundError:  # (open's messages do not begin with the file)
+        raise InputError(f"{path}: no such file", "no such file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror or one_line(exc)})", f"unreadable {what}") from None
+    except ValueError as exc:
+        raise _reader_error(exc, what) from None
+    if pixels is not None and pixels > max_pixels:
+        what = "points" if kind == "pcd" else "pixels"
+        raise InputError(f"{path}: {pixels} {what}, more than the limit of {max_pixels} (--max-pixels)", "too large")
+
+
+def check_depth(path: Path, depth: np.ndarray, kind: str) -> None:
+    """InputError unless ``depth`` (metres, read from ``path``, a ``kind`` file) has at least
+    :data:`MIN_VALID_DEPTH_FRACTION` valid pixels and their median is in :data:`TABLETOP_DEPTH_M`."""
+    valid = depth[np.isfinite(depth) & (depth > 0)]
+    fraction = valid.size / depth.size
+    if fraction < MIN_VALID_DEPTH_FRACTION:
+        raise InputError(
+            f"{path}: only {valid.size} of {depth.size} pixels ({fraction:.1%}) have a depth (finite, > 0), "
+            f"fewer than {MIN_VALID_DEPTH_FRACTION:.0%}: too little to find grasps on", "too few depth pixels")
+    median = float(np.median(valid))
+    low, high = TABLETOP_DEPTH_M
+    if low <= median <= high:
+        return
+    if kind == "tiff" and low <= median / 1000 <= high:
+        hint = "; looks like millimetres: divide by 1000"
+    elif kind == "pcd" and low <= median * 1000 <= high:
+        hint = "; looks like metres, but a PCD file holds millimetres: multiply by 1000"
+    else:
+        hint = ""
+    raise InputError(
+        f"{path}: depth median {median:.4g} m (range {valid.min():.4g}-{valid.max():.4g}) after reading the "
+        f"{kind.upper()} file, expected metres of a tabletop scene (median {low:g}-{high:g} m){hint}", "depth units")
+
+
+def read_depth(path: Path, shape: tuple[int, int], rgb_path: Path, max_pixels: int) -> np.ndarray:
+    """(H, W) float32 metres from a TIFF or a point cloud, checked (:func:`check_size`,
+    :func:`check_depth`), missing pixels filled as the patches stage fills them
+    (:func:`~mmdelm.data.cornell.fill_missing_depth`). ``shape``: the RGB image's (H, W),
+    which the depth must have."""
     kind = DEPTH_FORMATS.get(path.suffix.lower())
     if kind is None:
         raise InputError(
-            f"{path}: unknown depth format {path.suffix!r} (expected {', '.join(DEPTH_FORMATS)})"
+            f"{path}: unknown depth format {path.suffix!r} (expected {', '.join(DEPTH_FORMATS)})", "unreadable depth"
         )
+    check_size(path, kind, max_pixels)
     try:
         depth = read_depth_tiff(path) if kind == "tiff" else read_point_cloud(path, *shape)
     except (OSError, ValueError) as exc:
-        raise InputError(one_line(exc)) from None
+        raise _reader_error(exc, "depth") from None
     if depth.shape != shape:
         raise InputError(
             f"{path}: depth is {depth.shape[1]} x {depth.shape[0]} px, "
-            f"the RGB image {rgb_path} {shape[1]} x {shape[0]} px"
+            f"the RGB image {rgb_path} {shape[1]} x {shape[0]} px", "depth of another size"
         )
-    try:
-        return fill_missing_depth(depth)
-    except ValueError:
-        raise InputError(f"{path}: depth map has no valid pixel") from None
+    check_depth(path, depth, kind)
+    return fill_missing_depth(depth)
 
 
-def read_pair(rgb_path: Path, depth_path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """The (H, W, 3) uint8 RGB image and its (H, W) float32 depth in metres."""
+def read_pair(rgb_path: Path, depth_path: Path, max_pixels: int = DEFAULT_MAX_PIXELS) -> tuple[np.ndarray, np.ndarray]:
+    """The (H, W, 3) uint8 RGB image and its (H, W) float32 depth in metres; InputError for an
+    image of more than ``max_pixels`` pixels, before it is decoded."""
+    check_size(rgb_path, "rgb", max_pixels)
     try:
         rgb = read_rgb(rgb_path)
     except (OSError, ValueError) as exc:
-        raise InputError(one_line(exc)) from None
-    return rgb, read_depth(depth_path, rgb.shape[:2], rgb_path)
+        raise _reader_error(exc, "image") from None
+    return rgb, read_depth(depth_path, rgb.shape[:2], rgb_path, max_pixels)
 
 
 def folder_pairs(folder: Path) -> list[tuple[Path, Path]]:
@@ -207,9 +334,9 @@ def folder_pairs(folder: Path) -> list[tuple[Path, Path]]:
     try:
         samples = find_samples(folder)
     except (OSError, ValueError) as exc:
-        raise InputError(one_line(exc)) from None
+        raise _reader_error(exc, "folder") from None
     if not samples:
-        raise InputError(f"{folder}: no pcdXXXXr.png image found")
+        raise InputError(f"{folder}: no pcdXXXXr.png image found", "no such file")
     return [(s.rgb, s.depth_tiff or s.point_cloud or s.rgb.with_name(s.rgb.name[: -len("r.png")] + "d.tiff"))
             for s in samples]
 
@@ -252,28 +379,70 @@ def grasp_document(
     }
 
 
+def check_out(out: Path) -> None:
+    """InputError unless ``out`` is a writable folder or can be created as one (nothing is
+    created here: a run whose every image fails leaves no folder behind)."""
+    existing = next(p for p in (out, *out.parents) if p.exists())
+    if not existing.is_dir():
+        problem = "is not a folder" if existing == out else f"cannot be created: {existing} is not a folder"
+        raise InputError(f"{out}: --out {problem}", "cannot write")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        problem = "is not writable" if existing == out else f"cannot be created: {existing} is not writable"
+        raise InputError(f"{out}: --out {problem}", "cannot write")
+
+
+def _write(path: Path, data: bytes) -> None:
+    """``data`` into ``path`` atomically and durably (fsynced, and the folder after the rename)."""
+    with atomic_path(path, durable=True) as tmp:
+        tmp.write_bytes(data)
+
+
 def write_outputs(out: Path, stem: str, document: dict[str, Any], picture: np.ndarray) -> tuple[Path, Path]:
-    """Write ``<out>/<stem>.json`` and ``<out>/<stem>.png``, each atomically; the PNG is
-    encoded before anything is written and the JSON is renamed into place last, so a JSON
-    on disk means a complete prediction."""
+    """Write ``<out>/<stem>.png`` and then ``<out>/<stem>.json``, the commit marker: a JSON on
+    disk always describes the PNG beside it. Both are encoded first (strict JSON: ValueError
+    for NaN or infinity, before anything is touched); then the old JSON, if any, is removed,
+    the PNG and then the JSON renamed into place, each fsynced with its folder. A crash leaves
+    the old pair, a PNG without its JSON (no prediction), or the new pair. InputError naming
+    the file that cannot be written, with nothing of this prediction left behind."""
+    text = json.dumps(document, indent=2, allow_nan=False) + "\n"
     ok, png = cv2.imencode(".png", cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
     if not ok:
         raise OSError(f"{out / stem}.png: OpenCV could not encode the picture")
     json_path, png_path = out / f"{stem}.json", out / f"{stem}.png"
-    with atomic_path(json_path) as json_tmp, atomic_path(png_path) as png_tmp:
-        png_tmp.write_bytes(png.tobytes())
-        json_tmp.write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
+    failing, wrote_png = json_path, False
+    try:
+        if json_path.exists() or json_path.is_symlink():  # the stale commit marker first
+            json_path.unlink()
+            fsync_path(out)
+        failing = png_path
+        _write(png_path, png.tobytes())
+        wrote_png, failing = True, json_path
+        _write(json_path, text.encode("utf-8"))
+    except OSError as exc:
+        if wrote_png:
+            png_path.unlink(missing_ok=True)  # this prediction's PNG, without its JSON
+        raise InputError(f"{failing}: cannot write the prediction ({exc.strerror or one_line(exc)})",
+                         "cannot write") from None
     return json_path, png_path
 
 
-def predict_image(rgb_path: Path, depth_path: Path, shipped: ShippedModel, out: Path, top_k: int) -> Path:
+def predict_image(
+    rgb_path: Path, depth_path: Path, shipped: ShippedModel, out: Path, top_k: int,
+    max_pixels: int = DEFAULT_MAX_PIXELS,
+) -> Path:
     """Detect the ``top_k`` grasps of one image and write its JSON and PNG; the JSON's path.
-    InputError (nothing written) for bad input."""
-    rgb, depth = read_pair(rgb_path, depth_path)
+    InputError (nothing written) for bad input, non-finite scores or unwritable outputs."""
+    rgb, depth = read_pair(rgb_path, depth_path, max_pixels)
     try:
-        detection = detect(rgb, depth, shipped.scorer, shipped.settings, top_k)
+        # (an overflow is not warned about: non-finite scores are refused below, in one line)
+        with np.errstate(over="ignore", invalid="ignore"):
+            detection = detect(rgb, depth, shipped.scorer, shipped.settings, top_k)
     except ValueError as exc:  # the inputs passed the readers, so the model does not fit them
-        raise InputError(f"{rgb_path}: cannot detect with {shipped.path}: {one_line(exc)}") from None
+        raise InputError(f"{rgb_path}: cannot detect with {shipped.path}: {one_line(exc)}", "model file") from None
+    broken = [g.score for g in detection.grasps if not math.isfinite(g.score)]
+    if broken:
+        raise InputError(f"{shipped.path}: gives non-finite scores ({broken[0]}) on {rgb_path}: a broken model",
+                         "non-finite scores")
     document = grasp_document(rgb_path, depth_path, shipped, detection, top_k)
     return write_outputs(out, rgb_path.stem, document, draw_grasps(rgb, detection.grasps))[0]
 

@@ -23,11 +23,13 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..io import atomic_path
+from ._format import FORMAT_1, ModelFileError, check_file
 from .linalg import float_dtype
 
 __all__ = [
     "BaseModel",
     "NotFittedError",
+    "ModelFileError",
     "clone",
     "layer_rng",
     "resolve_seed",
@@ -38,8 +40,9 @@ __all__ = [
     "FORMAT",
 ]
 
-#: Identifier of the on-disk format written by :meth:`BaseModel.save`.
-FORMAT = "mmdelm.models/1"
+#: Identifier of the on-disk format written by :meth:`BaseModel.save` (its schema:
+#: :data:`mmdelm.models._format.SCHEMAS`).
+FORMAT = FORMAT_1
 
 _REGISTRY: dict[str, type["BaseModel"]] = {}
 
@@ -244,42 +247,60 @@ def save_model(
 
 
 def _read_model_file(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """The ``__meta__`` description and the arrays of a model file.
+    """The ``__meta__`` description and the arrays of a model file, checked against the schema
+    of its format version (:func:`mmdelm.models._format.check_file`).
 
     Every failure is one line that begins with the path: FileNotFoundError when there is no
-    file, ValueError when it is not an npz, has no readable ``__meta__`` or another format.
+    file, :class:`ModelFileError` (a ValueError) for anything else.
     """
     if not Path(path).is_file():
         raise FileNotFoundError(f"{path}: no such file")
     try:
         z = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{path}: not an mmdelm model file (not a readable .npz: {exc})") from None
+        raise ModelFileError(f"{path}: not an mmdelm model file (not a readable .npz: {exc})") from None
     if not isinstance(z, np.lib.npyio.NpzFile):  # a plain .npy array
-        raise ValueError(f"{path}: not an mmdelm model file (a .npy array, not an .npz archive)")
+        raise ModelFileError(f"{path}: not an mmdelm model file (a .npy array, not an .npz archive)")
     with z:
         if "__meta__" not in z.files:
-            raise ValueError(f"{path}: not an mmdelm model file (no __meta__)")
-        try:
-            doc = json.loads(str(z["__meta__"][()]))
-            arrays = {k: z[k] for k in z.files if k != "__meta__"}
-        except (ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise ValueError(f"{path}: corrupt mmdelm model file ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        found = doc.get("format") if isinstance(doc, dict) else None
-        raise ValueError(f"{path}: unsupported format {found!r} (expected {FORMAT!r})")
+            raise ModelFileError(f"{path}: not an mmdelm model file (no __meta__)")
+        arrays = {}
+        for name in z.files:
+            try:
+                arrays[name] = z[name]
+            except ValueError as exc:
+                # allow_pickle=False refuses object arrays: unpickling a file could run code.
+                problem = "an object array, which needs pickle" if "allow_pickle" in str(exc) else exc
+                raise ModelFileError(f"{path}: member {name!r} is {problem}") from None
+            except (zipfile.BadZipFile, EOFError, OSError) as exc:
+                raise ModelFileError(f"{path}: corrupt mmdelm model file (member {name!r}: {exc})") from None
+    meta = arrays.pop("__meta__")
+    if meta.ndim != 0 or meta.dtype.kind != "U":
+        raise ModelFileError(f"{path}: __meta__ is {meta.dtype} {meta.shape}, expected a 0-d string")
+    try:
+        doc = json.loads(str(meta[()]))
+    except ValueError as exc:
+        raise ModelFileError(f"{path}: corrupt mmdelm model file (__meta__ is not JSON: {exc})") from None
+    check_file(path, doc, arrays, _param_names)
     return doc, arrays
+
+
+def _param_names(cls: str) -> list[str] | None:
+    """The constructor parameters of the registered model class ``cls`` (None if unknown)."""
+    return _REGISTRY[cls]._get_param_names() if cls in _REGISTRY else None
 
 
 def load_model_with_metadata(path: str | os.PathLike[str]) -> tuple[BaseModel, dict[str, Any]]:
     """The model written by :meth:`BaseModel.save` and the ``metadata`` saved with it (``{}``
-    for a file saved without)."""
+    for a file saved without). FileNotFoundError, or :class:`ModelFileError` naming the file
+    and what is wrong with it, whatever is wrong inside."""
     doc, arrays = _read_model_file(path)
-    cls = _REGISTRY.get(doc["class"])
-    if cls is None:
-        raise ValueError(f"{path}: unknown model class {doc['class']!r}")
+    cls = _REGISTRY[doc["class"]]
     model = cls(**_restore_params(cls, doc["params"]))
-    model._set_state(doc["state"], arrays)
+    try:
+        model._set_state(doc["state"], arrays)
+    except ValueError as exc:  # what the schema cannot see: e.g. pieces that are not the params' plan
+        raise ModelFileError(f"{path}: {' '.join(str(exc).split())}") from None
     return model, doc.get("metadata", {})
 
 

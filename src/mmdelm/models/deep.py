@@ -310,6 +310,10 @@ class _DeepBase(ReadoutPredictor, BaseModel):
         ]
         self.readout_ = self._get(meta, arrays, "readout")
         self.classes_ = self.readout_.classes_
+        # The file's schema checks that the pieces chain; that they are this model's plan (as
+        # adopt requires) is the model's own rule.
+        if [(p.name, p.inputs) for p in self.pieces_] != [(p.name, p.inputs) for p in self.plan(self.seed_)]:
+            raise ValueError("pieces are not this model's plan")
 
 
 class DeepELM(_DeepBase):
