@@ -14,6 +14,7 @@ from mmdelm.models import (
     ELMAEStack,
     ELMAutoEncoder,
     ELMClassifier,
+    ModelFileError,
     NotFittedError,
     RidgeReadout,
     ShallowFusionELM,
@@ -180,6 +181,35 @@ def test_save_load_string_labels_and_class_check(tmp_path):
     np.savez(tmp_path / "other.npz", a=np.zeros(3))
     with pytest.raises(ValueError):
         load(tmp_path / "other.npz")
+
+
+@pytest.mark.parametrize("kind", list(MODELS))
+def test_every_array_of_a_model_file_is_checked(kind, tmp_path):
+    """Without any one of its arrays, with a NaN or one value less in it, or with an extra
+    member, a file of every kind is refused in one line naming the file and the array."""
+    model, _X, _y = _fit(kind, seed=1)
+    model.save(tmp_path / "m.npz")
+    with np.load(tmp_path / "m.npz") as z:
+        members = {k: z[k] for k in z.files}
+    crafted = tmp_path / "crafted.npz"
+
+    def refused(arrays, problem):
+        with open(crafted, "wb") as fh:
+            np.savez(fh, **arrays)
+        with pytest.raises(ModelFileError) as info:
+            load(crafted)
+        message = str(info.value)
+        assert message.startswith(f"{crafted}: ") and problem in message and "\n" not in message, message
+
+    for name, array in members.items():
+        if name == "__meta__":
+            continue
+        refused({k: v for k, v in members.items() if k != name}, f"array {name!r} is missing")
+        refused({**members, name: array[..., :-1]}, "expected")
+        if array.dtype.kind == "f":
+            refused({**members, name: np.where(np.arange(array.size).reshape(array.shape) == 0, np.nan, array)
+                     .astype(array.dtype)}, f"array {name!r} holds 1 NaN or infinite values")
+    refused({**members, "extra": np.zeros(1)}, "members ['extra'] belong to no part")
 
 
 def test_save_unfitted_fails(tmp_path):

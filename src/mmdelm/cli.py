@@ -110,9 +110,9 @@ Depth is a float32 TIFF in metres (.tiff, .tif; the Kaggle re-release) or a PCD 
 cloud in millimetres (.pcd, .txt; the original release): the depth of a pixel is its point's
 distance from the sensor, and missing pixels are inpainted as the patches stage does. The
 median of the valid depth (finite, > 0; in metres, a PCD's after conversion) must be within
-{TABLETOP_DEPTH_M[0]:g}-{TABLETOP_DEPTH_M[1]:g} m, that of a tabletop scene (so depth in millimetres is refused), and at
-least {MIN_VALID_DEPTH_FRACTION:.0%} of the pixels must be valid: an image with fewer is bad input (exit status 2,
-nothing written), not an image without grasps.
+{TABLETOP_DEPTH_M[0]:g}-{TABLETOP_DEPTH_M[1]:g} m, that of a tabletop scene (so depth in millimetres is refused), and at least
+{MIN_VALID_DEPTH_FRACTION:.0%} of the pixels must be valid: an image with fewer is bad input (exit status 2, nothing
+written), not an image without grasps.
 
 Images (and a PCD's points) over --max-pixels are refused from their file header, before
 they are decoded.

@@ -17,7 +17,16 @@ lambda-free part), :func:`polar_factor`,
 """
 
 from . import scratch
-from ._base import BaseModel, NotFittedError, clone, layer_rng, load_model, resolve_seed, stack_name_hash
+from ._base import (
+    BaseModel,
+    ModelFileError,
+    NotFittedError,
+    clone,
+    layer_rng,
+    load_model,
+    resolve_seed,
+    stack_name_hash,
+)
 from .autoencoder import ELMAEStack, ELMAutoEncoder, LayerStart, reuse_random_weights
 from .deep import MMDELM, DeepELM, ShallowFusionELM
 from .elm import ELMClassifier, RidgeReadout, random_hidden_weights
@@ -38,6 +47,7 @@ load = load_model
 
 __all__ = [
     "BaseModel",
+    "ModelFileError",
     "NotFittedError",
     "NumericalWarning",
     "SolveInfo",

@@ -95,10 +95,11 @@ def _keys(where: str, entry: Any, required: Sequence[str], optional: Sequence[st
 
 
 class _Archive:
-    """The arrays of one file, and which of them a part of its schema claimed."""
+    """The arrays of one file, the schemas of its format version, and which arrays a part claimed."""
 
-    def __init__(self, arrays: Mapping[str, np.ndarray], param_names: ParamNames):
+    def __init__(self, arrays: Mapping[str, np.ndarray], schemas: Mapping[str, "Part"], param_names: ParamNames):
         self.arrays = arrays
+        self.schemas = schemas
         self.param_names = param_names
         self.claimed: set[str] = set()
 
@@ -245,7 +246,7 @@ def _part(archive: _Archive, where: str, entry: Any, prefix: str, classes: Seque
     if cls not in classes:
         raise _Bad(f"{where}.class: expected {' or '.join(map(repr, classes))}, got {cls!r}")
     params = _params(archive, f"{where}.params", cls, entry["params"])
-    return SCHEMAS[FORMAT_1][cls](archive, f"{where}.state", params, entry["state"], prefix)
+    return archive.schemas[cls](archive, f"{where}.state", params, entry["state"], prefix)
 
 
 def _deep(archive: _Archive, where: str, params: dict[str, Any], state: Any, prefix: str) -> tuple[int, int]:
@@ -299,14 +300,14 @@ def check_file(path: Any, doc: Any, arrays: Mapping[str, np.ndarray], param_name
     found = doc.get("format") if isinstance(doc, dict) else None
     if found not in SCHEMAS:
         raise ModelFileError(f"{path}: unsupported format {found!r} (expected {' or '.join(map(repr, SCHEMAS))})")
-    archive = _Archive(arrays, param_names)
+    archive = _Archive(arrays, SCHEMAS[found], param_names)
     try:
         _keys("description", doc, ["format", "class", "params", "state"], ["metadata"])
         cls = TEXT.check("class", doc["class"])
         if "metadata" in doc:
             OBJECT.check("metadata", doc["metadata"])
         params = _params(archive, "params", cls, doc["params"])
-        schema = SCHEMAS[found].get(cls)
+        schema = archive.schemas.get(cls)
         if schema is None:
             raise _Bad(f"class: no {found} schema for {cls!r}")
         schema(archive, "state", params, doc["state"], "")
