@@ -95,7 +95,7 @@ class InputError(Exception):
     a one-line message that begins with the offending file. ``reason``: its kind, a few words,
     which a batch counts its skipped images by."""
 
-    def __init__(self, message: str, reason: str = "bad input"):
+    def __init__(self, message: str, reason: str):
         super().__init__(message)
         self.reason = reason
 
