@@ -136,6 +136,7 @@ stages:
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
+      - src/mmdelm/models/_format.py
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
@@ -184,6 +185,7 @@ stages:
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
+      - src/mmdelm/models/_format.py
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
@@ -230,6 +232,7 @@ stages:
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
+      - src/mmdelm/models/_format.py
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
@@ -295,6 +298,7 @@ stages:
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
+      - src/mmdelm/models/_format.py
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
@@ -364,6 +368,7 @@ stages:
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
+      - src/mmdelm/models/_format.py
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
@@ -420,6 +425,7 @@ stages:
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
+      - src/mmdelm/models/_format.py
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
@@ -466,6 +472,7 @@ stages:
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
+      - src/mmdelm/models/_format.py
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
@@ -514,6 +521,7 @@ stages:
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
+      - src/mmdelm/models/_format.py
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
