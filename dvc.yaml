@@ -139,10 +139,18 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
+      - src/mmdelm/profiling.py
       - ${paths.patches}
       - ${paths.splits}
     params:
@@ -187,10 +195,18 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
+      - src/mmdelm/profiling.py
       - ${paths.patches}
       - ${paths.splits}
       - ${paths.predictions}
@@ -233,10 +249,18 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
+      - src/mmdelm/profiling.py
       - ${paths.patches}
       - ${paths.splits}
       - ${paths.predictions}   # Table 1's point of the swept model is reused, not refitted
@@ -298,10 +322,18 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
+      - src/mmdelm/profiling.py
       - src/mmdelm/synthetic/__init__.py
       - src/mmdelm/synthetic/config.py
       - src/mmdelm/synthetic/dataset.py
@@ -367,11 +399,19 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
       - src/mmdelm/predict.py
+      - src/mmdelm/profiling.py
       - src/mmdelm/report/__init__.py
       - src/mmdelm/report/contact_sheet.py
       - ${paths.patches}
@@ -423,11 +463,19 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
       - src/mmdelm/predict.py
+      - src/mmdelm/profiling.py
       - src/mmdelm/report/__init__.py
       - src/mmdelm/report/contact_sheet.py
       - ${paths.model}
@@ -469,10 +517,18 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
+      - src/mmdelm/profiling.py
       - ${paths.patches}
     params:
       - regime
@@ -517,10 +573,18 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
+      - src/mmdelm/profiling.py
       - src/mmdelm/report/__init__.py
       - src/mmdelm/report/contact_sheet.py
       - src/mmdelm/report/figures/__init__.py

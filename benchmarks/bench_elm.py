@@ -8,7 +8,7 @@
 (b) ``MMDELM.fit`` at the paper's size (N=6400, n_hidden=4000, k1=k2=2, d=1728+576), float32,
     each fit in a fresh subprocess: wall time against the FLOP floor below at the matrix-multiply
     peak measured in the same run (target: time <= 1.45 x floor / peak), peak RSS (< 2 GiB), and
-    the seconds, flops and GFLOP/s of each phase (``mmdelm.models.linalg.profile``).
+    the seconds, flops and GFLOP/s of each phase (``mmdelm.profiling.profile``).
 
 FLOP floor of ``MMDELM.fit`` (what the algorithm as the paper defines it cannot avoid; one
 multiply-add = 2 flops; N samples; an ELM-AE layer maps d inputs to L outputs):
@@ -74,9 +74,11 @@ sys.path.insert(0, str(ROOT / "src"))
 import mmdelm  # noqa: E402,F401  (before numpy: see mmdelm.OPENBLAS_THREAD_TIMEOUT)
 import numpy as np  # noqa: E402
 
+from mmdelm import profiling  # noqa: E402
 from mmdelm.io import write_text  # noqa: E402
 from mmdelm.models import MMDELM, ELMClassifier  # noqa: E402
-from mmdelm.models import linalg, scratch  # noqa: E402
+from mmdelm.models import scratch  # noqa: E402
+from mmdelm.models.linalg.polar import DEFLATE_MAX_K  # noqa: E402
 
 N, D_RGB, D_DEPTH, L = 6400, 1728, 576, 4000
 PHASES = ("weights", "projection", "gram", "solve", "polar")
@@ -139,7 +141,7 @@ def polar_floor(n: int, layer=None, strict: bool = False) -> float:
     m = n - k
     f = 2.0 * m**3 * newton_steps(kappa, m, eps)
     if k:
-        f += 16.0 * n * n * k + 12.0 * n * n * min(linalg.DEFLATE_MAX_K + 8, n // 4)
+        f += 16.0 * n * n * k + 12.0 * n * n * min(DEFLATE_MAX_K + 8, n // 4)
     return f
 
 
@@ -334,7 +336,7 @@ def bench_a(repeats: int, hpelm_python: str, quiet_wait: float, max_attempts: in
     elif hp is None:
         hp_note = "hpelm not available"
     assert model is not None
-    with linalg.profile() as prof:
+    with profiling.profile() as prof:
         ELMClassifier(n_hidden=L, lam=1.0, random_state=0).fit(X, y)
     return {
         "mmdelm": mm_times,
@@ -371,7 +373,7 @@ def fit_mmdelm_child(n: int, n_hidden: int, peak_repeats: int = 3, profile_phase
     warm_s = touch_memory(warm_gib) if warm_gib else 0.0
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     model = MMDELM(n_hidden=n_hidden, lam=1.0, k1=2, k2=2, random_state=0)
-    with ForeignLoad() as load, linalg.profile() as prof:
+    with ForeignLoad() as load, profiling.profile() as prof:
         t = time.perf_counter()
         model.fit([x_rgb, x_depth], y)
         dt = time.perf_counter() - t
@@ -562,7 +564,7 @@ def main() -> None:
         lines += ["", f"Phases of the best MMDELM fit ({b:.1f} s; executed flops of the algorithm as run, "
                   f"against the {p32:.0f} GFLOP/s peak):", ""]
         lines += phase_table(best["phases"], b, p32)
-        executed = linalg.executed_gflop(best["phases"]) * 1e9
+        executed = profiling.executed_gflop(best["phases"]) * 1e9
         notes.append(
             f"(b) times {', '.join(f'{s:.1f}' for s in secs)} s cold, "
             f"{', '.join('%.1f' % r['seconds'] for r in warm_runs) or '-'} s warm (touching the memory took "

@@ -1,6 +1,6 @@
 """What the stages that run models share: timing and flop counting of their kernels.
 
-Apart from :mod:`stages._app` so that only these stages import (and depend on) ``mmdelm.models``.
+Apart from :mod:`stages._app`, which every stage imports: only these stages need the profile.
 """
 
 from __future__ import annotations
@@ -9,20 +9,20 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from mmdelm.models import linalg
+from mmdelm import profiling
 
 
 @contextmanager
 def compute_record(stage: str) -> Iterator[dict[str, float]]:
     """Time the block and count the flops of the model kernels it runs
-    (:func:`mmdelm.models.linalg.profile`); at exit the yielded dict holds ``<stage>_s`` (wall
+    (:func:`mmdelm.profiling.profile`); at exit the yielded dict holds ``<stage>_s`` (wall
     seconds), ``gflop`` (the kernels' analytic count) and ``gflop_per_s`` (their ratio), for the
     stage's metrics file: how far the stage runs from the machine's matrix-multiply peak."""
     record: dict[str, float] = {}
     start = time.perf_counter()
-    with linalg.profile() as phases:
+    with profiling.profile() as phases:
         yield record
     seconds = time.perf_counter() - start
-    gflop = linalg.executed_gflop(phases)
+    gflop = profiling.executed_gflop(phases)
     record.update({f"{stage}_s": round(seconds, 2), "gflop": round(gflop, 3),
                    "gflop_per_s": round(gflop / seconds, 1) if seconds > 0 else 0.0})

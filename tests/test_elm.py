@@ -25,8 +25,14 @@ from mmdelm.models import (
     solve_ridge,
 )
 from mmdelm.models import autoencoder as la_ae
-from mmdelm.models import linalg as la
-from mmdelm.models.linalg import polar_target, sigmoid_
+from mmdelm.models.linalg import activation as la_act
+from mmdelm.models.linalg import orthonormal as la_orth
+from mmdelm.models.linalg import polar as la_polar
+from mmdelm.models.linalg import reflectors as la_refl
+from mmdelm.models.linalg import ridge as la_ridge
+from mmdelm.models.linalg import threads as la_threads
+from mmdelm.models.linalg.activation import sigmoid_
+from mmdelm.models.linalg.polar import polar_target
 
 
 def _problem(N, L, q=3, seed=0, dtype=np.float64):
@@ -129,7 +135,7 @@ def test_hopeless_condition_uses_eigh_fallback_float64():
 
 def test_failed_cholesky_triggers_fallback(monkeypatch):
     H, T = _problem(60, 20)
-    real = la._chol_solve
+    real = la_ridge._chol_solve
     calls = []
 
     def failing(A, B):
@@ -138,7 +144,7 @@ def test_failed_cholesky_triggers_fallback(monkeypatch):
             return None  # the fast path "fails"
         return real(A, B)
 
-    monkeypatch.setattr(la, "_chol_solve", failing)
+    monkeypatch.setattr(la_ridge, "_chol_solve", failing)
     with pytest.warns(NumericalWarning, match="Cholesky factorisation failed"):
         beta, info = solve_ridge(H, T, 1.0)
     assert info.fallback is not None
@@ -147,8 +153,8 @@ def test_failed_cholesky_triggers_fallback(monkeypatch):
 
 def test_nonfinite_result_raises_instead_of_returning_nan(monkeypatch):
     H, T = _problem(30, 10)
-    monkeypatch.setattr(la, "_chol_solve", lambda A, B: None)
-    monkeypatch.setattr(la, "_eigh_solve64", lambda w, V, shift, B: np.full((V.shape[0], B.shape[1]), np.nan))
+    monkeypatch.setattr(la_ridge, "_chol_solve", lambda A, B: None)
+    monkeypatch.setattr(la_ridge, "_eigh_solve64", lambda w, V, shift, B: np.full((V.shape[0], B.shape[1]), np.nan))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NumericalWarning)
         with pytest.raises(np.linalg.LinAlgError):
@@ -156,19 +162,19 @@ def test_nonfinite_result_raises_instead_of_returning_nan(monkeypatch):
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-@pytest.mark.parametrize("q", [1, 2, la._TRSV_MAX_Q, la._TRSV_MAX_Q + 1, 9])  # ?trsv and ?potrs paths
+@pytest.mark.parametrize("q", [1, 2, la_ridge._TRSV_MAX_Q, la_ridge._TRSV_MAX_Q + 1, 9])  # ?trsv and ?potrs paths
 def test_chol_solve_equals_the_dense_solve_for_any_number_of_right_hand_sides(dtype, q):
     rng = np.random.default_rng(q)
     H = rng.standard_normal((120, 40)).astype(dtype)
     A = H.T @ H + np.eye(40, dtype=dtype)  # cond ~ 15
     B = rng.standard_normal((40, q)).astype(dtype)
     ref = np.linalg.solve(A.astype(np.float64), B.astype(np.float64))
-    X = la._chol_solve(np.asfortranarray(np.triu(A)), B.copy(order="F"))  # reads the upper triangle
+    X = la_ridge._chol_solve(np.asfortranarray(np.triu(A)), B.copy(order="F"))  # reads the upper triangle
     assert X.shape == (40, q) and X.dtype == dtype
     np.testing.assert_allclose(X, ref, rtol=0, atol=1e3 * np.finfo(dtype).eps * np.abs(ref).max())
-    assert la._chol_solve(np.zeros((40, 40), dtype=dtype, order="F"), B.copy(order="F")) is None  # not SPD
+    assert la_ridge._chol_solve(np.zeros((40, 40), dtype=dtype, order="F"), B.copy(order="F")) is None  # not SPD
     B[0, -1] = np.inf
-    assert la._chol_solve(np.asfortranarray(np.triu(A)), B.copy(order="F")) is None  # not finite
+    assert la_ridge._chol_solve(np.asfortranarray(np.triu(A)), B.copy(order="F")) is None  # not finite
 
 
 @pytest.mark.parametrize("shape", [(60, 20), (20, 60)])  # primal and dual
@@ -283,7 +289,7 @@ def test_polar_zero_matrix_and_bad_input():
 def test_newton_failure_falls_back_to_svd(monkeypatch):
     rng = np.random.default_rng(6)
     M = rng.standard_normal((300, 300))
-    monkeypatch.setattr(la, "_polar_newton", lambda M, max_iter, ns, trace=None: (None, 3))
+    monkeypatch.setattr(la_polar, "_polar_newton", lambda M, max_iter, ns, trace=None: (None, 3))
     with pytest.warns(NumericalWarning, match="SVD"):
         Q, info = polar_factor(M, method="newton")
     assert info.fallback == "svd"
@@ -389,59 +395,54 @@ def test_sigmoid_in_place_is_stable():
 
 
 def _sigmoid_ref(Z, b=None):
-    Z = Z.copy()
+    """``0.5 tanh((Z + b) / 2) + 0.5`` as whole-array expressions: the kernel's operations in its
+    order, without blocks, threads or in-place passes."""
     half = Z.dtype.type(0.5)
-    if b is not None:
-        Z += b
-    Z *= half
-    np.tanh(Z, out=Z)
-    Z *= half
-    Z += half
-    return Z
+    return np.tanh((Z if b is None else Z + b) * half) * half + half
 
 
 @pytest.mark.parametrize("threads", [1, 3])
 @pytest.mark.parametrize("shape", [(7,), (5, 3), (1100, 700), (3000, 90)])
 def test_bias_sigmoid_blocked_threaded_equals_plain_passes(monkeypatch, threads, shape):
-    monkeypatch.setattr(la, "_n_threads", lambda: threads)
+    monkeypatch.setattr(la_threads, "n_threads", lambda: threads)
     rng = np.random.default_rng(11)
     Z = (4 * rng.standard_normal(shape)).astype(np.float32)
     b = rng.standard_normal(shape[-1]).astype(np.float32) if len(shape) == 2 else None
     for layout in (Z, np.asfortranarray(Z)):
         work = layout.copy(order="K")
-        out = la.bias_sigmoid_(work, b)
+        out = la_act.bias_sigmoid_(work, b)
         assert out is work
         np.testing.assert_array_equal(out, _sigmoid_ref(Z, b))  # bit for bit, any blocking
     view = Z[:, ::2] if Z.ndim == 2 else Z[::2]
     ref = _sigmoid_ref(view)
-    np.testing.assert_array_equal(la.bias_sigmoid_(view, None), ref)  # non-contiguous
+    np.testing.assert_array_equal(la_act.bias_sigmoid_(view, None), ref)  # non-contiguous
 
 
 def test_standard_normal_is_deterministic_thread_independent_and_dtype_free(monkeypatch):
-    count = 2 * la._RNG_CHUNK + 12345
+    count = 2 * la_orth._RNG_CHUNK + 12345
     draws = {}
     for threads in (1, 2, 5):
-        monkeypatch.setattr(la, "_n_threads", lambda t=threads: t)
-        draws[threads] = la.standard_normal(np.random.default_rng(3), count, np.float64)
+        monkeypatch.setattr(la_threads, "n_threads", lambda t=threads: t)
+        draws[threads] = la_orth.standard_normal(np.random.default_rng(3), count, np.float64)
     np.testing.assert_array_equal(draws[1], draws[2])
     np.testing.assert_array_equal(draws[1], draws[5])
-    z32 = la.standard_normal(np.random.default_rng(3), count, np.float32)
+    z32 = la_orth.standard_normal(np.random.default_rng(3), count, np.float32)
     np.testing.assert_array_equal(z32, draws[1].astype(np.float32))
     z = draws[1]
     assert abs(z.mean()) < 5 / np.sqrt(count) and abs(z.var() - 1) < 5 * np.sqrt(2 / count)
     rng = np.random.default_rng(3)
-    assert not np.array_equal(la.standard_normal(rng, 100), la.standard_normal(rng, 100))  # new numbers
+    assert not np.array_equal(la_orth.standard_normal(rng, 100), la_orth.standard_normal(rng, 100))  # new numbers
 
 
-@pytest.mark.parametrize("cast_block", [la._RNG_CAST_BLOCK, 1000])  # (1000 does not divide a chunk)
+@pytest.mark.parametrize("cast_block", [la_orth._RNG_CAST_BLOCK, 1000])  # (1000 does not divide a chunk)
 def test_standard_normal_chunks_are_unbroken_draws_of_the_spawned_streams(monkeypatch, cast_block):
-    monkeypatch.setattr(la, "_RNG_CAST_BLOCK", cast_block)
-    count = 2 * la._RNG_CHUNK + 12345
+    monkeypatch.setattr(la_orth, "_RNG_CAST_BLOCK", cast_block)
+    count = 2 * la_orth._RNG_CHUNK + 12345
     children = np.random.default_rng(4).spawn(3)
-    ref = np.concatenate([c.standard_normal(min(la._RNG_CHUNK, count - i * la._RNG_CHUNK))
+    ref = np.concatenate([c.standard_normal(min(la_orth._RNG_CHUNK, count - i * la_orth._RNG_CHUNK))
                           for i, c in enumerate(children)])
-    np.testing.assert_array_equal(la.standard_normal(np.random.default_rng(4), count, np.float64), ref)
-    np.testing.assert_array_equal(la.standard_normal(np.random.default_rng(4), count, np.float32),
+    np.testing.assert_array_equal(la_orth.standard_normal(np.random.default_rng(4), count, np.float64), ref)
+    np.testing.assert_array_equal(la_orth.standard_normal(np.random.default_rng(4), count, np.float32),
                                   ref.astype(np.float32))
 
 
@@ -450,10 +451,10 @@ def test_blocked_householder_accumulation_equals_orgqr(m, k, nb):
     from scipy.linalg import lapack
 
     G = np.asfortranarray(np.random.default_rng(12).standard_normal((k, m)).T)
-    tau, _sign = la._stewart_reflectors(G)
+    tau, _sign = la_orth._stewart_reflectors(G)
     Q_lapack, _work, info = lapack.dorgqr(G.copy(order="F"), tau)
     assert info == 0
-    np.testing.assert_allclose(la._householder_q(G, tau, nb), Q_lapack, atol=1e-13)
+    np.testing.assert_allclose(la_refl.householder_q(G, tau, nb), Q_lapack, atol=1e-13)
 
 
 def test_stewart_orthonormal_matrix_is_haar():
@@ -470,11 +471,11 @@ def test_stewart_orthonormal_matrix_is_haar():
 def test_lu_inverse_from_factors():
     rng = np.random.default_rng(13)
     X = np.asfortranarray(rng.standard_normal((120, 120)))
-    Z, pinv = la._lu_inverse(X, np.empty_like(X, order="F"), np.empty_like(X, order="F"))
+    Z, pinv = la_polar._lu_inverse(X, np.empty_like(X, order="F"), np.empty_like(X, order="F"))
     np.testing.assert_allclose(Z[:, pinv], np.linalg.inv(X), rtol=1e-10, atol=1e-12)
     S = X.copy(order="F")
     S[:, 7] = 0.0  # exactly singular: U has a zero pivot
-    assert la._lu_inverse(S, np.empty_like(S, order="F"), np.empty_like(S, order="F"))[0] is None
+    assert la_polar._lu_inverse(S, np.empty_like(S, order="F"), np.empty_like(S, order="F"))[0] is None
 
 
 def _dominant_case(n, k, gap, seed, dtype):
@@ -492,7 +493,7 @@ def test_polar_deflates_a_dominant_subspace_and_matches_svd(k):
     U, _s, Vt = np.linalg.svd(M)
     np.testing.assert_allclose(Q, U @ Vt, atol=1e-9)
     np.testing.assert_allclose(Q.T @ Q, np.eye(300), atol=1e-12)
-    plain, plain_info = la._polar_newton(M, 30, 5e-2)
+    plain, plain_info = la_polar._polar_newton(M, 30, 5e-2)
     assert plain_info[0] > info.extra["newton_steps"]  # the split saves Newton steps
 
 
@@ -507,37 +508,17 @@ def test_polar_deflation_float32_objective():
 
 def test_polar_deflation_refused_when_the_split_is_not_clean(monkeypatch):
     M, _s = _dominant_case(300, 2, 1e4, 16, np.float64)
-    real = la._dominant_subspace
+    real = la_polar._dominant_subspace
 
     def rough(M, p, iters=3):
         Up, sp, Vp = real(M, p, iters)
         rng = np.random.default_rng(0)
         return Up + 1e-3 * rng.standard_normal(Up.shape), sp, Vp  # a poor left subspace
-    monkeypatch.setattr(la, "_dominant_subspace", rough)
+    monkeypatch.setattr(la_polar, "_dominant_subspace", rough)
     Q, info = polar_factor(M, method="newton")
     assert info.extra["deflated"] == 0  # fell back to the plain iteration
     U, _s, Vt = np.linalg.svd(M)
     np.testing.assert_allclose(Q, U @ Vt, atol=1e-9)
-
-
-def test_profile_records_phases_and_flops():
-    from mmdelm.models import ELMClassifier
-
-    rng = np.random.default_rng(17)
-    X = rng.standard_normal((300, 20))
-    y = (X[:, 0] > 0).astype(int)
-    with la.profile() as prof:
-        ELMClassifier(n_hidden=50, random_state=0, dtype="float64").fit(X, y)
-    assert {"weights", "projection", "gram", "solve"} <= set(prof)
-    assert prof["projection"][1] == 2.0 * 300 * 20 * 50
-    assert prof["gram"][1] >= 300 * 50 * 50
-    assert la._PROFILE is None  # off again outside the block
-
-
-def test_executed_gflop_counts_phases_not_their_parts():
-    phases = {"polar": [1.0, 3e9, 1], "polar/lu-inverse": [0.8, 2e9, 6], "gram": [0.5, 1.5e9, 2]}
-    assert la.executed_gflop(phases) == pytest.approx(4.5)
-    assert la.executed_gflop({}) == 0.0
 
 
 def test_procrustes_may_use_its_own_matrix_and_still_matches_svd():

@@ -21,17 +21,10 @@ from ._base import BaseModel, NotFittedError, clone, layer_rng, load_model, reso
 from .autoencoder import ELMAEStack, ELMAutoEncoder, LayerStart, reuse_random_weights
 from .deep import MMDELM, DeepELM, ShallowFusionELM
 from .elm import ELMClassifier, RidgeReadout, random_hidden_weights
-from .linalg import (
-    NumericalWarning,
-    RidgeSystem,
-    SolveInfo,
-    gram,
-    polar_factor,
-    procrustes,
-    random_orthonormal,
-    ridge_system,
-    solve_ridge,
-)
+from .linalg.common import NumericalWarning, SolveInfo
+from .linalg.orthonormal import random_orthonormal
+from .linalg.polar import polar_factor, procrustes
+from .linalg.ridge import RidgeSystem, gram, ridge_system, solve_ridge
 from .preprocessing import Standardizer
 
 load = load_model

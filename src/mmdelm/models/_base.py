@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..io import atomic_path
-from .linalg import float_dtype
+from .linalg.common import float_dtype
 
 __all__ = [
     "BaseModel",

@@ -22,7 +22,9 @@ from ._base import (
     sub_state,
 )
 from .elm import _check_choice, _check_lam, hidden_layer, random_hidden_weights
-from .linalg import RidgeSystem, SolveInfo, float_dtype, procrustes, ridge_system, solve_ridge
+from .linalg.common import SolveInfo, float_dtype
+from .linalg.polar import procrustes
+from .linalg.ridge import RidgeSystem, ridge_system, solve_ridge
 
 __all__ = ["ELMAutoEncoder", "ELMAEStack", "LayerStart", "reuse_random_weights"]
 

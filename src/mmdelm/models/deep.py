@@ -29,7 +29,7 @@ from ._base import (
 )
 from .autoencoder import ELMAEStack, LayerStart, _check_int
 from .elm import ReadoutPredictor, RidgeReadout, _check_lam
-from .linalg import float_dtype
+from .linalg.common import float_dtype
 from .preprocessing import Standardizer
 
 __all__ = ["Piece", "DeepELM", "ShallowFusionELM", "MMDELM", "input_name"]

@@ -8,22 +8,13 @@ from typing import Any
 
 import numpy as np
 
+from ..profiling import tic, toc
 from . import scratch
 from ._base import BaseModel, check_array, check_labels, clone, layer_rng, prefixed, resolve_seed, sub_state
-from .linalg import (
-    RidgeSystem,
-    SolveInfo,
-    _tic,
-    _toc,
-    bias_sigmoid_,
-    float_dtype,
-    orthonormal_flops,
-    random_orthonormal,
-    ridge_system,
-    sigmoid_,
-    solve_ridge,
-    standard_normal,
-)
+from .linalg.activation import bias_sigmoid_, sigmoid_
+from .linalg.common import SolveInfo, float_dtype
+from .linalg.orthonormal import orthonormal_flops, random_orthonormal, standard_normal
+from .linalg.ridge import RidgeSystem, ridge_system, solve_ridge
 from .preprocessing import Standardizer
 
 __all__ = ["RidgeReadout", "ELMClassifier", "random_hidden_weights", "hidden_layer", "fit_input"]
@@ -211,7 +202,7 @@ def random_hidden_weights(
     ``scale``. bias: "unit" (N(0, I) normalised to unit Euclidean norm, Kasun et al.), "normal"
     (iid N(0, 1)), "uniform" (U(-1, 1)) or "zero".
     """
-    t0 = _tic()
+    t0 = tic()
     if weights == "orthogonal":
         if n_hidden <= n_in:
             A = random_orthonormal(rng, n_in, n_hidden, dtype)  # F-order, orthonormal columns
@@ -226,7 +217,7 @@ def random_hidden_weights(
     if scale != 1.0:
         A *= dtype.type(scale)
     b = _random_bias(rng, n_hidden, bias, dtype)
-    _toc("weights", t0, orthonormal_flops(n_in, n_hidden) if weights == "orthogonal" else 0.0)
+    toc("weights", t0, orthonormal_flops(n_in, n_hidden) if weights == "orthogonal" else 0.0)
     return A, b
 
 
@@ -261,13 +252,13 @@ def fit_input(X: Any, dtype: np.dtype, standardize: bool) -> tuple[Standardizer 
 def hidden_layer(X: np.ndarray, A: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """``g(X A + b)`` with the sigmoid: one GEMM into ``out`` (a C-contiguous ``N x L`` array no
     longer needed) or else a :func:`~mmdelm.models.scratch.take` buffer, then bias and activation
-    in place (:func:`~mmdelm.models.linalg.bias_sigmoid_`)."""
-    t0 = _tic()
+    in place (:func:`~mmdelm.models.linalg.activation.bias_sigmoid_`)."""
+    t0 = tic()
     if out is None or not (out.flags.c_contiguous and out.shape == (X.shape[0], A.shape[1]) and out.dtype == X.dtype):
         out = scratch.take((X.shape[0], A.shape[1]), np.result_type(X, A))
     H = np.matmul(X, A, out=out)
     bias_sigmoid_(H, b)
-    _toc("projection", t0, 2.0 * X.shape[0] * X.shape[1] * A.shape[1])
+    toc("projection", t0, 2.0 * X.shape[0] * X.shape[1] * A.shape[1])
     return H
 
 
