@@ -140,10 +140,18 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
+      - src/mmdelm/profiling.py
       - ${paths.patches}
       - ${paths.splits}
     params:
@@ -189,10 +197,18 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
+      - src/mmdelm/profiling.py
       - ${paths.patches}
       - ${paths.splits}
       - ${paths.predictions}
@@ -236,10 +252,18 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
+      - src/mmdelm/profiling.py
       - ${paths.patches}
       - ${paths.splits}
       - ${paths.predictions}   # Table 1's point of the swept model is reused, not refitted
@@ -302,10 +326,18 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
+      - src/mmdelm/profiling.py
       - src/mmdelm/synthetic/__init__.py
       - src/mmdelm/synthetic/config.py
       - src/mmdelm/synthetic/dataset.py
@@ -372,11 +404,19 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
       - src/mmdelm/predict.py
+      - src/mmdelm/profiling.py
       - src/mmdelm/report/__init__.py
       - src/mmdelm/report/contact_sheet.py
       - ${paths.patches}
@@ -429,11 +469,19 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
       - src/mmdelm/predict.py
+      - src/mmdelm/profiling.py
       - src/mmdelm/report/__init__.py
       - src/mmdelm/report/contact_sheet.py
       - ${paths.model}
@@ -476,10 +524,18 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
+      - src/mmdelm/profiling.py
       - ${paths.patches}
     params:
       - regime
@@ -525,10 +581,18 @@ stages:
       - src/mmdelm/models/autoencoder.py
       - src/mmdelm/models/deep.py
       - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg.py
+      - src/mmdelm/models/linalg/__init__.py
+      - src/mmdelm/models/linalg/activation.py
+      - src/mmdelm/models/linalg/common.py
+      - src/mmdelm/models/linalg/orthonormal.py
+      - src/mmdelm/models/linalg/polar.py
+      - src/mmdelm/models/linalg/reflectors.py
+      - src/mmdelm/models/linalg/ridge.py
+      - src/mmdelm/models/linalg/threads.py
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
+      - src/mmdelm/profiling.py
       - src/mmdelm/report/__init__.py
       - src/mmdelm/report/contact_sheet.py
       - src/mmdelm/report/figures/__init__.py

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..io import atomic_path
 from ._format import FORMAT_1, ModelFileError, check_file
-from .linalg import float_dtype
+from .linalg.common import float_dtype
 
 __all__ = [
     "BaseModel",
