@@ -12,6 +12,7 @@ import pytest
 import tifffile
 
 from mmdelm.data.cornell import (
+    FORMAT_PROBLEM_KINDS,
     CornellFormatError,
     MissingDepthError,
     SampleFiles,
@@ -22,6 +23,7 @@ from mmdelm.data.cornell import (
     read_background_mapping,
     read_depth_tiff,
     read_point_cloud,
+    read_rectangle_file,
     read_rectangles,
     read_rectangles_with_lines,
     read_rgb,
@@ -255,29 +257,46 @@ def test_rectangles_line_endings_and_trailing_blanks(tmp_path):
         np.testing.assert_array_equal(rects, expected, err_msg=name)
 
 
-def test_rectangles_not_multiple_of_four(tmp_path):
-    path = write(tmp_path / "pcd0001cpos.txt", SQUARE + "1 2\n")
+@pytest.mark.parametrize(
+    "text, line, problem",
+    [
+        (SQUARE.replace("30 20", "3_00 20"), 2, "'3_00' is not a number"),  # float() reads 300
+        (SQUARE.replace("30 20", "0x10 20"), 2, "'0x10' is not a number"),
+        (SQUARE.replace("30 40", "30 1e"), 3, "'1e' is not a number"),
+        (SQUARE.replace("30 40", "30 inf"), 3, "'inf' is not a number"),
+        (SQUARE.replace("30 40", "30 \uff14\uff10").encode(), 3, "is not a number"),  # full-width digits
+        (SQUARE.replace("30 20", "30 abc"), 2, "'abc' is not a number"),
+        (SQUARE.replace("30 20", "30 20 5"), 2, "expected 2 values 'x y', got 3: '30 20 5'"),
+        (SQUARE.replace("30 20", "30"), 2, "expected 2 values 'x y', got 1"),
+        (SQUARE + "1 2\n", 5, "incomplete rectangle: the file ends after 1 of its 4 corner lines"),
+        ("\n" + SQUARE[:-6], 2, "incomplete rectangle: the file ends after 3 of its 4 corner lines"),
+        (("10 20\r\n\r\n30 2O\r\n" + SQUARE).encode(), 3, "'2O' is not a number"),  # CRLF, a blank line
+        (SQUARE.encode().replace(b"30 40", b"30 \xff40"), 3, "not UTF-8 text (invalid start byte at byte 4"),
+    ],
+)
+def test_rectangles_malformed_line_names_file_and_line(tmp_path, text, line, problem):
+    path = write(tmp_path / "pcd0001cpos.txt", text)
     message = error_of(CornellFormatError, read_rectangles, path)
-    assert message.startswith(str(path)) and "5 coordinate lines is not a multiple of 4" in message
+    assert message.startswith(f"{path}: line {line}: ") and problem in message, message
+    assert "\n" not in message
 
 
-def test_rectangles_non_numeric(tmp_path):
-    path = write(tmp_path / "pcd0001cpos.txt", "10 20\n30 abc\n30 40\n10 40\n")
-    message = error_of(CornellFormatError, read_rectangles, path)
-    assert message.startswith(str(path)) and "line 2: non-numeric" in message
-
-
-def test_rectangles_wrong_value_count(tmp_path):
-    path = write(tmp_path / "pcd0001cpos.txt", "10 20\n30 20 5\n30 40\n10 40\n")
-    message = error_of(CornellFormatError, read_rectangles, path)
-    assert message.startswith(str(path)) and "line 2: expected 2 values" in message
-
-
-@pytest.mark.parametrize("text", ["", "\n\n", "  \r\n"])
-def test_rectangles_empty_file(tmp_path, text):
+@pytest.mark.parametrize("text", ["", "\n\n", "  \r\n", "\ufeff".encode()])
+def test_rectangles_empty_file_holds_no_rectangle(tmp_path, text):
     path = write(tmp_path / "pcd0001cneg.txt", text)
-    message = error_of(CornellFormatError, read_rectangles, path)
-    assert message.startswith(str(path)) and "empty rectangle file" in message
+    corners, lines = read_rectangles_with_lines(path)
+    assert corners.shape == (0, 4, 2) and corners.dtype == np.float64 and lines.shape == (0,)
+    assert len(read_rectangle_file(path)) == 0
+
+
+def test_rectangle_file_keeps_the_readable_rectangles_and_names_the_others(tmp_path):
+    # A BOM, a rectangle with a bad line (line 6), a good one, then 2 lines of an incomplete one.
+    text = "\ufeff" + SQUARE + SQUARE.replace("30 20", "30 20 5") + SQUARE + "1 2\n3 4\n"
+    rectangles = read_rectangle_file(write(tmp_path / "pcd0001cpos.txt", text.encode()))
+    np.testing.assert_array_equal(rectangles.corners, read_rectangles(write(tmp_path / "two.txt", SQUARE * 2)))
+    assert rectangles.lines.tolist() == [1, 9] and len(rectangles) == 4
+    assert [(p.line, p.kind) for p in rectangles.problems] == [(6, "malformed_line"), (13, "incomplete")]
+    assert {p.kind for p in rectangles.problems} <= set(FORMAT_PROBLEM_KINDS)
 
 
 def test_rectangles_missing_file(tmp_path):
@@ -382,22 +401,28 @@ def test_point_cloud_bad_header(tmp_path, header, problem):
     assert message.startswith(str(path)) and problem in message
 
 
+# PCD_HEADER is 10 lines: the data rows begin at line 11.
 @pytest.mark.parametrize(
-    "rows, problem",
+    "rows, line, problem",
     [
-        ("1000 0 0 0 5\n0 2000 0 0 307200\n0 0 1 0 7\n", "1 point index(es) outside [0, 307200)"),
-        ("1000 0 0 0 -1\n0 2000 0 0 6\n0 0 1 0 7\n", "outside [0, 307200)"),
-        ("1000 0 0 0 5.5\n0 2000 0 0 6\n0 0 1 0 7\n", "index 5.5 is not an integer"),
-        ("1000 0 0 0 5\n0 2000 zero 0 6\n0 0 1 0 7\n", "malformed point data"),
-        ("1000 0 0 0 5\n0 2000 0 0\n0 0 1 0 7\n", "no index value"),
-        ("1000 0 0 0 5\n0 2000 0 0 6 9\n0 0 1 0 7\n", "malformed point data"),
-        ("1000 0 0 0 5 9\n0 2000 0 0 6 9\n0 0 1 0 7 9\n", "point rows have 6 values, FIELDS names 5"),
+        ("1000 0 0 0 5\n0 2000 0 0 307200\n0 0 1 0 7\n", 12, "point index 307200 outside [0, 307200)"),
+        ("1000 0 0 0 -1\n0 2000 0 0 6\n0 0 1 0 -7\n", 11, "index -1 outside [0, 307200) (wrong image size?) (2 such rows)"),
+        ("1000 0 0 0 5\n\n0 2000 0 0 6.5\n0 0 1 0 7\n", 13, "index 6.5 is not an integer"),  # after a blank line
+        ("1000 0 0 0 5\n0 2000 0 0 6\n0 0 1 0 nan\n", 13, "point index is NaN"),
+        ("1000 0 0 0 5\n0 2000 zero 0 6\n0 0 1 0 7\n", 12, "'zero' is not a number"),
+        ("1000 0 0 0 5\n0 2000 3_00 0 6\n0 0 1 0 7\n", 12, "'3_00' is not a number"),
+        ("1000 0 0 0 5\n0 2000 inf 0 6\n0 0 1 0 7\n", 12, "'inf' is not a number"),  # pandas reads inf
+        ("1000 0 0 0 5\n0 2000 NULL 0 6\n0 0 1 0 7\n", 12, "'NULL' is not a number"),  # pandas reads NaN
+        ("1000 0 0 0 5\n0 2000 0 0\n0 0 1 0 7\n", 12, "expected 5 values 'x y z rgb index', got 4: '0 2000 0 0'"),
+        ("1000 0 0 0 5\n0 2000 0 0 6 9\n0 0 1 0 7\n", 12, "expected 5 values 'x y z rgb index', got 6"),
+        ("1000 0 0 0 5 9\n0 2000 0 0 6 9\n0 0 1 0 7 9\n", 11, "expected 5 values 'x y z rgb index', got 6"),
+        ("1000 0 0 0 5\r\n0 2000 0 \xff 6\r\n0 0 1 0 7\r\n", 12, "not UTF-8 text"),
     ],
 )
-def test_point_cloud_bad_rows(tmp_path, rows, problem):
-    path = write(tmp_path / "pcd0001.txt", PCD_HEADER.format(n=3) + rows)
+def test_point_cloud_bad_rows_name_the_line(tmp_path, rows, line, problem):
+    path = write(tmp_path / "pcd0001.txt", PCD_HEADER.format(n=3).encode() + rows.encode("latin-1"))
     message = error_of(CornellFormatError, read_point_cloud, path)
-    assert message.startswith(str(path)) and problem in message
+    assert message.startswith(f"{path}: line {line}: ") and problem in message, message
 
 
 def test_point_cloud_nan_points_and_duplicates(tmp_path, caplog):

@@ -5,6 +5,7 @@ Library functions only (mmdelm.features.dataset.extract_patches, mmdelm.evaluati
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import shutil
@@ -143,40 +144,73 @@ def test_an_image_with_rectangles_but_no_object_id_names_z_txt(folder: Path) -> 
     assert "pcd0002c" in message
 
 
-# Appended to an existing rectangle file: one rectangle of each kind of problem, then a valid one.
-BAD_RECTANGLES = (
-    "NaN NaN\nNaN NaN\nNaN NaN\nNaN NaN\n"  # non_finite
-    "100 100\n100 100\n100 130\n100 130\n"  # degenerate: |p0p1| = 0
-    "600 100\n660 100\n660 130\n600 130\n"  # outside_image: x = 660 on a 640 px wide image
-    "300 200\n340 200\n340 220\n300 220\n"  # valid
-)
+VALID = "300 200\n340 200\n340 220\n300 220\n"
+# One rectangle of each kind of problem: (its lines, the line at fault within them, kind, what the
+# message says). The incomplete one must come last: a file ends in it.
+BAD = [
+    ("NaN NaN\nNaN NaN\nNaN NaN\nNaN NaN\n", 0, "non_finite", "non-finite"),
+    ("100 100\n100 100\n100 130\n100 130\n", 0, "degenerate", "degenerate"),  # |p0p1| = 0
+    ("600 100\n660 100\n660 130\n600 130\n", 0, "outside_image", "outside the 640 x 480"),  # x = 660
+    ("100 100\n3_00 100\n300 130\n100 130\n", 1, "malformed_line", "'3_00' is not a number"),  # float(): 300
+    ("100 100\n300 100 7\n300 130\n100 130\n", 1, "malformed_line", "expected 2 values 'x y', got 3"),
+    ("100 100\n0x10 100\n300 130\n100 130\n", 1, "malformed_line", "'0x10' is not a number"),
+    ("100 100\n30\xff 100\n300 130\n100 130\n", 1, "malformed_line", "not UTF-8 text"),
+    ("100 100\n300 100\n", 0, "incomplete", "incomplete rectangle"),
+]
 
 
-def _append_bad_rectangles(folder: Path) -> tuple[Path, int]:
-    """Append :data:`BAD_RECTANGLES` to image 1's cneg file; the line of the first one."""
+def _append(folder: Path, groups: list[str]) -> tuple[Path, list[int]]:
+    """Append ``groups`` (rectangles' lines) to image 1's cneg file; the line each one begins at."""
     path = folder / "00" / "pcd0001cneg.txt"
-    text = path.read_text() if path.exists() else ""
-    path.write_text(text + BAD_RECTANGLES)
-    return path, len(text.splitlines()) + 1
+    text = path.read_bytes() if path.exists() else b""
+    starts = list(itertools.accumulate((g.count("\n") for g in groups[:-1]), initial=len(text.splitlines()) + 1))
+    path.write_bytes(text + "".join(groups).encode("latin-1"))
+    return path, starts
 
 
 def test_invalid_rectangles_are_skipped_with_a_warning_and_counted(folder: Path, generated, caplog) -> None:
-    path, first = _append_bad_rectangles(folder)
+    # A valid rectangle after the first bad one and before the last: a bad line spoils only its own.
+    groups = [BAD[0][0], VALID, *(b[0] for b in BAD[1:-1]), VALID, BAD[-1][0]]
+    path, starts = _append(folder, groups)
     with caplog.at_level(logging.WARNING, logger="mmdelm.features.dataset"):
         patches, summary = extract_patches(folder, progress=False)
-    assert summary["invalid_rectangles"] == 3
-    assert summary["invalid_rectangles_by_kind"] == {"non_finite": 1, "degenerate": 1, "outside_image": 1}
-    assert summary["rectangles"] == generated[1]["rectangles"] + 1  # the valid one is cut
+    assert summary["invalid_rectangles"] == len(BAD)
+    assert summary["invalid_rectangles_by_kind"] == {
+        "non_finite": 1, "degenerate": 1, "outside_image": 1, "malformed_line": 4, "incomplete": 1}
+    assert summary["rectangles"] == generated[1]["rectangles"] + 2  # the valid ones are cut
     messages = [r.getMessage() for r in caplog.records if "rectangle skipped" in r.getMessage()]
-    assert [m.split(": ")[:2] for m in messages] == [[str(path), f"line {first + 4 * k}"] for k in range(3)]
-    assert "non-finite" in messages[0] and "degenerate" in messages[1] and "outside the 640 x 480" in messages[2]
+    bad_starts = [start for start, group in zip(starts, groups) if group != VALID]
+    assert [m.split(": ")[:2] for m in messages] == [
+        [str(path), f"line {start + fault}"] for start, (_, fault, _, _) in zip(bad_starts, BAD)]
+    assert all(detail in message for (_, _, _, detail), message in zip(BAD, messages, strict=True))
     assert np.isfinite(patches.x_rgb).all() and np.isfinite(patches.x_depth).all()
 
 
-def test_an_invalid_rectangle_raises_naming_file_and_line_when_configured(folder: Path) -> None:
-    path, first = _append_bad_rectangles(folder)
+@pytest.mark.parametrize("k", range(len(BAD)), ids=[f"{b[2]}-{b[3]}" for b in BAD])
+def test_an_invalid_rectangle_raises_naming_file_and_line_when_configured(folder: Path, k: int) -> None:
+    # The k-th kind of problem first, then every other kind: the first one stops the stage.
+    later = [b[0] for b in BAD if b is not BAD[k]] if BAD[k][2] != "incomplete" else []
+    path, starts = _append(folder, [VALID, BAD[k][0], *later])
     with pytest.raises(CornellFormatError) as info:
         extract_patches(folder, on_invalid_rectangle="error", progress=False)
-    assert str(info.value).startswith(f"{path}: line {first}: non-finite corner")
+    message = str(info.value)
+    assert message.startswith(f"{path}: line {starts[1] + BAD[k][1]}: ") and BAD[k][3] in message
+    assert "\n" not in message
+
+
+def test_an_unknown_on_invalid_rectangle_is_refused(folder: Path) -> None:
     with pytest.raises(ValueError, match="on_invalid_rectangle must be one of"):
         extract_patches(folder, on_invalid_rectangle="raise", progress=False)
+
+
+def test_empty_rectangle_files_count_as_an_image_without_rectangles(folder: Path, generated) -> None:
+    # Empty files, even without depth (as without the files: the depth is not read).
+    image = folder / "00" / "pcd0003r.png"
+    removed = sum(_rectangle_count(image.with_name(f"pcd0003{s}.txt")) for s in ("cpos", "cneg"))
+    for suffix in ("cpos", "cneg"):
+        image.with_name(f"pcd0003{suffix}.txt").write_text("\n  \n")
+    image.with_name("pcd0003d.tiff").unlink()
+    patches, summary = extract_patches(folder, on_missing_depth="error", on_invalid_rectangle="error",
+                                       progress=False)
+    assert summary["images_without_rectangles"] == 1 and summary["invalid_rectangles"] == 0
+    assert summary["rectangles"] == generated[1]["rectangles"] - removed and 3 not in patches.image_id

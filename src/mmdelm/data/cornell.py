@@ -13,17 +13,21 @@ Conventions (checked on the real files vendored in tests/data/cornell-real, see 
   a depth (it is about -0.12 m at the top right of pcd0100).
 
 Readers raise :class:`CornellFormatError` (a ValueError) whose message begins with the
-offending file's path; a missing file is a FileNotFoundError naming it. Rectangles are returned
-as written; which of them can be used is the validity rule of
-:func:`mmdelm.features.patches.rectangle_problem`.
+offending file's path (``<path>: line N: ...`` for a bad line); a missing file is a
+FileNotFoundError naming it. Numbers in text files are decimals or NaN (:data:`NAN_SPELLINGS`).
+Rectangles are returned as written, and a rectangle that cannot be read as a
+:class:`FormatProblem` (:func:`read_rectangle_file`); which of them can be used is the validity
+rule of :func:`mmdelm.features.patches.rectangle_problem`.
 """
 
 from __future__ import annotations
 
+import csv
+import itertools
 import logging
 import os
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
@@ -193,46 +197,130 @@ def _read_text(path: Path) -> str:
 
 
 # --------------------------------------------------------------------------------------------
-# rectangles
+# numbers and rectangles
 # --------------------------------------------------------------------------------------------
+
+#: How the data files spell a missing value: PCL writes ``nan``, the rectangle files ``NaN``.
+NAN_SPELLINGS = ("nan", "NaN", "NAN")
+# A decimal number (optional sign, digits with an optional fraction, optional exponent) or NaN:
+# stricter than float(), which also takes '3_00', 'inf', 'infinity' and non-ASCII digits.
+_NUMBER = re.compile(
+    rb"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|" + b"|".join(s.encode() for s in NAN_SPELLINGS)
+)
+
+
+def _line_problem(raw: bytes, tokens: list[bytes], expected: int, names: str) -> str | None:
+    """Why the data line ``raw`` (split into ``tokens``) is not ``expected`` numbers named
+    ``names`` (e.g. ``'x y'``); None when it is."""
+    try:
+        shown = raw.decode("utf-8").strip()
+    except UnicodeDecodeError as exc:
+        shown = raw.decode("utf-8", "backslashreplace").strip()
+        return f"not UTF-8 text ({exc.reason} at byte {exc.start + 1} of the line): {shown!r}"
+    if len(tokens) != expected:
+        return f"expected {expected} values {names}, got {len(tokens)}: {shown!r}"
+    for token in tokens:
+        if not _NUMBER.fullmatch(token):
+            return f"{token.decode()!r} is not a number (a decimal like -12.5 or 1e3, or NaN) in {shown!r}"
+    return None
+
+
+def _data_lines(lines: Iterable[bytes], first: int) -> Iterator[tuple[int, bytes, list[bytes]]]:
+    """(1-based line number, line, its whitespace-separated tokens) of every non-blank line;
+    ``first``: the number of the first line."""
+    for number, raw in enumerate(lines, start=first):
+        tokens = raw.split()  # ASCII whitespace: a non-ASCII space is not a separator
+        if tokens:
+            yield number, raw, tokens
+
+
+#: Kinds of :class:`FormatProblem`: a line that is not two numbers, and a last rectangle of
+#: fewer than 4 corner lines.
+FORMAT_PROBLEM_KINDS = ("malformed_line", "incomplete")
+_CORNERS = 4
+
+
+@dataclass(frozen=True)
+class FormatProblem:
+    """A rectangle of a ``cpos``/``cneg`` file that cannot be read: the 1-based ``line`` at
+    fault, the ``kind`` (one of :data:`FORMAT_PROBLEM_KINDS`) and what is wrong (``detail``)."""
+
+    line: int
+    kind: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class RectangleFile:
+    """What a ``cpos``/``cneg`` file holds, in file order: ``corners`` (R, 4, 2) float64
+    ``x, y`` pixels as written and ``lines`` (R,) int64 the line of each one's first corner,
+    for the rectangles that could be read; ``problems`` one per rectangle that could not."""
+
+    corners: np.ndarray
+    lines: np.ndarray
+    problems: tuple[FormatProblem, ...]
+
+    def __len__(self) -> int:
+        """Rectangles in the file, the unreadable ones included."""
+        return len(self.lines) + len(self.problems)
+
+    @classmethod
+    def empty(cls) -> "RectangleFile":
+        return cls(np.zeros((0, _CORNERS, 2), dtype=np.float64), np.zeros(0, dtype=np.int64), ())
+
+
+def _rectangle_problem(group: list[tuple[int, bytes, list[bytes]]]) -> FormatProblem | None:
+    """The problem of one rectangle's (at most 4) corner lines, the first bad line's; None if readable."""
+    for number, raw, tokens in group:
+        detail = _line_problem(raw, tokens, 2, "'x y'")
+        if detail is not None:
+            return FormatProblem(number, "malformed_line", detail)
+    if len(group) < _CORNERS:
+        return FormatProblem(
+            group[0][0], "incomplete",
+            f"incomplete rectangle: the file ends after {len(group)} of its {_CORNERS} corner lines",
+        )
+    return None
+
+
+def read_rectangle_file(path: PathLike) -> RectangleFile:
+    """Read a ``cpos``/``cneg`` file: every 4 non-blank lines ``x y`` are one rectangle.
+
+    Accepts LF, CRLF and mixed line endings (the real pcd0312cpos.txt mixes them), a UTF-8
+    BOM, trailing spaces and blank lines; an empty file holds no rectangle. Numbers are
+    decimals or NaN (the ``NaN`` rectangles of some releases are returned as written: whether
+    a rectangle can be used is the validity rule of
+    :func:`mmdelm.features.patches.rectangle_problem`). A line that is not two numbers spoils
+    its own rectangle only, and so does a last rectangle of fewer than 4 lines: each is a
+    :class:`FormatProblem` naming its line, for the caller to skip or raise.
+    """
+    path = _require_file(path)
+    data = path.read_bytes().removeprefix(b"\xef\xbb\xbf")
+    # bytes.splitlines() splits at \n, \r\n and a lone \r only: the line numbers an editor shows.
+    lines = list(_data_lines(data.splitlines(), 1))
+    values: list[list[tuple[float, float]]] = []
+    numbers: list[int] = []
+    problems: list[FormatProblem] = []
+    for start in range(0, len(lines), _CORNERS):
+        group = lines[start : start + _CORNERS]
+        problem = _rectangle_problem(group)
+        if problem is not None:
+            problems.append(problem)
+            continue
+        values.append([(float(tokens[0]), float(tokens[1])) for _, _, tokens in group])
+        numbers.append(group[0][0])
+    corners = np.asarray(values, dtype=np.float64).reshape(-1, _CORNERS, 2)
+    return RectangleFile(corners, np.asarray(numbers, dtype=np.int64), tuple(problems))
 
 
 def read_rectangles_with_lines(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """Read a ``cpos``/``cneg`` file: (R, 4, 2) float64 corners ``x, y`` in pixels, as written,
-    and (R,) int64 the 1-based line number of each rectangle's first corner.
-
-    Accepts LF, CRLF and mixed line endings (the real pcd0312cpos.txt mixes them), trailing
-    spaces and blank lines. Every rectangle is returned as written, the ``NaN`` rectangles of
-    some releases included: whether a rectangle can be used is the validity rule of
-    :func:`mmdelm.features.patches.rectangle_problem`, applied where patches are cut, and the
-    line numbers let its warnings and errors point at the rectangle. A file with no numeric
-    line at all is an error.
-    """
-    path = _require_file(path)
-    values: list[tuple[float, float]] = []
-    numbers: list[int] = []
-    # splitlines() treats \n, \r\n and a lone \r alike, so mixed endings need no special case.
-    for number, line in enumerate(_read_text(path).splitlines(), start=1):
-        tokens = line.split()
-        if not tokens:
-            continue
-        if len(tokens) != 2:
-            raise _fail(path, f"line {number}: expected 2 values 'x y', got {len(tokens)}: {line.strip()!r}")
-        try:
-            values.append((float(tokens[0]), float(tokens[1])))
-        except ValueError:
-            raise _fail(path, f"line {number}: non-numeric value in {line.strip()!r}") from None
-        numbers.append(number)
-    if not values:
-        raise _fail(path, "empty rectangle file (no 'x y' line)")
-    if len(values) % 4:
-        raise _fail(
-            path,
-            f"{len(values)} coordinate lines is not a multiple of 4 "
-            f"(each rectangle is 4 corner lines; {len(values) % 4} left over)",
-        )
-    corners = np.asarray(values, dtype=np.float64).reshape(-1, 4, 2)
-    return corners, np.asarray(numbers[::4], dtype=np.int64)
+    """The corners (R, 4, 2) and first-corner lines (R,) of :func:`read_rectangle_file`, strictly:
+    CornellFormatError ``<path>: line N: ...`` at the first rectangle that cannot be read."""
+    rectangles = read_rectangle_file(path)
+    if rectangles.problems:
+        first = rectangles.problems[0]
+        raise _fail(path, f"line {first.line}: {first.detail}")
+    return rectangles.corners, rectangles.lines
 
 
 def read_rectangles(path: PathLike) -> np.ndarray:
@@ -322,11 +410,12 @@ _PCD_KEYWORDS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT"
 _PCD_MAX_HEADER_LINES = 64
 
 
-def _read_pcd_header(path: Path, fh: BinaryIO) -> dict[str, list[str]]:
+def _read_pcd_header(path: Path, fh: BinaryIO) -> tuple[dict[str, list[str]], int]:
     """Read header lines up to and including ``DATA``; ``fh`` is left at the first data row.
 
-    Returns keyword -> its values. Strict: unknown or repeated keywords are errors, because a
-    header we do not understand means columns we might misread.
+    Returns keyword -> its values, and the 1-based line number of the first data row. Strict:
+    unknown or repeated keywords are errors, because a header we do not understand means
+    columns we might misread.
     """
     header: dict[str, list[str]] = {}
     for number in range(1, _PCD_MAX_HEADER_LINES + 1):
@@ -349,7 +438,7 @@ def _read_pcd_header(path: Path, fh: BinaryIO) -> dict[str, list[str]]:
             raise _fail(path, f"PCD header line {number}: {keyword} given twice")
         header[keyword] = values
         if keyword == "DATA":
-            return header
+            return header, number + 1
     raise _fail(path, f"PCD header has no DATA line in its first {_PCD_MAX_HEADER_LINES} lines")
 
 
@@ -391,22 +480,61 @@ def _check_pcd_header(path: Path, header: dict[str, list[str]]) -> tuple[list[st
     return fields, points
 
 
-def _read_pcd_rows(path: Path, fh: BinaryIO, n_fields: int) -> np.ndarray:
-    """Data rows as an (N, n_fields) float64 table with pandas' C parser (about 200 MB/s).
+@dataclass(frozen=True)
+class _PcdData:
+    """Where a point cloud's data rows are: the open file, the byte offset and the 1-based line
+    number of the first one, and the FIELDS they hold."""
 
-    ``\\s+`` (handled by the C engine) absorbs trailing spaces and CRLF; ``nan`` tokens (PCL's
-    invalid points) become NaN; a short row shows up as NaN padding, a long one as an error.
+    path: Path
+    fh: BinaryIO
+    offset: int
+    first_line: int
+    fields: list[str]
+
+    def lines(self) -> Iterator[tuple[int, bytes, list[bytes]]]:
+        """(line number, line, tokens) of every non-blank data row, from the first."""
+        self.fh.seek(self.offset)
+        # splitlines(), as pandas, also ends a line at a lone \r
+        return _data_lines(self.fh.read().splitlines(), self.first_line)
+
+    def line_of(self, row: int) -> int:
+        """Line number of the 0-based data row ``row`` (blank lines are not rows)."""
+        number, _, _ = next(itertools.islice(self.lines(), row, None))
+        return number
+
+
+def _parse_pcd_rows(data: _PcdData) -> np.ndarray:
+    """The data rows parsed line by line: the definition of a valid row (as many numbers as
+    FIELDS, each a decimal or NaN); CornellFormatError naming the first line that is not."""
+    rows = []
+    for number, raw, tokens in data.lines():
+        problem = _line_problem(raw, tokens, len(data.fields), repr(" ".join(data.fields)))
+        if problem is not None:
+            raise _fail(data.path, f"line {number}: {problem}")
+        rows.append([float(t) for t in tokens])
+    return np.asarray(rows, dtype=np.float64).reshape(-1, len(data.fields))
+
+
+def _read_pcd_rows(data: _PcdData) -> np.ndarray:
+    """Data rows as an (N, n_fields) float64 table, by :func:`_parse_pcd_rows`'s rule.
+
+    Fast path: pandas' C parser (about 200 MB/s; ``\\s+`` absorbs trailing spaces and CRLF,
+    only :data:`NAN_SPELLINGS` are NaN, so a short row fails too; no quoting). Where it fails,
+    or its result may hide a row the rule refuses (a wrong column count, an ``inf``, which it
+    accepts), the rows are parsed again line by line, which names the line.
     """
+    data.fh.seek(data.offset)
     try:
-        table = pd.read_csv(fh, sep=r"\s+", header=None, engine="c", dtype=np.float64)
+        table = pd.read_csv(data.fh, sep=r"\s+", header=None, engine="c", dtype=np.float64,
+                            keep_default_na=False, na_values=list(NAN_SPELLINGS), quoting=csv.QUOTE_NONE)
     except pd.errors.EmptyDataError:
-        return np.empty((0, n_fields), dtype=np.float64)
-    except (ValueError, pd.errors.ParserError) as exc:
-        message = " ".join(str(exc).split())
-        raise _fail(path, f"malformed point data ({message}; pandas counts lines from the first data row)") from None
-    if table.shape[1] != n_fields:
-        raise _fail(path, f"point rows have {table.shape[1]} values, FIELDS names {n_fields}")
-    return table.to_numpy()
+        return np.empty((0, len(data.fields)), dtype=np.float64)
+    except (ValueError, pd.errors.ParserError):  # UnicodeDecodeError is a ValueError
+        return _parse_pcd_rows(data)
+    values = table.to_numpy()
+    if values.shape[1] != len(data.fields) or np.isinf(values).any():
+        return _parse_pcd_rows(data)
+    return values
 
 
 def read_point_cloud(path: PathLike, height: int = IMAGE_HEIGHT, width: int = IMAGE_WIDTH) -> np.ndarray:
@@ -420,18 +548,20 @@ def read_point_cloud(path: PathLike, height: int = IMAGE_HEIGHT, width: int = IM
     alone would be a height, often negative.
 
     Pixel of a point: row = index // width, col = index % width. If several points share an
-    index the last one wins (as in ggcnn's loader) and a warning counts them.
+    index the last one wins (as in ggcnn's loader) and a warning counts them. A data row that
+    is not as many numbers as FIELDS, or whose index is not a pixel, is a CornellFormatError
+    naming its line.
     """
     path = _require_file(path)
     with open(path, "rb") as fh:
-        header = _read_pcd_header(path, fh)
+        header, first_line = _read_pcd_header(path, fh)
         fields, points = _check_pcd_header(path, header)
-        table = _read_pcd_rows(path, fh, len(fields))
-    if len(table) != points:
-        raise _fail(path, f"PCD header says POINTS {points} but the file holds {len(table)} data rows")
-    index = table[:, fields.index("index")]
+        data = _PcdData(path, fh, fh.tell(), first_line, fields)
+        table = _read_pcd_rows(data)
+        if len(table) != points:
+            raise _fail(path, f"PCD header says POINTS {points} but the file holds {len(table)} data rows")
+        index_int = _pixel_indices(data, table[:, fields.index("index")], height * width)
     xyz = table[:, [fields.index("x"), fields.index("y"), fields.index("z")]]
-    index_int = _pixel_indices(path, index, height * width)
     depth = np.full(height * width, np.nan, dtype=np.float32)
     range_m = np.sqrt(np.einsum("ij,ij->i", xyz, xyz)) / 1000.0
     range_m[~(range_m > 0)] = np.nan  # NaN and 0 (a point at the sensor) are "no measurement"
@@ -439,30 +569,31 @@ def read_point_cloud(path: PathLike, height: int = IMAGE_HEIGHT, width: int = IM
     return depth.reshape(height, width)
 
 
-def _pixel_indices(path: Path, index: np.ndarray, n_pixels: int) -> np.ndarray:
-    """Check the ``index`` column: integers in [0, n_pixels); warn about duplicates."""
-    bad = ~np.isfinite(index)
-    if bad.any():
-        row = int(np.flatnonzero(bad)[0]) + 1
-        raise _fail(
-            path, f"{int(bad.sum())} point row(s) have no index value (first: data row {row}; short row?)"
-        )
-    index_int = index.astype(np.int64)
-    if (index_int != index).any():
-        value = float(index[index_int != index][0])
-        raise _fail(path, f"point index {value:g} is not an integer")
-    out = (index_int < 0) | (index_int >= n_pixels)
+def _pixel_indices(data: _PcdData, index: np.ndarray, n_pixels: int) -> np.ndarray:
+    """Check the ``index`` column: integers in [0, n_pixels); warn about duplicates.
+
+    An error names the line of the first offending row (found by a second pass over the file).
+    """
+    def fail(bad: np.ndarray, problem: str) -> CornellFormatError:
+        count = int(bad.sum())
+        more = f" ({count} such rows)" if count > 1 else ""
+        return _fail(data.path, f"line {data.line_of(int(np.flatnonzero(bad)[0]))}: {problem}{more}")
+
+    missing = np.isnan(index)
+    if missing.any():
+        raise fail(missing, "point index is NaN")
+    fractional = index != np.floor(index)
+    if fractional.any():
+        raise fail(fractional, f"point index {float(index[fractional][0]):g} is not an integer")
+    out = (index < 0) | (index >= n_pixels)
     if out.any():
-        raise _fail(
-            path,
-            f"{int(out.sum())} point index(es) outside [0, {n_pixels}) "
-            f"(range {index_int.min()}..{index_int.max()}); wrong image size?",
-        )
+        raise fail(out, f"point index {float(index[out][0]):g} outside [0, {n_pixels}) (wrong image size?)")
+    index_int = index.astype(np.int64)
     # bincount, not np.unique: a linear pass instead of a sort/hash (0.1 s on 250k points).
     duplicates = index_int.size - int(np.count_nonzero(np.bincount(index_int, minlength=n_pixels)))
     if duplicates:
         log.warning(
-            "%s: %d point(s) share a pixel index with an earlier point; the last one is kept", path, duplicates
+            "%s: %d point(s) share a pixel index with an earlier point; the last one is kept", data.path, duplicates
         )
     return index_int
 
@@ -533,8 +664,9 @@ class Sample:
     rgb (H, W, 3) uint8; depth (H, W) float32 metres (missing pixels filled unless
     ``fill_depth=False``, None when the sample has no depth); positives (P, 4, 2) and
     negatives (Q, 4, 2) float64 corners in pixels, as written (see
-    :func:`read_rectangles_with_lines`); positive_lines (P,) and negative_lines (Q,) the line of
-    each rectangle's first corner in its ``cpos``/``cneg`` file.
+    :func:`read_rectangle_file`); positive_lines (P,) and negative_lines (Q,) the line of
+    each rectangle's first corner in its ``cpos``/``cneg`` file; positive_problems and
+    negative_problems the rectangles of those files that could not be read.
     """
 
     image_id: int
@@ -544,6 +676,8 @@ class Sample:
     negatives: np.ndarray
     positive_lines: np.ndarray
     negative_lines: np.ndarray
+    positive_problems: tuple[FormatProblem, ...]
+    negative_problems: tuple[FormatProblem, ...]
 
 
 def _companion(rgb: Path, suffix: str) -> Path:
@@ -604,11 +738,12 @@ def _expected_depth_files(files: SampleFiles, depth_source: str) -> list[Path]:
     return [_companion(files.rgb, suffix) for suffix in names]
 
 
-def _rectangles_of(path: Path | None) -> tuple[np.ndarray, np.ndarray]:
-    """Corners and line numbers of a rectangle file; an absent file (None) has none."""
-    if path is None:
-        return np.zeros((0, 4, 2), dtype=np.float64), np.zeros(0, dtype=np.int64)
-    return read_rectangles_with_lines(path)
+def read_sample_rectangles(files: SampleFiles) -> tuple[RectangleFile, RectangleFile]:
+    """The sample's positive (``cpos``) and negative (``cneg``) rectangles; an absent file has none."""
+    def read(path: Path | None) -> RectangleFile:
+        return RectangleFile.empty() if path is None else read_rectangle_file(path)
+
+    return read(files.cpos), read(files.cneg)
 
 
 def load_sample(
@@ -621,7 +756,8 @@ def load_sample(
 
     ``depth_source``: "auto" (the tiff if present, else the point cloud), "tiff" or "pcd".
     Without the chosen depth file: MissingDepthError if ``require_depth``, else depth None.
-    An absent cpos/cneg file means zero rectangles of that class. The depth map must have the
+    An absent cpos/cneg file means zero rectangles of that class; a rectangle that cannot be
+    read is returned as a :class:`FormatProblem`, not raised. The depth map must have the
     RGB image's (H, W); the point cloud is read at that size.
     """
     if depth_source not in _DEPTH_SOURCES:
@@ -649,9 +785,9 @@ def load_sample(
                 depth = fill_missing_depth(depth)
             except ValueError:
                 raise _fail(depth_path, "depth map has no valid pixel") from None
-    positives, positive_lines = _rectangles_of(files.cpos)
-    negatives, negative_lines = _rectangles_of(files.cneg)
-    return Sample(files.image_id, rgb, depth, positives, negatives, positive_lines, negative_lines)
+    positives, negatives = read_sample_rectangles(files)
+    return Sample(files.image_id, rgb, depth, positives.corners, negatives.corners, positives.lines,
+                  negatives.lines, positives.problems, negatives.problems)
 
 
 # --------------------------------------------------------------------------------------------

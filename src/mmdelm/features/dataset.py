@@ -12,6 +12,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mmdelm.data.cornell import (
+    FORMAT_PROBLEM_KINDS,
     CornellFormatError,
     MissingDepthError,
     Sample,
@@ -19,6 +20,7 @@ from mmdelm.data.cornell import (
     find_samples,
     image_objects,
     load_sample,
+    read_sample_rectangles,
     read_z_txt,
 )
 from mmdelm.features.patches import PROBLEM_KINDS, PatchSettings, extract_patch, rectangle_problem, rgb_to_yuv
@@ -68,6 +70,9 @@ class PatchSet:
 #: What to do with an image without the requested depth file, and with an invalid rectangle:
 #: ``skip`` (warn, leave it out, count it in the summary) or ``error`` (raise).
 ON_PROBLEM = ("skip", "error")
+#: Why a rectangle is left out, as counted in the summary: the validity rule's kinds, then the
+#: rectangle file's (a line that is not two numbers, an incomplete last rectangle).
+REJECTED_KINDS = PROBLEM_KINDS + FORMAT_PROBLEM_KINDS
 
 
 @dataclass
@@ -85,24 +90,28 @@ def _valid_rectangles(
     """(label, (4, 2) corners) of the sample's rectangles that pass the validity rule of
     :func:`mmdelm.features.patches.rectangle_problem`, positives first.
 
-    A failing rectangle raises CornellFormatError naming its file and line
-    (``on_invalid_rectangle="error"``) or is skipped with a warning saying the same and counted
-    in ``tally`` by kind (``"skip"``).
+    A rectangle its file could not give (a malformed line, an incomplete last rectangle) or that
+    fails the rule raises CornellFormatError naming its file and line at the first such one in
+    file order (``on_invalid_rectangle="error"``), or is skipped with a warning saying the same
+    and counted in ``tally`` by kind (``"skip"``).
     """
     kept = []
-    classes = ((1, files.cpos, sample.positives, sample.positive_lines),
-               (0, files.cneg, sample.negatives, sample.negative_lines))
-    for label, path, rectangles, lines in classes:
+    classes = ((1, files.cpos, sample.positives, sample.positive_lines, sample.positive_problems),
+               (0, files.cneg, sample.negatives, sample.negative_lines, sample.negative_problems))
+    for label, path, rectangles, lines, unreadable in classes:
+        problems = [(p.line, p.kind, p.detail) for p in unreadable]
         for corners, line in zip(rectangles, lines):
             problem = rectangle_problem(corners, sample.rgb.shape[:2])
             if problem is None:
                 kept.append((label, corners))
-                continue
-            message = f"{path}: line {line}: {problem.detail}"
+            else:
+                problems.append((int(line), problem.kind, problem.detail))
+        for line, kind, detail in sorted(problems):
+            message = f"{path}: line {line}: {detail}"
             if on_invalid_rectangle == "error":
                 raise CornellFormatError(message)
             log.warning("%s; rectangle skipped", message)
-            tally.invalid[problem.kind] += 1
+            tally.invalid[kind] += 1
     return kept
 
 
@@ -123,12 +132,13 @@ def extract_patches(
     """Cut every valid labelled rectangle of the Cornell-layout folder ``root`` into patches.
 
     Object ids come from ``root/z.txt``; an image that contributes a patch must have one there.
-    An image without rectangles (no ``cpos``/``cneg`` file: it has no ``z.txt`` line either)
-    contributes nothing and is counted. Images without depth are skipped with a warning
+    An image without rectangles (no ``cpos``/``cneg`` file, or empty ones: it has no ``z.txt``
+    line either) contributes nothing and is counted. Images without depth are skipped with a warning
     (``on_missing_depth="skip"``) or raise :class:`MissingDepthError` (``"error"``). Every
     rectangle is checked by :func:`mmdelm.features.patches.rectangle_problem` before its patch is
-    cut; a failing one is skipped with a warning naming its file and line and counted
-    (``on_invalid_rectangle="skip"``), or raises CornellFormatError saying the same (``"error"``).
+    cut; a failing one, and one its file could not give, is skipped with a warning naming its
+    file and line and counted (``on_invalid_rectangle="skip"``), or raises CornellFormatError
+    saying the same (``"error"``).
     Returns the patch set and a summary: counts of what was cut and of what was left out.
     """
     _check_option("on_missing_depth", on_missing_depth)
@@ -145,9 +155,9 @@ def extract_patches(
     rows: dict[str, list] = {k: [] for k in ("rgb", "depth", "mask", "label", "image", "corners")}
     tally = _Tally()
     for files in tqdm(samples, desc="patches", unit="image", disable=not progress):
-        if files.cpos is None and files.cneg is None:
+        if not any(len(rectangles) for rectangles in read_sample_rectangles(files)):
             tally.without_rectangles.append(files.image_id)
-            continue  # nothing to cut: not even its depth is read
+            continue  # nothing to cut: not even its depth is read (load_sample reads the small files again)
         try:
             sample = load_sample(files, depth_source=depth_source, require_depth=True)
         except MissingDepthError:
@@ -210,7 +220,7 @@ def _summary(patches: PatchSet, settings: PatchSettings, n_found: int, tally: _T
         "images_without_rectangles": len(tally.without_rectangles),
         "skipped_images_without_depth": tally.without_depth,
         "invalid_rectangles": int(sum(tally.invalid.values())),
-        "invalid_rectangles_by_kind": {kind: int(tally.invalid[kind]) for kind in PROBLEM_KINDS},
+        "invalid_rectangles_by_kind": {kind: int(tally.invalid[kind]) for kind in REJECTED_KINDS},
         "features_rgb": int(patches.x_rgb.shape[1]),
         "features_depth": int(patches.x_depth.shape[1]),
         "patch_size": settings.size,
