@@ -10,6 +10,8 @@ import cv2
 import numpy as np
 import pytest
 import tifffile
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from mmdelm.data.cornell import (
     FORMAT_PROBLEM_KINDS,
@@ -547,3 +549,116 @@ def test_background_mapping_bad_line(tmp_path):
     assert message.startswith(str(path)) and "line 2" in message
     path = write(tmp_path / "dup.txt", "pcd0000r.png pcdb_0002r.png\npcd0000r.png pcdb_0003r.png\n")
     assert "image 0000 mapped twice" in error_of(CornellFormatError, read_background_mapping, path)
+
+
+# --------------------------------------------------------------------------------------------
+# property-based: the rectangle and PCD parsers fail only with a CornellFormatError naming a line
+# --------------------------------------------------------------------------------------------
+
+FUZZ = settings(max_examples=100, deadline=None, derandomize=True,
+                suppress_health_check=[HealthCheck.function_scoped_fixture])
+# Numbers in every spelling the grammar takes, and tokens float() or pandas take that it refuses.
+NUMBERS = st.one_of(
+    st.floats(allow_infinity=False).map(repr),  # -0.0, 1e+16, 5e-324, nan
+    st.floats(-1e4, 1e4).map(lambda x: f"{x:.2f}"),
+    st.floats(-1e4, 1e4).map(lambda x: f"{x:+E}"),
+    st.integers(0, 999).map(lambda i: f".{i}"),
+    st.integers(0, 999).map(lambda i: f"{i}."),
+    st.sampled_from(["NaN", "NAN", "nan", "007"]),
+)
+NOT_NUMBERS = st.sampled_from(
+    ["3_00", "0x10", "1e", "e5", ".", "-", "inf", "-inf", "Infinity", "NULL", "N/A", "-nan", "+nan", "1,5", "1d5",
+     "\uff13", "\u0663", "1.5.5", "--1", "'1'", '"1"', "#1", "1e5.0", "\xff", "\x00", "nanx"]
+)
+
+
+def _line(tokens: list[str], ending: str) -> bytes:
+    return (" ".join(tokens) + ending).encode()
+
+
+@FUZZ
+@given(data=st.binary(max_size=300))
+def test_rectangle_reader_takes_any_bytes(tmp_path, data):
+    path = write(tmp_path / "pcd0001cpos.txt", data)
+    rectangles = read_rectangle_file(path)  # never raises: every problem is a FormatProblem
+    assert rectangles.corners.shape == (len(rectangles.lines), 4, 2)
+    assert all(p.kind in FORMAT_PROBLEM_KINDS and p.line >= 1 and "\n" not in p.detail for p in rectangles.problems)
+    try:
+        read_rectangles_with_lines(path)
+    except CornellFormatError as exc:
+        assert rectangles.problems and str(exc).startswith(f"{path}: line {rectangles.problems[0].line}: ")
+
+
+@FUZZ
+@given(
+    groups=st.lists(
+        st.tuples(st.lists(st.tuples(NUMBERS, NUMBERS), min_size=4, max_size=4),
+                  st.none() | st.tuples(st.integers(0, 3), st.one_of(NOT_NUMBERS.map(lambda t: [t, "1"]),
+                                                                   st.lists(NUMBERS, min_size=3, max_size=3),
+                                                                   st.lists(NUMBERS, min_size=1, max_size=1)))),
+        max_size=6),
+    endings=st.lists(st.sampled_from(["\n", "\r\n", "\r", " \n", "\t\n", "\n\n", "\n \n"]), min_size=24, max_size=24),
+    tail=st.integers(0, 3),
+)
+def test_rectangle_reader_keeps_good_rectangles_and_names_each_bad_line(tmp_path, groups, endings, tail):
+    """Groups of 4 lines, some with one bad line; the file may end inside one more group."""
+    data, line, expected, bad_lines = b"", 1, [], []
+    ending = iter(endings)
+    for k, (corners, spoiled) in enumerate(groups + [([("1", "2")] * tail, None)] if tail else groups):
+        first = line
+        for j, tokens in enumerate(corners):
+            bad = spoiled is not None and spoiled[0] == j
+            text = spoiled[1] if bad else list(tokens)
+            if bad:
+                bad_lines.append(line)
+            end = next(ending, "\n")
+            data += _line(text, end)
+            line += end.count("\n") + end.count("\r") - end.count("\r\n")
+        if spoiled is None and len(corners) == 4:
+            expected.append((first, [[float(x), float(y)] for x, y in corners]))
+        elif len(corners) < 4:
+            bad_lines.append(first)
+    rectangles = read_rectangle_file(write(tmp_path / "pcd0001cpos.txt", data))
+    assert rectangles.lines.tolist() == [first for first, _ in expected]
+    np.testing.assert_array_equal(rectangles.corners.reshape(-1, 4, 2),
+                                  np.asarray([c for _, c in expected], dtype=np.float64).reshape(-1, 4, 2))
+    assert [p.line for p in rectangles.problems] == bad_lines
+
+
+@FUZZ
+@given(data=st.binary(max_size=400), header=st.booleans())
+def test_point_cloud_reader_fails_only_with_a_format_error(tmp_path, data, header):
+    path = write(tmp_path / "pcd0001.txt", (PCD_HEADER.format(n=2).encode() if header else b"") + data)
+    try:
+        depth = read_point_cloud(path, height=4, width=8)
+    except CornellFormatError as exc:
+        assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
+    else:
+        assert depth.shape == (4, 8) and depth.dtype == np.float32
+
+
+@FUZZ
+@given(
+    rows=st.lists(st.tuples(NUMBERS, NUMBERS, NUMBERS, NUMBERS, st.integers(0, 31).map(str)), min_size=1, max_size=8),
+    bad=st.none() | st.tuples(st.integers(0, 7), st.integers(0, 4), NOT_NUMBERS),
+    endings=st.lists(st.sampled_from(["\n", "\r\n", " \n", "\n\n"]), min_size=8, max_size=8),
+)
+def test_point_cloud_rows_parse_or_name_the_first_bad_line(tmp_path, rows, bad, endings):
+    """Valid rows, or one token of one row replaced: the error names that row's line."""
+    rows = [list(r) for r in rows]
+    if bad is not None:
+        row, column, token = bad[0] % len(rows), bad[1], bad[2]
+        rows[row][column] = token
+    text, line, lines = PCD_HEADER.format(n=len(rows)), 11, []
+    for r, end in zip(rows, endings):
+        text += " ".join(r) + end
+        lines.append(line)
+        line += end.count("\n")
+    path = write(tmp_path / "pcd0001.txt", text.encode())
+    if bad is None:
+        depth = read_point_cloud(path, height=4, width=8)
+        assert depth.shape == (4, 8)
+    else:
+        message = error_of(CornellFormatError, read_point_cloud, path)
+        assert message.startswith(f"{path}: line {lines[bad[0] % len(rows)]}: "), message
+

@@ -564,7 +564,8 @@ def read_point_cloud(path: PathLike, height: int = IMAGE_HEIGHT, width: int = IM
     xyz = table[:, [fields.index("x"), fields.index("y"), fields.index("z")]]
     depth = np.full(height * width, np.nan, dtype=np.float32)
     range_m = np.sqrt(np.einsum("ij,ij->i", xyz, xyz)) / 1000.0
-    range_m[~(range_m > 0)] = np.nan  # NaN and 0 (a point at the sensor) are "no measurement"
+    # NaN, 0 (a point at the sensor) and a range beyond float32 (from a row like 1e300) are "no measurement"
+    range_m[~((range_m > 0) & (range_m <= np.finfo(np.float32).max))] = np.nan
     depth[index_int] = range_m
     return depth.reshape(height, width)
 
