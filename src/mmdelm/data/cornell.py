@@ -722,7 +722,8 @@ def find_samples(root: PathLike) -> list[SampleFiles]:
     return [found[i] for i in sorted(found)]
 
 
-_DEPTH_SOURCES = ("auto", "tiff", "pcd")
+#: Where :func:`load_sample` takes depth from (``patches.depth_source``).
+DEPTH_SOURCES = ("auto", "tiff", "pcd")
 
 
 def _depth_path(files: SampleFiles, depth_source: str) -> Path | None:
@@ -761,8 +762,8 @@ def load_sample(
     read is returned as a :class:`FormatProblem`, not raised. The depth map must have the
     RGB image's (H, W); the point cloud is read at that size.
     """
-    if depth_source not in _DEPTH_SOURCES:
-        raise ValueError(f"depth_source must be one of {_DEPTH_SOURCES}, got {depth_source!r}")
+    if depth_source not in DEPTH_SOURCES:
+        raise ValueError(f"depth_source must be one of {DEPTH_SOURCES}, got {depth_source!r}")
     rgb = read_rgb(files.rgb)
     height, width = rgb.shape[:2]
     depth_path = _depth_path(files, depth_source)

@@ -16,10 +16,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from ._base import BaseModel
+from .autoencoder import _check_int
 from .deep import MMDELM, DeepELM, ShallowFusionELM
 
 #: Hyper-parameters every model reads from the ``model`` config group.
 COMMON_KEYS = ("n_hidden", "lam", "lam_ae", "dtype", "random_state")
+#: The integer ``model`` keys and their least values: the estimators' bounds (a layer needs a
+#: node; a network may have no ELM-AE layer; seeds are non-negative).
+INTEGER_KEYS = {"n_hidden": 1, "n_layers": 0, "k1": 0, "k2": 0, "random_state": 0}
 
 
 @dataclass(frozen=True)
@@ -45,26 +49,32 @@ class ModelSpec:
     paper_accuracy: float | None = None
 
 
+def _int(params: Mapping[str, Any], key: str) -> int:
+    """``params[key]`` as an int within :data:`INTEGER_KEYS`; ValueError for anything else (2.5
+    is refused, not cut to 2)."""
+    return _check_int(params[key], f"model.{key}", INTEGER_KEYS[key])
+
+
 def _common(params: Mapping[str, Any]) -> dict[str, Any]:
-    return dict(lam=params["lam"], lam_ae=params["lam_ae"], random_state=int(params["random_state"]),
+    return dict(lam=params["lam"], lam_ae=params["lam_ae"], random_state=_int(params, "random_state"),
                 dtype=params["dtype"])
 
 
 def _deep(modality: str) -> Callable[[Mapping[str, Any]], BaseModel]:
     # Named after its modality: its first k1 layers are then MM-DELM's branch of that modality.
     def build(params: Mapping[str, Any]) -> BaseModel:
-        return DeepELM(layer_sizes=(int(params["n_hidden"]),) * int(params["n_layers"]), name=modality,
+        return DeepELM(layer_sizes=(_int(params, "n_hidden"),) * _int(params, "n_layers"), name=modality,
                        **_common(params))
 
     return build
 
 
 def _shallow_fusion(params: Mapping[str, Any]) -> BaseModel:
-    return ShallowFusionELM(n_hidden=int(params["n_hidden"]), n_layers=int(params["n_layers"]), **_common(params))
+    return ShallowFusionELM(n_hidden=_int(params, "n_hidden"), n_layers=_int(params, "n_layers"), **_common(params))
 
 
 def _mm_delm(params: Mapping[str, Any]) -> BaseModel:
-    return MMDELM(n_hidden=int(params["n_hidden"]), k1=int(params["k1"]), k2=int(params["k2"]), **_common(params))
+    return MMDELM(n_hidden=_int(params, "n_hidden"), k1=_int(params, "k1"), k2=_int(params, "k2"), **_common(params))
 
 
 #: Table 1's models in its row order. Colours: Okabe-Ito (colour-blind safe).

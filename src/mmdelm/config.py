@@ -1,0 +1,185 @@
+"""What every config key the stages read may hold, in one table, checked once when a stage starts.
+
+A wrong value would otherwise be cut silently (``model.n_hidden=2.5`` -> 2) or fail deep inside
+the first fold with a traceback (``model.lam=0``). :func:`check_config` checks the composed
+config against :data:`RULES` before any stage does work and raises :class:`ConfigError`, one
+line: ``config: model.n_hidden = 2.5: expected an integer >= 1``. The model keys' rules are the
+estimators' own checks (:data:`mmdelm.models.registry.INTEGER_KEYS`, ``lam``, ``dtype``), the
+choices the library's own lists.
+
+Not in the table: the ``detect`` group and ``data.synthetic``, which
+:class:`~mmdelm.detection.DetectionSettings` and :class:`~mmdelm.synthetic.SyntheticConfig`
+check before their stages do work. Importing those packages here would put their code into the
+sweep's row fingerprint (:func:`mmdelm.evaluation.sweep.code_fingerprint`: every loaded module),
+so that a detection change would recompute every sweep row.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
+
+from mmdelm.data.cornell import DEPTH_SOURCES
+from mmdelm.evaluation.splits import SPLIT_KINDS
+from mmdelm.evaluation.sweep import LAM_SCOPES
+from mmdelm.features.dataset import ON_PROBLEM
+from mmdelm.models.autoencoder import _check_int
+from mmdelm.models.elm import _check_lam
+from mmdelm.models.linalg import float_dtype
+from mmdelm.models.registry import INTEGER_KEYS, REGISTRY
+
+#: Exit status of a stage refused for its config (as for a bad input of ``mmdelm predict``).
+EXIT_CONFIG = 2
+
+
+class ConfigError(ValueError):
+    """A config value the pipeline cannot use; the message is one line beginning ``config: <key>``."""
+
+
+@dataclass(frozen=True)
+class Rule:
+    """What a key may hold: ``expected`` says it in words, ``accepts`` decides."""
+
+    expected: str
+    accepts: Callable[[Any], bool]
+
+
+def _passes(check: Callable[[Any], object]) -> Callable[[Any], bool]:
+    """``check`` (a validator raising ValueError or TypeError) as a predicate."""
+    def accepts(value: Any) -> bool:
+        try:
+            check(value)
+        except (TypeError, ValueError):
+            return False
+        return True
+
+    return accepts
+
+
+def _real(value: Any) -> bool:
+    """A finite int or float, not a bool (YAML's ``true`` is not a number here)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def integer(minimum: int) -> Rule:
+    """An int (not a bool, not 2.5) >= ``minimum``: the models' own check."""
+    return Rule(f"an integer >= {minimum}", _passes(lambda v: _check_int(v, "", minimum)))
+
+
+def one_of(choices: Sequence[str]) -> Rule:
+    return Rule(f"one of {', '.join(choices)}", lambda v: isinstance(v, str) and v in choices)
+
+
+def list_of(rule: Rule) -> Rule:
+    """A non-empty list whose every item passes ``rule``."""
+    return Rule(f"a non-empty list, each {rule.expected}",
+                lambda v: isinstance(v, list) and bool(v) and all(rule.accepts(x) for x in v))
+
+
+POSITIVE = Rule("a number > 0", lambda v: _real(v) and v > 0)
+FRACTION = Rule("a number in (0, 1]", lambda v: _real(v) and 0 < v <= 1)
+#: A model's lambda: the estimators' rule (null or inf: the pseudo-inverse of eq. 6); no strings.
+LAMBDA = Rule("a number > 0, inf or null",
+              lambda v: not isinstance(v, (bool, str)) and _passes(_check_lam)(v))
+#: A lambda of a sweep grid: a number to put in its table.
+GRID_LAMBDA = Rule("a number > 0 or inf", lambda v: v is not None and LAMBDA.accepts(v))
+MODEL = one_of(tuple(REGISTRY))
+N_HIDDEN = integer(INTEGER_KEYS["n_hidden"])
+DTYPE = Rule("float32 or float64", lambda v: isinstance(v, str) and _passes(float_dtype)(v))
+
+#: Every checked key (dotted, as on the command line) and its rule.
+RULES: dict[str, Rule] = {
+    "patches.size": integer(1),
+    "patches.depth_source": one_of(DEPTH_SOURCES),
+    "patches.on_missing_depth": one_of(ON_PROBLEM),
+    "patches.on_invalid_rectangle": one_of(ON_PROBLEM),
+    "patches.depth_outlier_sigma": POSITIVE,
+    "patches.depth_std_floor": POSITIVE,
+    "splits.n_folds": integer(2),
+    "splits.seed": integer(0),
+    "contact_sheet.n_synthetic": integer(0),
+    "contact_sheet.real_ids": list_of(integer(0)),
+    "model.name": MODEL,
+    **{f"model.{key}": integer(minimum) for key, minimum in INTEGER_KEYS.items()},
+    "model.lam": LAMBDA,
+    "model.lam_ae": LAMBDA,
+    "model.dtype": DTYPE,
+    "evaluate.splits": list_of(one_of(SPLIT_KINDS)),
+    "sweep.model": MODEL,
+    "sweep.n_hidden": list_of(N_HIDDEN),
+    "sweep.lam": list_of(GRID_LAMBDA),
+    "sweep.lam_scope": one_of(LAM_SCOPES),
+    "sweep.split": one_of(SPLIT_KINDS),
+    "sweep.fixed_lam": GRID_LAMBDA,
+    "sweep.fixed_n_hidden": N_HIDDEN,
+    "regime.model": MODEL,
+    "regime.n_hidden": N_HIDDEN,
+    "regime.lam": list_of(GRID_LAMBDA),
+    "regime.fraction": FRACTION,
+    "regime.seed": integer(0),
+    "scorer.model": MODEL,
+    "scorer.prune": Rule(f"null or {MODEL.expected}", lambda v: v is None or MODEL.accepts(v)),
+    "scorer.prune_n_hidden": N_HIDDEN,
+    "report.n_verdict_images": integer(1),
+    "report.n_detection_images": integer(1),
+    "report.predict_real_ids": list_of(integer(0)),
+    "report.predict_top_k": integer(1),
+}
+
+_LOCAL_PATH = ("config: data.path is not set: data=local needs the path of an archive or a folder "
+               "(data.path=..., or dvc exp run -S data.path=...)")
+
+
+def _shown(value: Any) -> str:
+    """A value as the command line writes it: strings bare, the rest as YAML/JSON scalars and lists."""
+    return value if isinstance(value, str) else json.dumps(value)
+
+
+def _lookup(config: Mapping[str, Any], key: str) -> Any:
+    """The value at dotted ``key``; ConfigError when the config has no such key."""
+    node: Any = config
+    for part in key.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            raise ConfigError(f"config: {key} is missing")
+        node = node[part]
+    return node
+
+
+def check_config(cfg: DictConfig) -> None:
+    """Check the whole composed config; ConfigError (one line) at the first value refused.
+
+    Every ``???`` must be set (``data.path`` for ``data=local``), every interpolation resolve,
+    and every key of :data:`RULES` pass its rule.
+    """
+    try:
+        config = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
+    except MissingMandatoryValue as exc:
+        if exc.full_key == "data.path":
+            raise ConfigError(_LOCAL_PATH) from None
+        raise ConfigError(f"config: {exc.full_key} is not set") from None
+    except OmegaConfBaseException as exc:
+        raise ConfigError(f"config: {exc.full_key}: {' '.join(str(exc.msg).split())}") from None
+    for key, rule in RULES.items():
+        value = _lookup(config, key)  # type: ignore[arg-type]
+        if not rule.accepts(value):
+            raise ConfigError(f"config: {key} = {_shown(value)}: expected {rule.expected}")
+    path = _lookup(config, "data.path")  # type: ignore[arg-type]
+    if _lookup(config, "data.source") == "local" and not (isinstance(path, str) and path):  # type: ignore[arg-type]
+        raise ConfigError(_LOCAL_PATH)
+
+
+def exit_on_config_error(cfg: DictConfig) -> None:
+    """:func:`check_config` for a stage's entry point: a refused config prints its one line on
+    stderr and exits with :data:`EXIT_CONFIG`, before the stage does any work (no traceback)."""
+    try:
+        check_config(cfg)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        raise SystemExit(EXIT_CONFIG) from None
