@@ -17,6 +17,8 @@ stages:
       - stages/_app.py
       - stages/download.py
       - src/mmdelm/__init__.py
+      - src/mmdelm/checks.py
+      - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/data/download/__init__.py
@@ -50,6 +52,8 @@ stages:
       - stages/_app.py
       - stages/contact_sheet.py
       - src/mmdelm/__init__.py
+      - src/mmdelm/checks.py
+      - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/features/__init__.py
@@ -74,6 +78,8 @@ stages:
       - stages/_app.py
       - stages/patches.py
       - src/mmdelm/__init__.py
+      - src/mmdelm/checks.py
+      - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/features/__init__.py
@@ -97,6 +103,8 @@ stages:
       - stages/_app.py
       - stages/splits.py
       - src/mmdelm/__init__.py
+      - src/mmdelm/checks.py
+      - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/evaluation/__init__.py
@@ -125,6 +133,8 @@ stages:
       - stages/_compute.py
       - stages/cv.py
       - src/mmdelm/__init__.py
+      - src/mmdelm/checks.py
+      - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/evaluation/__init__.py
@@ -180,6 +190,8 @@ stages:
       - stages/_app.py
       - stages/table1.py
       - src/mmdelm/__init__.py
+      - src/mmdelm/checks.py
+      - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/evaluation/__init__.py
@@ -233,6 +245,8 @@ stages:
       - stages/_compute.py
       - stages/sweep.py
       - src/mmdelm/__init__.py
+      - src/mmdelm/checks.py
+      - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/evaluation/__init__.py
@@ -303,6 +317,8 @@ stages:
       - stages/_compute.py
       - stages/detection.py
       - src/mmdelm/__init__.py
+      - src/mmdelm/checks.py
+      - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/detection/__init__.py
@@ -383,6 +399,8 @@ stages:
       - stages/_compute.py
       - stages/ship.py
       - src/mmdelm/__init__.py
+      - src/mmdelm/checks.py
+      - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/detection/__init__.py
@@ -448,6 +466,8 @@ stages:
       - stages/_app.py
       - stages/predict_real.py
       - src/mmdelm/__init__.py
+      - src/mmdelm/checks.py
+      - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/detection/__init__.py
@@ -504,6 +524,8 @@ stages:
       - stages/_compute.py
       - stages/regime.py
       - src/mmdelm/__init__.py
+      - src/mmdelm/checks.py
+      - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/evaluation/__init__.py
@@ -563,6 +585,8 @@ stages:
       - stages/_app.py
       - stages/report.py
       - src/mmdelm/__init__.py
+      - src/mmdelm/checks.py
+      - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/evaluation/__init__.py

@@ -13,7 +13,8 @@ import yaml
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from mmdelm.config import EXIT_CONFIG, RULES, ConfigError, check_config, exit_on_config_error
+from mmdelm.config import EXIT_CONFIG, FLOAT_DTYPES, RULES, ConfigError, check_config, exit_on_config_error
+from mmdelm.models.linalg.common import float_dtype
 from mmdelm.models.registry import build_model
 from tests.test_config import ROOT
 
@@ -64,11 +65,10 @@ def default(_hydra):
         ("model.lam", 0, "config: model.lam = 0: expected a number > 0, inf or null"),
         ("model.lam", "abc", "config: model.lam = abc: expected a number > 0, inf or null"),
         ("model.lam_ae", -1, "config: model.lam_ae = -1: expected a number > 0, inf or null"),
-        ("model.dtype", "float16", "config: model.dtype = float16: expected float32 or float64"),
+        ("model.dtype", "float16", "config: model.dtype = float16: expected one of float32, float64"),
         ("model.k1", 1.5, "config: model.k1 = 1.5: expected an integer >= 0"),
         ("model.n_layers", -1, "config: model.n_layers = -1: expected an integer >= 0"),
         ("model.random_state", 0.5, "config: model.random_state = 0.5: expected an integer >= 0"),
-        ("model.name", "vgg", "config: model.name = vgg: expected one of rgb, depth, shallow_fusion, mm_delm"),
         ("sweep.n_hidden", [500, 2.5], "config: sweep.n_hidden = [500, 2.5]: expected a non-empty list, each an integer >= 1"),
         ("sweep.lam", [], "config: sweep.lam = []: expected a non-empty list, each a number > 0 or inf"),
         ("sweep.lam", [1, None], "config: sweep.lam = [1, null]: expected a non-empty list, each a number > 0 or inf"),
@@ -78,7 +78,6 @@ def default(_hydra):
         ("patches.depth_source", "kinect", "config: patches.depth_source = kinect: expected one of auto, tiff, pcd"),
         ("splits.n_folds", 1, "config: splits.n_folds = 1: expected an integer >= 2"),
         ("regime.fraction", 0, "config: regime.fraction = 0: expected a number in (0, 1]"),
-        ("scorer.prune", "big", "config: scorer.prune = big: expected null or one of rgb, depth, shallow_fusion, mm_delm"),
         ("data.source", "local", "config: data.path is not set: data=local needs the path of an archive or a folder"),
     ],
 )
@@ -92,6 +91,12 @@ def test_a_refused_value_is_one_line_naming_key_value_and_what_is_allowed(defaul
 
 def test_data_local_without_a_path_is_refused():
     assert _refusal(["data=local"]).startswith("config: data.path is not set: data=local")
+
+
+def test_the_dtypes_are_the_ones_the_models_take():
+    assert [float_dtype(d).name for d in FLOAT_DTYPES] == list(FLOAT_DTYPES)
+    with pytest.raises(ValueError):
+        float_dtype("float16")
 
 
 def test_every_rule_names_a_key_of_the_composed_config(default):

@@ -3,15 +3,18 @@
 A wrong value would otherwise be cut silently (``model.n_hidden=2.5`` -> 2) or fail deep inside
 the first fold with a traceback (``model.lam=0``). :func:`check_config` checks the composed
 config against :data:`RULES` before any stage does work and raises :class:`ConfigError`, one
-line: ``config: model.n_hidden = 2.5: expected an integer >= 1``. The model keys' rules are the
-estimators' own checks (:data:`mmdelm.models.registry.INTEGER_KEYS`, ``lam``, ``dtype``), the
-choices the library's own lists.
+line: ``config: model.n_hidden = 2.5: expected an integer >= 1``. The rules are the library's
+own: the estimators' checks (:mod:`mmdelm.checks`), and the choice lists defined here and used
+by the modules that act on them (``ON_PROBLEM``, ``DEPTH_SOURCES``, ``SPLIT_KINDS``,
+``LAM_SCOPES``, ``INTEGER_KEYS``).
 
-Not in the table: the ``detect`` group and ``data.synthetic``, which
-:class:`~mmdelm.detection.DetectionSettings` and :class:`~mmdelm.synthetic.SyntheticConfig`
-check before their stages do work. Importing those packages here would put their code into the
-sweep's row fingerprint (:func:`mmdelm.evaluation.sweep.code_fingerprint`: every loaded module),
-so that a detection change would recompute every sweep row.
+Every stage imports this module, so it imports nothing heavy (no model, evaluation or detection
+code): those files would otherwise become code deps of every stage in dvc.yaml (rerunning
+download after a model change) and enter the sweep's row fingerprint. Hence not in the table:
+model names (``model.name``, ``sweep.model``, ``scorer.*``, ``regime.model``: the registry's
+``get_spec`` refuses an unknown one, naming the registered ones), the ``detect`` group and
+``data.synthetic`` (:class:`~mmdelm.detection.DetectionSettings` and
+:class:`~mmdelm.synthetic.SyntheticConfig` refuse a bad value before their stages do work).
 """
 
 from __future__ import annotations
@@ -26,14 +29,22 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
 
-from mmdelm.data.cornell import DEPTH_SOURCES
-from mmdelm.evaluation.splits import SPLIT_KINDS
-from mmdelm.evaluation.sweep import LAM_SCOPES
-from mmdelm.features.dataset import ON_PROBLEM
-from mmdelm.models.autoencoder import _check_int
-from mmdelm.models.elm import _check_lam
-from mmdelm.models.linalg import float_dtype
-from mmdelm.models.registry import INTEGER_KEYS, REGISTRY
+from mmdelm.checks import check_int, check_lam
+
+#: What to do with an image without the requested depth file, and with an invalid rectangle:
+#: ``skip`` (warn, leave it out, count it in the summary) or ``error`` (raise).
+ON_PROBLEM = ("skip", "error")
+#: Where :func:`mmdelm.data.cornell.load_sample` takes depth from (``patches.depth_source``).
+DEPTH_SOURCES = ("auto", "tiff", "pcd")
+#: The cross-validation splits (``evaluate.splits``; the keys of the splits artifact).
+SPLIT_KINDS = ("image", "object")
+#: Which lambdas a sweep point sets: every layer's (Algorithm 1's lambda_h) or the readout's only.
+LAM_SCOPES = ("all", "classifier")
+#: The integer ``model`` keys and their least values: the estimators' bounds (a layer needs a
+#: node; a network may have no ELM-AE layer; seeds are non-negative).
+INTEGER_KEYS = {"n_hidden": 1, "n_layers": 0, "k1": 0, "k2": 0, "random_state": 0}
+#: The model precisions (those :func:`mmdelm.models.linalg.common.float_dtype` accepts by name).
+FLOAT_DTYPES = ("float32", "float64")
 
 #: Exit status of a stage refused for its config (as for a bad input of ``mmdelm predict``).
 EXIT_CONFIG = 2
@@ -70,7 +81,7 @@ def _real(value: Any) -> bool:
 
 def integer(minimum: int) -> Rule:
     """An int (not a bool, not 2.5) >= ``minimum``: the models' own check."""
-    return Rule(f"an integer >= {minimum}", _passes(lambda v: _check_int(v, "", minimum)))
+    return Rule(f"an integer >= {minimum}", _passes(lambda v: check_int(v, "", minimum)))
 
 
 def one_of(choices: Sequence[str]) -> Rule:
@@ -87,12 +98,10 @@ POSITIVE = Rule("a number > 0", lambda v: _real(v) and v > 0)
 FRACTION = Rule("a number in (0, 1]", lambda v: _real(v) and 0 < v <= 1)
 #: A model's lambda: the estimators' rule (null or inf: the pseudo-inverse of eq. 6); no strings.
 LAMBDA = Rule("a number > 0, inf or null",
-              lambda v: not isinstance(v, (bool, str)) and _passes(_check_lam)(v))
+              lambda v: not isinstance(v, (bool, str)) and _passes(check_lam)(v))
 #: A lambda of a sweep grid: a number to put in its table.
 GRID_LAMBDA = Rule("a number > 0 or inf", lambda v: v is not None and LAMBDA.accepts(v))
-MODEL = one_of(tuple(REGISTRY))
 N_HIDDEN = integer(INTEGER_KEYS["n_hidden"])
-DTYPE = Rule("float32 or float64", lambda v: isinstance(v, str) and _passes(float_dtype)(v))
 
 #: Every checked key (dotted, as on the command line) and its rule.
 RULES: dict[str, Rule] = {
@@ -106,26 +115,21 @@ RULES: dict[str, Rule] = {
     "splits.seed": integer(0),
     "contact_sheet.n_synthetic": integer(0),
     "contact_sheet.real_ids": list_of(integer(0)),
-    "model.name": MODEL,
     **{f"model.{key}": integer(minimum) for key, minimum in INTEGER_KEYS.items()},
     "model.lam": LAMBDA,
     "model.lam_ae": LAMBDA,
-    "model.dtype": DTYPE,
+    "model.dtype": one_of(FLOAT_DTYPES),
     "evaluate.splits": list_of(one_of(SPLIT_KINDS)),
-    "sweep.model": MODEL,
     "sweep.n_hidden": list_of(N_HIDDEN),
     "sweep.lam": list_of(GRID_LAMBDA),
     "sweep.lam_scope": one_of(LAM_SCOPES),
     "sweep.split": one_of(SPLIT_KINDS),
     "sweep.fixed_lam": GRID_LAMBDA,
     "sweep.fixed_n_hidden": N_HIDDEN,
-    "regime.model": MODEL,
     "regime.n_hidden": N_HIDDEN,
     "regime.lam": list_of(GRID_LAMBDA),
     "regime.fraction": FRACTION,
     "regime.seed": integer(0),
-    "scorer.model": MODEL,
-    "scorer.prune": Rule(f"null or {MODEL.expected}", lambda v: v is None or MODEL.accepts(v)),
     "scorer.prune_n_hidden": N_HIDDEN,
     "report.n_verdict_images": integer(1),
     "report.n_detection_images": integer(1),

@@ -37,6 +37,7 @@ import numpy as np
 import pandas as pd
 import tifffile
 
+from mmdelm.config import DEPTH_SOURCES
 from mmdelm.io import atomic_path, write_text
 
 log = logging.getLogger(__name__)
@@ -722,8 +723,6 @@ def find_samples(root: PathLike) -> list[SampleFiles]:
     return [found[i] for i in sorted(found)]
 
 
-#: Where :func:`load_sample` takes depth from (``patches.depth_source``).
-DEPTH_SOURCES = ("auto", "tiff", "pcd")
 
 
 def _depth_path(files: SampleFiles, depth_source: str) -> Path | None:

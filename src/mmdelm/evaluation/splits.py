@@ -10,9 +10,8 @@ import os
 
 import numpy as np
 
+from mmdelm.config import SPLIT_KINDS
 from mmdelm.io import write_npz
-
-SPLIT_KINDS = ("image", "object")
 
 
 def group_kfold(

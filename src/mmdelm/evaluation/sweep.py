@@ -34,10 +34,8 @@ from mmdelm.evaluation.table1 import accuracy
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import sha256_file, write_json
 from mmdelm.models import BaseModel, reuse_random_weights
+from mmdelm.config import LAM_SCOPES
 from mmdelm.models.registry import build_model, get_spec
-
-LAM_SCOPES = ("all", "classifier")
-
 
 def point_params(base: Mapping[str, Any], n_hidden: int, lam: float, lam_scope: str) -> dict[str, Any]:
     """Model parameters of one grid point."""

@@ -23,6 +23,7 @@ from mmdelm.data.cornell import (
     read_sample_rectangles,
     read_z_txt,
 )
+from mmdelm.config import ON_PROBLEM
 from mmdelm.features.patches import PROBLEM_KINDS, PatchSettings, extract_patch, rectangle_problem, rgb_to_yuv
 from mmdelm.io import write_npz
 
@@ -67,9 +68,6 @@ class PatchSet:
             return cls(**{f.name: data[f.name] for f in fields(cls)})
 
 
-#: What to do with an image without the requested depth file, and with an invalid rectangle:
-#: ``skip`` (warn, leave it out, count it in the summary) or ``error`` (raise).
-ON_PROBLEM = ("skip", "error")
 #: Why a rectangle is left out, as counted in the summary: the validity rule's kinds, then the
 #: rectangle file's (a line that is not two numbers, an incomplete last rectangle).
 REJECTED_KINDS = PROBLEM_KINDS + FORMAT_PROBLEM_KINDS

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from ..checks import check_int as _check_int
 from . import scratch
 from ._base import (
     BaseModel,
@@ -29,12 +30,6 @@ from .linalg.ridge import RidgeSystem, ridge_system, solve_ridge
 __all__ = ["ELMAutoEncoder", "ELMAEStack", "LayerStart", "reuse_random_weights"]
 
 _SOLVERS = ("auto", "ridge", "procrustes")
-
-
-def _check_int(value: Any, what: str, minimum: int) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{what} must be an int >= {minimum}, got {value!r}")
-    return int(value)
 
 
 # Random weights depend only on the seeding coordinates and the shapes, not on the data, so a

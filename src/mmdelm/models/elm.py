@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ..checks import check_lam as _check_lam
 from ..profiling import tic, toc
 from . import scratch
 from ._base import BaseModel, check_array, check_labels, clone, layer_rng, prefixed, resolve_seed, sub_state
@@ -21,18 +22,6 @@ __all__ = ["RidgeReadout", "ELMClassifier", "random_hidden_weights", "hidden_lay
 
 _TARGETS = ("zero_one", "plus_minus_one")
 _OUTPUT_ACTIVATIONS = ("identity", "sigmoid")
-
-
-def _check_lam(lam: Any, what: str = "lam") -> float | None:
-    if lam is None:
-        return None
-    try:
-        v = float(lam)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what} must be a positive number, inf or None, got {lam!r}") from exc
-    if np.isnan(v) or v <= 0:
-        raise ValueError(f"{what} must be a positive number, inf or None, got {lam!r}")
-    return None if np.isposinf(v) else v
 
 
 def _check_choice(value: Any, choices: tuple[str, ...], what: str) -> str:

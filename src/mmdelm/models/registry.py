@@ -15,15 +15,13 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from ..checks import check_int
+from ..config import INTEGER_KEYS
 from ._base import BaseModel
-from .autoencoder import _check_int
 from .deep import MMDELM, DeepELM, ShallowFusionELM
 
 #: Hyper-parameters every model reads from the ``model`` config group.
 COMMON_KEYS = ("n_hidden", "lam", "lam_ae", "dtype", "random_state")
-#: The integer ``model`` keys and their least values: the estimators' bounds (a layer needs a
-#: node; a network may have no ELM-AE layer; seeds are non-negative).
-INTEGER_KEYS = {"n_hidden": 1, "n_layers": 0, "k1": 0, "k2": 0, "random_state": 0}
 
 
 @dataclass(frozen=True)
@@ -52,7 +50,7 @@ class ModelSpec:
 def _int(params: Mapping[str, Any], key: str) -> int:
     """``params[key]`` as an int within :data:`INTEGER_KEYS`; ValueError for anything else (2.5
     is refused, not cut to 2)."""
-    return _check_int(params[key], f"model.{key}", INTEGER_KEYS[key])
+    return check_int(params[key], f"model.{key}", INTEGER_KEYS[key])
 
 
 def _common(params: Mapping[str, Any]) -> dict[str, Any]:

@@ -1,0 +1,29 @@
+"""Value checks shared by the estimators (``fit`` validates with them) and the config check
+(:mod:`mmdelm.config`), so that a rule is written once. No project imports: every stage loads
+this through the config check, and its code deps stay the few files it imports."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def check_int(value: Any, what: str, minimum: int) -> int:
+    """``value`` as an int >= ``minimum``; ValueError for anything else (bools and 2.5 included)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{what} must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def check_lam(lam: Any, what: str = "lam") -> float | None:
+    """A ridge lambda: a positive number, None for inf (the pseudo-inverse of eq. 6)."""
+    if lam is None:
+        return None
+    try:
+        v = float(lam)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{what} must be a positive number, inf or None, got {lam!r}") from exc
+    if np.isnan(v) or v <= 0:
+        raise ValueError(f"{what} must be a positive number, inf or None, got {lam!r}")
+    return None if np.isposinf(v) else v
