@@ -25,8 +25,7 @@ stages:
       - src/mmdelm/data/download/http.py
       - src/mmdelm/data/download/layout.py
       - src/mmdelm/data/download/prepare.py
-      - src/mmdelm/features/__init__.py
-      - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/synthetic/__init__.py
       - src/mmdelm/synthetic/config.py
@@ -52,8 +51,7 @@ stages:
       - src/mmdelm/__init__.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
-      - src/mmdelm/features/__init__.py
-      - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/report/__init__.py
       - src/mmdelm/report/contact_sheet.py
@@ -79,6 +77,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - ${paths.raw}
     params:
@@ -104,6 +103,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - ${paths.patches}
     params:
@@ -133,6 +133,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -190,6 +191,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -245,6 +247,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -319,6 +322,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -392,11 +396,11 @@ stages:
       - src/mmdelm/detection/scoring.py
       - src/mmdelm/detection/settings.py
       - src/mmdelm/evaluation/__init__.py
-      - src/mmdelm/evaluation/detection.py
       - src/mmdelm/evaluation/staged.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -415,10 +419,8 @@ stages:
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
-      - src/mmdelm/predict.py
       - src/mmdelm/profiling.py
-      - src/mmdelm/report/__init__.py
-      - src/mmdelm/report/contact_sheet.py
+      - src/mmdelm/shipping.py
       - ${paths.patches}
       - ${paths.metrics}/download.json
     params:
@@ -457,11 +459,11 @@ stages:
       - src/mmdelm/detection/scoring.py
       - src/mmdelm/detection/settings.py
       - src/mmdelm/evaluation/__init__.py
-      - src/mmdelm/evaluation/detection.py
       - src/mmdelm/evaluation/staged.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -482,8 +484,7 @@ stages:
       - src/mmdelm/models/scratch.py
       - src/mmdelm/predict.py
       - src/mmdelm/profiling.py
-      - src/mmdelm/report/__init__.py
-      - src/mmdelm/report/contact_sheet.py
+      - src/mmdelm/shipping.py
       - ${paths.model}
       - ${paths.cornell_real}
     params:
@@ -517,6 +518,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -574,6 +576,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -594,7 +597,6 @@ stages:
       - src/mmdelm/models/scratch.py
       - src/mmdelm/profiling.py
       - src/mmdelm/report/__init__.py
-      - src/mmdelm/report/contact_sheet.py
       - src/mmdelm/report/figures/__init__.py
       - src/mmdelm/report/figures/bars.py
       - src/mmdelm/report/figures/detections.py

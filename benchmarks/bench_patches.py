@@ -16,7 +16,8 @@ import time
 import numpy as np
 
 from mmdelm.data.cornell import IMAGE_HEIGHT, IMAGE_WIDTH
-from mmdelm.features.patches import PatchSettings, extract_patch, rectangle_corners, rectangle_problem, rgb_to_yuv
+from mmdelm.features.patches import PatchSettings, extract_patch, rgb_to_yuv
+from mmdelm.geometry import rectangle_corners, rectangle_problem
 
 
 def cornell_like_rectangles(rng: np.random.Generator, n: int) -> list[np.ndarray]:

@@ -10,7 +10,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from mmdelm.data.cornell import SampleFiles, find_samples, load_sample
-from mmdelm.features.patches import rectangle_problem
+from mmdelm.geometry import rectangle_problem
 from mmdelm.report.contact_sheet import draw_rectangles, write_contact_sheet
 from stages._app import hydra_app
 

@@ -3,7 +3,7 @@
     python -m stages.ship                      # scorer.model, plus the cascade's scorer.prune model
     python -m stages.ship scorer.prune=null    # the chosen model alone (exhaustive scoring)
 
-Writes the folder ``paths.model`` (:func:`mmdelm.predict.ship`): ``<scorer.model>.npz`` and, when
+Writes the folder ``paths.model`` (:func:`mmdelm.shipping.ship`): ``<scorer.model>.npz`` and, when
 ``scorer.prune`` is set, ``<scorer.model>.prune.npz``, with the metadata ``mmdelm predict`` needs;
 and ``metrics/ship.json`` (seconds and flops of the fits).
 """
@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 
 from mmdelm.detection import DetectionSettings, scorer_params
 from mmdelm.io import write_json
-from mmdelm.predict import ship
+from mmdelm.shipping import ship
 from stages._app import hydra_app, to_dict
 from stages._compute import compute_record
 

@@ -27,16 +27,9 @@ from mmdelm.detection import (
     score_candidates,
 )
 from mmdelm.detection.candidates import CandidatePatches
-from mmdelm.evaluation.detection import angle_difference_deg, closing_angle_deg, grasp_match
-from mmdelm.features.patches import (
-    PatchSettings,
-    crop_affine,
-    extract_patch,
-    rectangle_corners,
-    rectangle_geometry,
-    rectangle_problem,
-    rgb_to_yuv,
-)
+from mmdelm.evaluation.detection import angle_difference_deg, grasp_match
+from mmdelm.features.patches import PatchSettings, crop_affine, extract_patch, rgb_to_yuv
+from mmdelm.geometry import closing_angle_deg, rectangle_corners, rectangle_geometry, rectangle_problem
 from mmdelm.models.registry import build_model, get_spec
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from mmdelm.data.cornell import read_rectangles
-from mmdelm.evaluation.detection import angle_difference_deg, closing_angle_deg, grasp_match, rectangle_iou
-from mmdelm.features.patches import rectangle_corners
+from mmdelm.evaluation.detection import angle_difference_deg, grasp_match
+from mmdelm.geometry import closing_angle_deg, rectangle_corners, rectangle_iou
 
 
 def box(x0: float, y0: float, w: float, h: float) -> np.ndarray:

@@ -13,11 +13,9 @@ from mmdelm.features.patches import (
     extract_patch,
     fit_to_square,
     normalise_depth,
-    rectangle_corners,
-    rectangle_geometry,
-    rectangle_problem,
     rgb_to_yuv,
 )
+from mmdelm.geometry import rectangle_corners, rectangle_geometry, rectangle_problem
 
 
 def axis_rectangle(x0: float, y0: float, w: float, h: float) -> np.ndarray:

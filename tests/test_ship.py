@@ -11,7 +11,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 import mmdelm
-from mmdelm.predict import SHIP_SCHEMA
+from mmdelm.shipping import SHIP_SCHEMA
 from mmdelm.detection import DetectionSettings
 from mmdelm.evaluation.staged import model_inputs
 from mmdelm.features.dataset import PatchSet

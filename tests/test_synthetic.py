@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import tifffile
 
-from mmdelm.features.patches import rectangle_corners, rectangle_geometry, rectangle_problem
+from mmdelm.geometry import rectangle_corners, rectangle_geometry, rectangle_problem
 from mmdelm.synthetic import SyntheticConfig, generate_dataset
 from mmdelm.synthetic.dataset import make_backdrop, make_object_model, plan_dataset, render_image
 from mmdelm.synthetic.grasps import GraspRules, label_grasp

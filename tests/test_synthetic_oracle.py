@@ -12,7 +12,7 @@ import pytest
 
 from mmdelm.data.cornell import IMAGE_HEIGHT, IMAGE_WIDTH, find_samples, read_rectangles
 from mmdelm.data.download import prepare_raw
-from mmdelm.features.patches import rectangle_geometry
+from mmdelm.geometry import rectangle_geometry
 from mmdelm.synthetic import SyntheticConfig, generate_dataset
 from mmdelm.synthetic.oracle import (
     SceneFileError,

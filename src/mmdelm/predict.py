@@ -1,24 +1,8 @@
-"""Shipped models and prediction on new RGB-D images (what ``mmdelm predict`` runs).
+"""Prediction on new RGB-D images with a shipped model (what ``mmdelm predict`` runs).
 
-The pipeline's ``ship`` stage fits the detection's scoring models on every labelled rectangle
-(:func:`ship`); :func:`load_shipped` reads them back and :func:`predict_image` detects the best
-grasps of one image and writes its JSON and annotated PNG.
-
-A shipped model is a model file of :mod:`mmdelm.models` (one npz) whose metadata
-(:func:`mmdelm.models._base.load_model_with_metadata`) follows :data:`SHIP_SCHEMA`:
-
-- ``schema``: :data:`SHIP_SCHEMA`;
-- ``model``: its registry name (:data:`mmdelm.models.registry.REGISTRY`);
-- ``model_config``: the ``model`` config group it was built from (``name`` = ``model``);
-- ``patches``: the ``patches`` config group, so candidates are cut as the training patches
-  were (:class:`~mmdelm.features.patches.PatchSettings` reads ``size``,
-  ``depth_outlier_sigma``, ``depth_std_floor``);
-- ``detect``: the :class:`~mmdelm.detection.DetectionSettings` to detect with;
-- ``data``: what it was fitted on: ``source`` and ``counts`` of metrics/download.json,
-  ``rectangles``, ``positives``, ``images``, ``patches_file`` and ``patches_sha256``;
-- ``mmdelm_version``;
-- ``prune``: the cascade's pruning model, ``{"file": name beside this file, "model": registry
-  name, "sha256": of that file}``, or null (the pruning model's own file has null here).
+:func:`load_shipped` reads a model that the pipeline's ``ship`` stage wrote
+(:func:`mmdelm.shipping.ship`, whose docstring is the metadata schema, :data:`SHIP_SCHEMA`) and
+:func:`predict_image` detects the best grasps of one image and writes its JSON and annotated PNG.
 
 A user error raises :class:`InputError`: one line that begins with the offending file, with
 nothing written for that image. The kinds, each with its :attr:`InputError.reason`: a missing
@@ -35,10 +19,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import logging
 import math
 import os
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,7 +30,6 @@ import cv2
 import numpy as np
 import tifffile
 
-from mmdelm import __version__
 from mmdelm.data.cornell import (
     fill_missing_depth,
     find_samples,
@@ -58,18 +39,13 @@ from mmdelm.data.cornell import (
     read_rgb,
 )
 from mmdelm.detection import Detection, DetectionSettings, Grasp, Scorer, ScoringModel, detect
-from mmdelm.evaluation.staged import model_inputs
-from mmdelm.features.dataset import PatchSet
 from mmdelm.features.patches import PatchSettings
-from mmdelm.io import atomic_dir, atomic_path, fsync_path, sha256_file
-from mmdelm.models._base import BaseModel, load_model_with_metadata
-from mmdelm.models.registry import build_model, get_spec
-from mmdelm.report.contact_sheet import CLOSING_EDGES, PLATE_EDGES, plate_thickness
+from mmdelm.geometry import draw_rectangle
+from mmdelm.io import atomic_path, fsync_path, sha256_file
+from mmdelm.models._base import load_model_with_metadata
+from mmdelm.models.registry import get_spec
+from mmdelm.shipping import PRUNE_KEYS, SHIP_KEYS, SHIP_SCHEMA
 
-log = logging.getLogger(__name__)
-
-#: Identifier of the metadata layout of a shipped model (the module docstring).
-SHIP_SCHEMA = "mmdelm.ship/1"
 #: Where the ship stage writes the model with the default config (relative to the checkout).
 DEFAULT_MODEL = Path("data/model/mm_delm.npz")
 #: Depth file suffix -> reader: Kaggle-style float32 TIFF in metres, or a PCD v.7 ASCII cloud
@@ -122,15 +98,6 @@ class ShippedModel:
         """What a prediction records about the model that made it."""
         keys = ("model", "model_config", "prune", "data", "mmdelm_version")
         return {"file": str(self.path), **{k: self.metadata[k] for k in keys}}
-
-
-#: Key -> JSON type of a shipped model's metadata (the module docstring), but ``schema``.
-SHIP_KEYS: dict[str, type | tuple[type, ...]] = {
-    "model": str, "model_config": dict, "patches": dict, "detect": dict, "data": dict, "mmdelm_version": str,
-    "prune": (dict, type(None)),
-}
-#: Key -> JSON type of its ``prune`` entry.
-PRUNE_KEYS: dict[str, type] = {"file": str, "model": str, "sha256": str}
 
 
 def _require(path: Path, metadata: dict[str, Any], keys: Mapping[str, type | tuple[type, ...]]) -> None:
@@ -345,22 +312,12 @@ def folder_pairs(folder: Path) -> list[tuple[Path, Path]]:
 # outputs
 
 
-def _draw_rectangle(image: np.ndarray, corners: np.ndarray, colour: tuple[int, int, int], thickness: int) -> None:
-    """Draw one rectangle in place in the convention of :mod:`mmdelm.report.contact_sheet`:
-    closing edges ``thickness`` px, plate edges :func:`plate_thickness` px."""
-    shift = 4  # fractional bits: cv2.line takes integer points, corners are sub-pixel
-    points = np.round(np.asarray(corners) * (1 << shift)).astype(np.int64).tolist()
-    for edges, width in ((PLATE_EDGES, plate_thickness(thickness)), (CLOSING_EDGES, thickness)):
-        for start, end in edges:
-            cv2.line(image, tuple(points[start]), tuple(points[end]), colour, width, cv2.LINE_8, shift)
-
-
 def draw_grasps(rgb: np.ndarray, grasps: Sequence[Grasp]) -> np.ndarray:
     """Copy of ``rgb`` with the grasps drawn, the best (first) in green and thicker, on top."""
     out = np.ascontiguousarray(rgb).copy()
     for rank in range(len(grasps) - 1, -1, -1):
         best = rank == 0
-        _draw_rectangle(out, grasps[rank].corners, BEST_RGB if best else OTHER_RGB, 2 if best else 1)
+        draw_rectangle(out, grasps[rank].corners, BEST_RGB if best else OTHER_RGB, 2 if best else 1)
     return out
 
 
@@ -445,71 +402,3 @@ def predict_image(
                          "non-finite scores")
     document = grasp_document(rgb_path, depth_path, shipped, detection, top_k)
     return write_outputs(out, rgb_path.stem, document, draw_grasps(rgb, detection.grasps))[0]
-
-
-# --------------------------------------------------------------------------------------------
-# shipping (the ship stage)
-
-#: File name of the pruning model beside the chosen one: ``<model>.prune.npz``.
-PRUNE_SUFFIX = ".prune.npz"
-
-
-def fit_on_all(params: Mapping[str, Any], patches: PatchSet) -> BaseModel:
-    """The registry model ``params["name"]`` fitted on every rectangle of ``patches``."""
-    spec = get_spec(params["name"])
-    rows = np.arange(len(patches))
-    start = time.perf_counter()
-    model = build_model(spec.name, params).fit(model_inputs(spec, patches, rows), patches.label)
-    log.info("%s fitted on %d rectangles in %.1f s", spec.name, len(patches), time.perf_counter() - start)
-    return model
-
-
-def fitted_on(patches_path: Path, patches: PatchSet, download: Mapping[str, Any]) -> dict[str, Any]:
-    """The ``data`` metadata: source and counts of the download record, the patch artifact."""
-    return {
-        "source": download["source"],
-        "counts": download["counts"],
-        "rectangles": len(patches),
-        "positives": int(np.count_nonzero(patches.label == 1)),
-        "images": int(np.unique(patches.image_id).size),
-        "patches_file": str(patches_path),
-        "patches_sha256": sha256_file(patches_path),
-    }
-
-
-def check_patch_size(patches_path: Path, patches: PatchSet, size: int) -> None:
-    """ValueError unless the artifact was cut at ``size``: predict cuts at the recorded size, so
-    a stale artifact would ship a model that cannot score its candidates."""
-    if patches.x_depth.shape[1] != size * size:
-        raise ValueError(
-            f"{patches_path}: {patches.x_depth.shape[1]} depth features per rectangle, "
-            f"patches.size = {size} means {size * size}; rerun the patches stage"
-        )
-
-
-def ship(
-    out: Path, final_params: Mapping[str, Any], prune_params: Mapping[str, Any] | None, patches_path: Path,
-    patches_config: Mapping[str, Any], settings: DetectionSettings, download: Mapping[str, Any],
-) -> Path:
-    """Fit the scoring models on every rectangle of the artifact ``patches_path`` and write the
-    folder ``out`` (replaced whole): ``<name>.npz`` and, with ``prune_params``,
-    ``<name>.prune.npz``, with :data:`SHIP_SCHEMA` metadata. Returns the chosen model's file."""
-    patches = PatchSet.load(patches_path)
-    check_patch_size(patches_path, patches, int(patches_config["size"]))
-    data = fitted_on(patches_path, patches, download)
-
-    def metadata(params: Mapping[str, Any], prune: dict[str, Any] | None) -> dict[str, Any]:
-        return {"schema": SHIP_SCHEMA, "model": params["name"], "model_config": dict(params),
-                "patches": dict(patches_config), "detect": dataclasses.asdict(settings), "data": data,
-                "mmdelm_version": __version__, "prune": prune}
-
-    name = f"{final_params['name']}.npz"
-    # One folder, replaced whole: no file of an earlier scoring or pruning model lingers.
-    with atomic_dir(out) as tmp:
-        prune = None
-        if prune_params is not None:
-            prune_file = final_params["name"] + PRUNE_SUFFIX
-            saved = fit_on_all(prune_params, patches).save(tmp / prune_file, metadata(prune_params, None))
-            prune = {"file": prune_file, "model": prune_params["name"], "sha256": sha256_file(saved)}
-        fit_on_all(final_params, patches).save(tmp / name, metadata(final_params, prune))
-    return out / name

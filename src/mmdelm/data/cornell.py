@@ -15,7 +15,7 @@ Conventions (checked on the real files vendored in tests/data/cornell-real, see 
 Readers raise :class:`CornellFormatError` (a ValueError) whose message begins with the
 offending file's path; a missing file is a FileNotFoundError naming it. Rectangles are returned
 as written; which of them can be used is the validity rule of
-:func:`mmdelm.features.patches.rectangle_problem`.
+:func:`mmdelm.geometry.rectangle_problem`.
 """
 
 from __future__ import annotations
@@ -204,7 +204,7 @@ def read_rectangles_with_lines(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
     Accepts LF, CRLF and mixed line endings (the real pcd0312cpos.txt mixes them), trailing
     spaces and blank lines. Every rectangle is returned as written, the ``NaN`` rectangles of
     some releases included: whether a rectangle can be used is the validity rule of
-    :func:`mmdelm.features.patches.rectangle_problem`, applied where patches are cut, and the
+    :func:`mmdelm.geometry.rectangle_problem`, applied where patches are cut, and the
     line numbers let its warnings and errors point at the rectangle. A file with no numeric
     line at all is an error.
     """

@@ -30,15 +30,8 @@ import cv2
 import numpy as np
 
 from mmdelm.detection.settings import DetectionSettings
-from mmdelm.features.patches import (
-    IMAGE_EDGE_TOLERANCE_PX,
-    PatchSettings,
-    RectangleGeometry,
-    crop_affine,
-    fit_to_square,
-    normalise_depth,
-    rectangle_corners,
-)
+from mmdelm.features.patches import PatchSettings, crop_affine, fit_to_square, normalise_depth
+from mmdelm.geometry import IMAGE_EDGE_TOLERANCE_PX, RectangleGeometry, rectangle_corners
 
 #: Modalities :func:`cut_patches` can compute, named as in ``ModelSpec.inputs``.
 MODALITIES = ("rgb", "depth")
@@ -172,7 +165,7 @@ def rotate_views(
 
 def _inside_image(corners: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
     """(N,) bool: every corner of (N, 4, 2) on the image, by the rule of
-    :func:`~mmdelm.features.patches.rectangle_problem` (the rule the training patches passed)."""
+    :func:`~mmdelm.geometry.rectangle_problem` (the rule the training patches passed)."""
     height, width = image_size
     low = -IMAGE_EDGE_TOLERANCE_PX
     x, y = corners[..., 0], corners[..., 1]

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from mmdelm.detection.candidates import CandidatePatches, Candidates
-from mmdelm.evaluation.detection import rectangle_iou
 from mmdelm.features.patches import PatchSettings
+from mmdelm.geometry import rectangle_iou
 from mmdelm.models._base import BaseModel
 from mmdelm.models.registry import ModelSpec
 

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
-from mmdelm.features.patches import MIN_SIDE_PX
+from mmdelm.geometry import MIN_SIDE_PX
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,8 @@ from mmdelm.data.cornell import (
     load_sample,
     read_z_txt,
 )
-from mmdelm.features.patches import PROBLEM_KINDS, PatchSettings, extract_patch, rectangle_problem, rgb_to_yuv
+from mmdelm.features.patches import PatchSettings, extract_patch, rgb_to_yuv
+from mmdelm.geometry import PROBLEM_KINDS, rectangle_problem
 from mmdelm.io import write_npz
 
 log = logging.getLogger(__name__)
@@ -83,7 +84,7 @@ def _valid_rectangles(
     files: SampleFiles, sample: Sample, on_invalid_rectangle: str, tally: _Tally
 ) -> list[tuple[int, np.ndarray]]:
     """(label, (4, 2) corners) of the sample's rectangles that pass the validity rule of
-    :func:`mmdelm.features.patches.rectangle_problem`, positives first.
+    :func:`mmdelm.geometry.rectangle_problem`, positives first.
 
     A failing rectangle raises CornellFormatError naming its file and line
     (``on_invalid_rectangle="error"``) or is skipped with a warning saying the same and counted
@@ -126,7 +127,7 @@ def extract_patches(
     An image without rectangles (no ``cpos``/``cneg`` file: it has no ``z.txt`` line either)
     contributes nothing and is counted. Images without depth are skipped with a warning
     (``on_missing_depth="skip"``) or raise :class:`MissingDepthError` (``"error"``). Every
-    rectangle is checked by :func:`mmdelm.features.patches.rectangle_problem` before its patch is
+    rectangle is checked by :func:`mmdelm.geometry.rectangle_problem` before its patch is
     cut; a failing one is skipped with a warning naming its file and line and counted
     (``on_invalid_rectangle="skip"``), or raises CornellFormatError saying the same (``"error"``).
     Returns the patch set and a summary: counts of what was cut and of what was left out.

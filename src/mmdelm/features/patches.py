@@ -8,18 +8,9 @@ Features per rectangle, channel-major (each channel's ``size*size`` block is con
 - colour: Y, U, V in [0, 1] -> ``3 * size * size`` values (1728 at size 24);
 - depth: ``size * size`` values (576), normalised per rectangle (see :func:`normalise_depth`).
 
-This module is the one definition of a rectangle's geometry (:func:`rectangle_geometry` and its
-inverse :func:`rectangle_corners`; the synthetic generator uses them too) and of the rule a
-rectangle must pass before its patch is cut (:func:`rectangle_problem`). A rectangle is *valid*
-when
-
-1. all 8 corner coordinates are finite (some releases write ``NaN`` rectangles);
-2. it is not degenerate: the opening |p0p1| and the plate length |p1p2| are both at least
-   :data:`MIN_SIDE_PX` (1 px), and the quadrilateral's area (shoelace formula) is at least
-   :data:`MIN_AREA_PX2` (1 px^2), so its corners are not all on one line;
-3. every corner lies on the image: ``-0.5 <= x <= W - 0.5`` and ``-0.5 <= y <= H - 0.5`` for a
-   ``W x H`` image. Pixel centres are at integer coordinates, so these bounds are the outer edges
-   of the border pixels (:data:`IMAGE_EDGE_TOLERANCE_PX` = 0.5 px beyond the outermost centres).
+A rectangle's geometry and the rule it must pass before its patch is cut are
+:mod:`mmdelm.geometry` (:func:`~mmdelm.geometry.rectangle_geometry`,
+:func:`~mmdelm.geometry.rectangle_problem`).
 
 Nothing here looks at more than one rectangle: statistics over many rectangles (per-feature means
 and stds) belong to model fitting on training folds only.
@@ -28,136 +19,14 @@ and stds) belong to model fitting on training folds only.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
 
-#: Shortest allowed side of a rectangle (px): a thinner one has no pixel to sample across it.
-MIN_SIDE_PX = 1.0
-#: Smallest allowed area (px^2) of the corner quadrilateral: below it the corners are collinear.
-MIN_AREA_PX2 = 1.0
-#: How far (px) a corner may lie beyond the outermost pixel centres: half a pixel, the image edge.
-IMAGE_EDGE_TOLERANCE_PX = 0.5
-#: Kinds of :class:`RectangleProblem`, one per condition of the validity rule.
-PROBLEM_KINDS = ("non_finite", "degenerate", "outside_image")
-
-
-@dataclass(frozen=True)
-class RectangleProblem:
-    """Why a rectangle fails the validity rule: ``kind`` (one of :data:`PROBLEM_KINDS`) and a
-    human-readable ``detail`` with the offending values."""
-
-    kind: str
-    detail: str
-
-
-def _shoelace_area(corners: np.ndarray) -> float:
-    """Unsigned area (px^2) of the quadrilateral with (4, 2) corners in order."""
-    x, y = corners[:, 0], corners[:, 1]
-    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-
-
-def rectangle_problem(
-    corners: np.ndarray, image_size: tuple[int, int] | None = None
-) -> RectangleProblem | None:
-    """Check one rectangle against the validity rule of this module's docstring.
-
-    ``corners``: (4, 2) x, y pixels; ``image_size``: (height, width) in pixels of the image it
-    belongs to, or None to skip the inside-the-image condition. Returns the first failed
-    condition, or None when the rectangle is valid.
-    """
-    corners = np.asarray(corners, dtype=np.float64)
-    if corners.shape != (4, 2):
-        raise ValueError(f"expected (4, 2) corners, got shape {corners.shape}")
-    if not np.isfinite(corners).all():
-        return RectangleProblem("non_finite", f"non-finite corner coordinates {corners.tolist()}")
-    opening = float(np.hypot(*(corners[1] - corners[0])))
-    plate_length = float(np.hypot(*(corners[2] - corners[1])))
-    if min(opening, plate_length) < MIN_SIDE_PX:
-        return RectangleProblem(
-            "degenerate",
-            f"degenerate rectangle: sides |p0p1| = {opening:.3g} px, |p1p2| = {plate_length:.3g} px "
-            f"(each must be >= {MIN_SIDE_PX:g} px)",
-        )
-    area = _shoelace_area(corners)
-    if area < MIN_AREA_PX2:
-        return RectangleProblem(
-            "degenerate",
-            f"degenerate rectangle: area {area:.3g} px^2 < {MIN_AREA_PX2:g} px^2 (corners on one line)",
-        )
-    if image_size is not None:
-        height, width = image_size
-        low = -IMAGE_EDGE_TOLERANCE_PX
-        x_high, y_high = width - 1 + IMAGE_EDGE_TOLERANCE_PX, height - 1 + IMAGE_EDGE_TOLERANCE_PX
-        x, y = corners[:, 0], corners[:, 1]
-        outside = (x < low) | (x > x_high) | (y < low) | (y > y_high)
-        if outside.any():
-            k = int(np.flatnonzero(outside)[0])
-            return RectangleProblem(
-                "outside_image",
-                f"corner p{k} ({corners[k, 0]:g}, {corners[k, 1]:g}) outside the {width} x {height} image "
-                f"(x in [{low:g}, {x_high:g}], y in [{low:g}, {y_high:g}])",
-            )
-    return None
-
-
-@dataclass(frozen=True)
-class RectangleGeometry:
-    """Centre (x, y) in pixels, closing-direction angle in radians (image axes, y down),
-    opening = |p0->p1| and plate length = |p1->p2| in pixels; ``mirrored`` when p1->p2 turns
-    counter-clockwise from p0->p1 on screen (the corners are wound the other way)."""
-
-    centre: tuple[float, float]
-    angle: float
-    opening: float
-    plate_length: float
-    mirrored: bool = False
-
-
-def rectangle_geometry(corners: np.ndarray) -> RectangleGeometry:
-    """Geometry of one rectangle from its (4, 2) corners ``p0..p3`` (x, y pixels).
-
-    ValueError (saying what is wrong) for a non-finite or degenerate rectangle, by the rule of
-    :func:`rectangle_problem`.
-    """
-    corners = np.asarray(corners, dtype=np.float64)
-    problem = rectangle_problem(corners)
-    if problem is not None:
-        raise ValueError(problem.detail)
-    closing = corners[1] - corners[0]
-    plate = corners[2] - corners[1]
-    centre = corners.mean(axis=0)
-    return RectangleGeometry(
-        mirrored=bool(closing[0] * plate[1] - closing[1] * plate[0] < 0),
-        centre=(float(centre[0]), float(centre[1])),
-        angle=float(np.arctan2(closing[1], closing[0])),
-        opening=float(np.hypot(*closing)),
-        plate_length=float(np.hypot(*plate)),
-    )
-
-
-def rectangle_corners(
-    centre: Sequence[float], angle: float, opening: float, plate_length: float, mirrored: bool = False
-) -> np.ndarray:
-    """(4, 2) float64 corners ``p0..p3`` of the rectangle with that geometry: the inverse of
-    :func:`rectangle_geometry`. ``centre`` (x, y) px, ``angle`` of p0->p1 in radians,
-    ``opening`` |p0p1| and ``plate_length`` |p1p2| in px; p1->p2 turns clockwise on screen
-    from p0->p1 (counter-clockwise when ``mirrored``)."""
-    c = np.asarray(centre, dtype=np.float64)
-    along = np.array([np.cos(angle), np.sin(angle)])
-    # +90 degrees in image axes (y down) is a clockwise turn on screen.
-    across = np.array([-along[1], along[0]]) * (-1.0 if mirrored else 1.0)
-    half_open, half_plate = opening / 2, plate_length / 2
-    return np.stack([
-        c - half_open * along - half_plate * across,
-        c + half_open * along - half_plate * across,
-        c + half_open * along + half_plate * across,
-        c - half_open * along + half_plate * across,
-    ])
-
+from mmdelm.geometry import RectangleGeometry, rectangle_geometry
 
 def crop_affine(geometry: RectangleGeometry) -> tuple[np.ndarray, int, int]:
     """Affine (2, 3) that maps the image onto the rectangle's upright crop, and its (width, height).

@@ -1,9 +1,7 @@
 """Grasp rectangles drawn on images, and contact sheets (grids of titled images) as PNG.
 
-Drawing convention (see ``mmdelm.data.cornell``): the closing edges p0->p1 and p2->p3 run
-across the object along the direction the gripper closes; the plate edges p1->p2 and p3->p0
-are where the two gripper plates sit. Plate edges are drawn thicker so a reader can check the
-convention by eye: the thick bars should lie on either side of the object, parallel to it.
+Rectangles are drawn in the convention of :mod:`mmdelm.geometry` (thick plate edges, thin
+closing edges: :func:`~mmdelm.geometry.draw_rectangle`).
 """
 
 from __future__ import annotations
@@ -11,30 +9,16 @@ from __future__ import annotations
 import math
 import os
 
-import cv2
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from mmdelm.geometry import draw_rectangle
 from mmdelm.io import atomic_path
 
 POSITIVE_RGB = (0, 255, 0)
 NEGATIVE_RGB = (255, 0, 0)
-
-#: (start corner, end corner) of each edge kind.
-CLOSING_EDGES = ((0, 1), (2, 3))
-PLATE_EDGES = ((1, 2), (3, 0))
-
-# cv2.line takes integer points; `shift` fractional bits keep sub-pixel corners (253, 319.7).
-_SHIFT_BITS = 4
-_SCALE = 1 << _SHIFT_BITS
-
-
-def plate_thickness(thickness: int) -> int:
-    """Line width of the plate edges for a closing-edge width ``thickness`` (about twice it)."""
-    return 2 * thickness + 1
-
 
 def _as_rectangles(corners: np.ndarray | None, name: str) -> np.ndarray:
     """(R, 4, 2) float64 view of ``corners``; None or empty gives (0, 4, 2)."""
@@ -48,15 +32,6 @@ def _as_rectangles(corners: np.ndarray | None, name: str) -> np.ndarray:
     return corners
 
 
-def _draw_edges(image: np.ndarray, rect: np.ndarray, edges, colour, thickness: int) -> None:
-    """Draw the given corner-to-corner edges of one (4, 2) rectangle in place."""
-    points = np.round(rect * _SCALE).astype(np.int64)
-    for start, end in edges:
-        # LINE_8 (not anti-aliased) so the drawn pixels carry exactly the class colour.
-        p, q = tuple(map(int, points[start])), tuple(map(int, points[end]))
-        cv2.line(image, p, q, colour, thickness, cv2.LINE_8, _SHIFT_BITS)
-
-
 def draw_rectangles(
     rgb: np.ndarray,
     positives: np.ndarray | None,
@@ -68,7 +43,7 @@ def draw_rectangles(
     ``positives``/``negatives``: (R, 4, 2) corners ``x, y`` in pixels (None or empty: none).
     Positives are green, negatives red; positives are drawn last so they stay visible where
     the two overlap. Closing edges (p0->p1, p2->p3) are ``thickness`` px wide, plate edges
-    (p1->p2, p3->p0) :func:`plate_thickness` px. Rectangles with a non-finite corner are
+    (p1->p2, p3->p0) :func:`~mmdelm.geometry.plate_thickness` px. Rectangles with a non-finite corner are
     skipped. The input is not modified.
     """
     rgb = np.asarray(rgb)
@@ -85,8 +60,7 @@ def draw_rectangles(
         for rect in corners:
             if not np.isfinite(rect).all():
                 continue
-            _draw_edges(out, rect, PLATE_EDGES, colour, plate_thickness(thickness))
-            _draw_edges(out, rect, CLOSING_EDGES, colour, thickness)
+            draw_rectangle(out, rect, colour, thickness)
     return out
 
 

@@ -3,8 +3,8 @@
 A rectangle has 4 corners ``p0..p3`` in pixels (x right, y down). As in the real Cornell
 files, p0->p1 (and p2->p3) runs along the gripper's closing direction, across the object; its
 length is the *opening*. The plates sit on p1->p2 and p3->p0; their length is the *plate
-length*. Corners and geometry convert with :func:`mmdelm.features.patches.rectangle_corners`
-and :func:`~mmdelm.features.patches.rectangle_geometry`, the patch extractor's own.
+length*. Corners and geometry convert with :func:`mmdelm.geometry.rectangle_corners`
+and :func:`~mmdelm.geometry.rectangle_geometry`, as the patch extractor does.
 
 Labels come from the true (noise-free) height of the seen surface above the table, per pixel,
 and the object mask (:func:`label_grasp`): a rectangle is positive when
@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from mmdelm.features.patches import rectangle_corners, rectangle_geometry
+from mmdelm.geometry import rectangle_corners, rectangle_geometry
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from mmdelm.report.contact_sheet import CLOSING_EDGES, PLATE_EDGES
+from mmdelm.geometry import edge_segments
 from mmdelm.report.figures.fig9_verdicts import GRASPABLE_COLOUR, crop_box
 from mmdelm.report.figures.style import new_figure, save_figure
 
@@ -22,10 +22,9 @@ MISS_COLOUR = "#FF2020"
 _CELL_INCHES = 2.4
 
 
-def _outline(ax, corners: np.ndarray, colour: str, plate_width: float, closing_width: float) -> None:
-    for edges, width in ((PLATE_EDGES, plate_width), (CLOSING_EDGES, closing_width)):
-        for a, b in edges:
-            ax.plot(corners[[a, b], 0], corners[[a, b], 1], color=colour, linewidth=width, solid_capstyle="round")
+def _outline(ax, corners: np.ndarray, colour: str, closing_width: float) -> None:
+    for segment, width in edge_segments(corners, closing_width):
+        ax.plot(segment[:, 0], segment[:, 1], color=colour, linewidth=width, solid_capstyle="round")
 
 
 def figure_detections(panels: Sequence[Mapping[str, Any]], columns: int = 4) -> Figure:
@@ -43,10 +42,10 @@ def figure_detections(panels: Sequence[Mapping[str, Any]], columns: int = 4) -> 
         x0, y0, x1, y1 = crop_box(np.asarray(shown, dtype=float), panel["rgb"].shape)
         ax.imshow(panel["rgb"][y0:y1, x0:x1], extent=(x0 - 0.5, x1 - 0.5, y1 - 0.5, y0 - 0.5))
         for truth in panel["truths"]:
-            _outline(ax, truth, GRASPABLE_COLOUR, 1.6, 0.8)
+            _outline(ax, truth, GRASPABLE_COLOUR, 0.8)
         verdict = "no grasp found"
         if np.isfinite(top1).all():
-            _outline(ax, top1, HIT_COLOUR if panel["hit"] else MISS_COLOUR, 3.2, 1.6)
+            _outline(ax, top1, HIT_COLOUR if panel["hit"] else MISS_COLOUR, 1.6)
             verdict = f"{'hit' if panel['hit'] else 'miss'} (score {panel['score']:.2f})"
         ax.set_xlim(x0 - 0.5, x1 - 0.5)
         ax.set_ylim(y1 - 0.5, y0 - 0.5)

@@ -2,7 +2,7 @@
 
 Rows are images, columns the ground truth and then each model (Table 1's order), each cell the
 image cropped around the rectangles. Rectangles are drawn as in the contact sheets
-(:mod:`mmdelm.report.contact_sheet`): thick plate edges, thin closing edges.
+(:func:`mmdelm.geometry.edge_segments`): thick plate edges, thin closing edges.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from mmdelm.evaluation.sweep_analysis import model_order
-from mmdelm.report.contact_sheet import CLOSING_EDGES, PLATE_EDGES
+from mmdelm.geometry import edge_segments
 from mmdelm.report.figures.style import STYLE, model_colour, model_label, new_figure, save_figure, wrap
 
 #: Verdict colours (as in the contact sheets: green graspable, red not).
@@ -66,13 +66,11 @@ def _draw_verdicts(ax: Axes, corners: np.ndarray, verdicts: np.ndarray, wrong: n
         is_wrong = wrong is not None and bool(wrong[r])
         style = _WRONG_DASHES if is_wrong else "solid"
         # A dark under-stroke keeps the colours visible on any background.
-        for edges, width in ((PLATE_EDGES, 2.0 * lw), (CLOSING_EDGES, lw)):
-            for a, b in edges:
-                seg = pts[[a, b]]
-                ax.plot(seg[:, 0], seg[:, 1], color="black", linewidth=width + 1.4, solid_capstyle="butt",
-                        alpha=0.55, zorder=3)
-                ax.plot(seg[:, 0], seg[:, 1], color=colour, linewidth=width, linestyle=style,
-                        solid_capstyle="butt", dash_capstyle="butt", zorder=4)
+        for seg, width in edge_segments(pts, lw):
+            ax.plot(seg[:, 0], seg[:, 1], color="black", linewidth=width + 1.4, solid_capstyle="butt",
+                    alpha=0.55, zorder=3)
+            ax.plot(seg[:, 0], seg[:, 1], color=colour, linewidth=width, linestyle=style,
+                    solid_capstyle="butt", dash_capstyle="butt", zorder=4)
         if is_wrong:
             cx, cy = pts.mean(axis=0)
             ax.plot([cx], [cy], marker="X", markersize=11, color=WRONG_MARKER_COLOUR, markeredgecolor="black",

@@ -1,0 +1,115 @@
+"""Shipping the detection's scoring models (the pipeline's ``ship`` stage, at training time).
+
+:func:`ship` fits the scoring models on every labelled rectangle and writes them;
+:func:`mmdelm.predict.load_shipped` reads them back for ``mmdelm predict``.
+
+A shipped model is a model file of :mod:`mmdelm.models` (one npz) whose metadata
+(:func:`mmdelm.models._base.load_model_with_metadata`) follows :data:`SHIP_SCHEMA`:
+
+- ``schema``: :data:`SHIP_SCHEMA`;
+- ``model``: its registry name (:data:`mmdelm.models.registry.REGISTRY`);
+- ``model_config``: the ``model`` config group it was built from (``name`` = ``model``);
+- ``patches``: the ``patches`` config group, so candidates are cut as the training patches
+  were (:class:`~mmdelm.features.patches.PatchSettings` reads ``size``,
+  ``depth_outlier_sigma``, ``depth_std_floor``);
+- ``detect``: the :class:`~mmdelm.detection.DetectionSettings` to detect with;
+- ``data``: what it was fitted on: ``source`` and ``counts`` of metrics/download.json,
+  ``rectangles``, ``positives``, ``images``, ``patches_file`` and ``patches_sha256``;
+- ``mmdelm_version``;
+- ``prune``: the cascade's pruning model, ``{"file": name beside this file, "model": registry
+  name, "sha256": of that file}``, or null (the pruning model's own file has null here).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mmdelm import __version__
+from mmdelm.detection import DetectionSettings
+from mmdelm.evaluation.staged import model_inputs
+from mmdelm.features.dataset import PatchSet
+from mmdelm.io import atomic_dir, sha256_file
+from mmdelm.models._base import BaseModel
+from mmdelm.models.registry import build_model, get_spec
+
+log = logging.getLogger(__name__)
+
+#: Identifier of the metadata layout of a shipped model (the module docstring).
+SHIP_SCHEMA = "mmdelm.ship/1"
+#: Key -> JSON type of a shipped model's metadata (the module docstring), but ``schema``.
+SHIP_KEYS: dict[str, type | tuple[type, ...]] = {
+    "model": str, "model_config": dict, "patches": dict, "detect": dict, "data": dict, "mmdelm_version": str,
+    "prune": (dict, type(None)),
+}
+#: Key -> JSON type of its ``prune`` entry.
+PRUNE_KEYS: dict[str, type] = {"file": str, "model": str, "sha256": str}
+#: File name of the pruning model beside the chosen one: ``<model>.prune.npz``.
+PRUNE_SUFFIX = ".prune.npz"
+
+
+def fit_on_all(params: Mapping[str, Any], patches: PatchSet) -> BaseModel:
+    """The registry model ``params["name"]`` fitted on every rectangle of ``patches``."""
+    spec = get_spec(params["name"])
+    rows = np.arange(len(patches))
+    start = time.perf_counter()
+    model = build_model(spec.name, params).fit(model_inputs(spec, patches, rows), patches.label)
+    log.info("%s fitted on %d rectangles in %.1f s", spec.name, len(patches), time.perf_counter() - start)
+    return model
+
+
+def fitted_on(patches_path: Path, patches: PatchSet, download: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``data`` metadata: source and counts of the download record, the patch artifact."""
+    return {
+        "source": download["source"],
+        "counts": download["counts"],
+        "rectangles": len(patches),
+        "positives": int(np.count_nonzero(patches.label == 1)),
+        "images": int(np.unique(patches.image_id).size),
+        "patches_file": str(patches_path),
+        "patches_sha256": sha256_file(patches_path),
+    }
+
+
+def check_patch_size(patches_path: Path, patches: PatchSet, size: int) -> None:
+    """ValueError unless the artifact was cut at ``size``: predict cuts at the recorded size, so
+    a stale artifact would ship a model that cannot score its candidates."""
+    if patches.x_depth.shape[1] != size * size:
+        raise ValueError(
+            f"{patches_path}: {patches.x_depth.shape[1]} depth features per rectangle, "
+            f"patches.size = {size} means {size * size}; rerun the patches stage"
+        )
+
+
+def ship(
+    out: Path, final_params: Mapping[str, Any], prune_params: Mapping[str, Any] | None, patches_path: Path,
+    patches_config: Mapping[str, Any], settings: DetectionSettings, download: Mapping[str, Any],
+) -> Path:
+    """Fit the scoring models on every rectangle of the artifact ``patches_path`` and write the
+    folder ``out`` (replaced whole): ``<name>.npz`` and, with ``prune_params``,
+    ``<name>.prune.npz``, with :data:`SHIP_SCHEMA` metadata. Returns the chosen model's file."""
+    patches = PatchSet.load(patches_path)
+    check_patch_size(patches_path, patches, int(patches_config["size"]))
+    data = fitted_on(patches_path, patches, download)
+
+    def metadata(params: Mapping[str, Any], prune: dict[str, Any] | None) -> dict[str, Any]:
+        return {"schema": SHIP_SCHEMA, "model": params["name"], "model_config": dict(params),
+                "patches": dict(patches_config), "detect": dataclasses.asdict(settings), "data": data,
+                "mmdelm_version": __version__, "prune": prune}
+
+    name = f"{final_params['name']}.npz"
+    # One folder, replaced whole: no file of an earlier scoring or pruning model lingers.
+    with atomic_dir(out) as tmp:
+        prune = None
+        if prune_params is not None:
+            prune_file = final_params["name"] + PRUNE_SUFFIX
+            saved = fit_on_all(prune_params, patches).save(tmp / prune_file, metadata(prune_params, None))
+            prune = {"file": prune_file, "model": prune_params["name"], "sha256": sha256_file(saved)}
+        fit_on_all(final_params, patches).save(tmp / name, metadata(final_params, prune))
+    return out / name
