@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from mmdelm.geometry import edge_segments, plate_thickness
 from mmdelm.report.contact_sheet import NEGATIVE_RGB, POSITIVE_RGB, draw_rectangles, write_contact_sheet
 
 # Axis-aligned rectangles: p0->p1 horizontal (closing edge), p1->p2 vertical (plate edge).
@@ -37,6 +38,17 @@ def test_plate_edges_are_thicker_than_closing_edges():
     closing_width = green[:, 40].sum()  # column 40 crosses the two horizontal closing edges
     plate_width = green[35, :].sum()  # row 35 crosses the two vertical plate edges
     assert plate_width > closing_width
+
+
+def test_vector_drawing_has_the_raster_convention():
+    # The edges the raster drawing makes thick (vertical p1->p2, p3->p0: see the test above),
+    # plates first and twice as wide, as plate_thickness makes them in pixels.
+    assert plate_thickness(2) == 2 * 2 + 1
+    segments = edge_segments(POSITIVE[0], 1.5)
+    assert [(s.tolist(), w) for s, w in segments] == [
+        ([[60, 20], [60, 50]], 3.0), ([[20, 50], [20, 20]], 3.0),
+        ([[20, 20], [60, 20]], 1.5), ([[60, 50], [20, 50]], 1.5),
+    ]
 
 
 def test_positives_drawn_over_negatives_and_nan_skipped():

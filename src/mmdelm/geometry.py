@@ -6,7 +6,7 @@ corners ``p0..p3`` in pixels (x right, y down). The *closing edges* p0->p1 and p
 (:data:`CLOSING_EDGES`) run along the direction the gripper closes, their length is the
 *opening*; the *plate edges* p1->p2 and p3->p0 (:data:`PLATE_EDGES`) are where the two
 gripper plates sit, their length is the *plate length*. The rectangle's angle is that of
-p0->p1. Drawn, plate edges are twice as wide as closing edges (:func:`plate_thickness`) so a
+p0->p1. Drawn, plate edges are twice as wide as closing edges (:data:`PLATE_WIDTH_RATIO`) so a
 reader can check the convention by eye: the thick bars should lie on either side of the
 object, parallel to it.
 
@@ -36,6 +36,8 @@ import numpy as np
 #: (start corner, end corner) of each edge kind.
 CLOSING_EDGES = ((0, 1), (2, 3))
 PLATE_EDGES = ((1, 2), (3, 0))
+#: Width of a drawn plate edge over that of a closing edge (raster: :func:`plate_thickness`).
+PLATE_WIDTH_RATIO = 2
 
 # cv2.line takes integer points; `shift` fractional bits keep sub-pixel corners (253, 319.7).
 _SHIFT_BITS = 4
@@ -210,8 +212,9 @@ def closing_angle_deg(corners: np.ndarray) -> float:
 
 def plate_thickness(thickness: int) -> int:
     """Raster line width (px) of the plate edges for a closing-edge width ``thickness`` px:
-    twice it, plus one so the bar is odd and symmetric about the edge."""
-    return 2 * thickness + 1
+    :data:`PLATE_WIDTH_RATIO` times it, plus one (OpenCV draws an even width as the odd one
+    above it: 4 px as 5)."""
+    return PLATE_WIDTH_RATIO * thickness + 1
 
 
 def draw_rectangle(image: np.ndarray, corners: np.ndarray, colour: tuple[int, int, int], thickness: int) -> None:
@@ -226,8 +229,8 @@ def draw_rectangle(image: np.ndarray, corners: np.ndarray, colour: tuple[int, in
 
 def edge_segments(corners: np.ndarray, width: float) -> list[tuple[np.ndarray, float]]:
     """The edges of one rectangle (4, 2) as (segment (2, 2) x, y rows, line width) for a vector
-    plot (matplotlib ``linewidth`` units): plate edges first, twice ``width``, then the closing
-    edges ``width``, as :func:`draw_rectangle` draws them."""
+    plot (matplotlib ``linewidth`` units): plate edges first, :data:`PLATE_WIDTH_RATIO` times
+    ``width``, then the closing edges ``width``, as :func:`draw_rectangle` draws them."""
     corners = np.asarray(corners)
-    return [(corners[[a, b]], w) for edges, w in ((PLATE_EDGES, 2.0 * width), (CLOSING_EDGES, width))
-            for a, b in edges]
+    widths = ((PLATE_EDGES, PLATE_WIDTH_RATIO * width), (CLOSING_EDGES, width))
+    return [(corners[[a, b]], w) for edges, w in widths for a, b in edges]
