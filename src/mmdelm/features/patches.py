@@ -28,6 +28,7 @@ import numpy as np
 
 from mmdelm.geometry import RectangleGeometry, rectangle_geometry
 
+
 def crop_affine(geometry: RectangleGeometry) -> tuple[np.ndarray, int, int]:
     """Affine (2, 3) that maps the image onto the rectangle's upright crop, and its (width, height).
 

@@ -20,6 +20,7 @@ from mmdelm.io import atomic_path
 POSITIVE_RGB = (0, 255, 0)
 NEGATIVE_RGB = (255, 0, 0)
 
+
 def _as_rectangles(corners: np.ndarray | None, name: str) -> np.ndarray:
     """(R, 4, 2) float64 view of ``corners``; None or empty gives (0, 4, 2)."""
     if corners is None:
