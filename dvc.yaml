@@ -27,8 +27,7 @@ stages:
       - src/mmdelm/data/download/http.py
       - src/mmdelm/data/download/layout.py
       - src/mmdelm/data/download/prepare.py
-      - src/mmdelm/features/__init__.py
-      - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/synthetic/__init__.py
       - src/mmdelm/synthetic/config.py
@@ -56,8 +55,7 @@ stages:
       - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
-      - src/mmdelm/features/__init__.py
-      - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/report/__init__.py
       - src/mmdelm/report/contact_sheet.py
@@ -85,6 +83,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - ${paths.raw}
     params:
@@ -112,6 +111,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - ${paths.patches}
     params:
@@ -143,6 +143,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -202,6 +203,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -259,6 +261,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -335,6 +338,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -410,11 +414,11 @@ stages:
       - src/mmdelm/detection/scoring.py
       - src/mmdelm/detection/settings.py
       - src/mmdelm/evaluation/__init__.py
-      - src/mmdelm/evaluation/detection.py
       - src/mmdelm/evaluation/staged.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -433,10 +437,8 @@ stages:
       - src/mmdelm/models/preprocessing.py
       - src/mmdelm/models/registry.py
       - src/mmdelm/models/scratch.py
-      - src/mmdelm/predict.py
       - src/mmdelm/profiling.py
-      - src/mmdelm/report/__init__.py
-      - src/mmdelm/report/contact_sheet.py
+      - src/mmdelm/shipping.py
       - ${paths.patches}
       - ${paths.metrics}/download.json
     params:
@@ -477,11 +479,11 @@ stages:
       - src/mmdelm/detection/scoring.py
       - src/mmdelm/detection/settings.py
       - src/mmdelm/evaluation/__init__.py
-      - src/mmdelm/evaluation/detection.py
       - src/mmdelm/evaluation/staged.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -502,8 +504,7 @@ stages:
       - src/mmdelm/models/scratch.py
       - src/mmdelm/predict.py
       - src/mmdelm/profiling.py
-      - src/mmdelm/report/__init__.py
-      - src/mmdelm/report/contact_sheet.py
+      - src/mmdelm/shipping.py
       - ${paths.model}
       - ${paths.cornell_real}
     params:
@@ -539,6 +540,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -598,6 +600,7 @@ stages:
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
+      - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/models/__init__.py
       - src/mmdelm/models/_base.py
@@ -618,7 +621,6 @@ stages:
       - src/mmdelm/models/scratch.py
       - src/mmdelm/profiling.py
       - src/mmdelm/report/__init__.py
-      - src/mmdelm/report/contact_sheet.py
       - src/mmdelm/report/figures/__init__.py
       - src/mmdelm/report/figures/bars.py
       - src/mmdelm/report/figures/detections.py

@@ -17,7 +17,7 @@ offending file's path (``<path>: line N: ...`` for a bad line); a missing file i
 FileNotFoundError naming it. Numbers in text files are decimals or NaN (:data:`NAN_SPELLINGS`).
 Rectangles are returned as written, and a rectangle that cannot be read as a
 :class:`FormatProblem` (:func:`read_rectangle_file`); which of them can be used is the validity
-rule of :func:`mmdelm.features.patches.rectangle_problem`.
+rule of :func:`mmdelm.geometry.rectangle_problem`.
 """
 
 from __future__ import annotations
@@ -291,7 +291,7 @@ def read_rectangle_file(path: PathLike) -> RectangleFile:
     BOM, trailing spaces and blank lines; an empty file holds no rectangle. Numbers are
     decimals or NaN (the ``NaN`` rectangles of some releases are returned as written: whether
     a rectangle can be used is the validity rule of
-    :func:`mmdelm.features.patches.rectangle_problem`). A line that is not two numbers spoils
+    :func:`mmdelm.geometry.rectangle_problem`). A line that is not two numbers spoils
     its own rectangle only, and so does a last rectangle of fewer than 4 lines: each is a
     :class:`FormatProblem` naming its line, for the caller to skip or raise.
     """

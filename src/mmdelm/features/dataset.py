@@ -24,7 +24,8 @@ from mmdelm.data.cornell import (
     read_z_txt,
 )
 from mmdelm.config import ON_PROBLEM
-from mmdelm.features.patches import PROBLEM_KINDS, PatchSettings, extract_patch, rectangle_problem, rgb_to_yuv
+from mmdelm.features.patches import PatchSettings, extract_patch, rgb_to_yuv
+from mmdelm.geometry import PROBLEM_KINDS, rectangle_problem
 from mmdelm.io import write_npz
 
 log = logging.getLogger(__name__)
@@ -86,7 +87,7 @@ def _valid_rectangles(
     files: SampleFiles, sample: Sample, on_invalid_rectangle: str, tally: _Tally
 ) -> list[tuple[int, np.ndarray]]:
     """(label, (4, 2) corners) of the sample's rectangles that pass the validity rule of
-    :func:`mmdelm.features.patches.rectangle_problem`, positives first.
+    :func:`mmdelm.geometry.rectangle_problem`, positives first.
 
     A rectangle its file could not give (a malformed line, an incomplete last rectangle) or that
     fails the rule raises CornellFormatError naming its file and line at the first such one in
@@ -133,7 +134,7 @@ def extract_patches(
     An image without rectangles (no ``cpos``/``cneg`` file, or empty ones: it has no ``z.txt``
     line either) contributes nothing and is counted. Images without depth are skipped with a warning
     (``on_missing_depth="skip"``) or raise :class:`MissingDepthError` (``"error"``). Every
-    rectangle is checked by :func:`mmdelm.features.patches.rectangle_problem` before its patch is
+    rectangle is checked by :func:`mmdelm.geometry.rectangle_problem` before its patch is
     cut; a failing one, and one its file could not give, is skipped with a warning naming its
     file and line and counted (``on_invalid_rectangle="skip"``), or raises CornellFormatError
     saying the same (``"error"``).
