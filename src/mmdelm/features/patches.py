@@ -35,6 +35,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from mmdelm import exactmath as em
+
 #: Shortest allowed side of a rectangle (px): a thinner one has no pixel to sample across it.
 MIN_SIDE_PX = 1.0
 #: Smallest allowed area (px^2) of the corner quadrilateral: below it the corners are collinear.
@@ -74,8 +76,8 @@ def rectangle_problem(
         raise ValueError(f"expected (4, 2) corners, got shape {corners.shape}")
     if not np.isfinite(corners).all():
         return RectangleProblem("non_finite", f"non-finite corner coordinates {corners.tolist()}")
-    opening = float(np.hypot(*(corners[1] - corners[0])))
-    plate_length = float(np.hypot(*(corners[2] - corners[1])))
+    opening = float(em.hypot(*(corners[1] - corners[0])))
+    plate_length = float(em.hypot(*(corners[2] - corners[1])))
     if min(opening, plate_length) < MIN_SIDE_PX:
         return RectangleProblem(
             "degenerate",
@@ -134,8 +136,8 @@ def rectangle_geometry(corners: np.ndarray) -> RectangleGeometry:
         mirrored=bool(closing[0] * plate[1] - closing[1] * plate[0] < 0),
         centre=(float(centre[0]), float(centre[1])),
         angle=float(np.arctan2(closing[1], closing[0])),
-        opening=float(np.hypot(*closing)),
-        plate_length=float(np.hypot(*plate)),
+        opening=float(em.hypot(*closing)),
+        plate_length=float(em.hypot(*plate)),
     )
 
 
@@ -147,7 +149,8 @@ def rectangle_corners(
     ``opening`` |p0p1| and ``plate_length`` |p1p2| in px; p1->p2 turns clockwise on screen
     from p0->p1 (counter-clockwise when ``mirrored``)."""
     c = np.asarray(centre, dtype=np.float64)
-    along = np.array([np.cos(angle), np.sin(angle)])
+    sin, cos = em.sincos(angle)  # reproducible: the synthetic generator writes these corners
+    along = np.array([cos, sin])
     # +90 degrees in image axes (y down) is a clockwise turn on screen.
     across = np.array([-along[1], along[0]]) * (-1.0 if mirrored else 1.0)
     half_open, half_plate = opening / 2, plate_length / 2

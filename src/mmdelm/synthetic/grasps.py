@@ -33,9 +33,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import cv2
 import numpy as np
 
+from mmdelm import exactmath as em
 from mmdelm.features.patches import rectangle_corners, rectangle_geometry
 
 
@@ -76,9 +79,10 @@ def label_grasp(
     """Label one rectangle from the true surface height above the table (m) and object mask."""
     geometry = rectangle_geometry(corners)
     centre, opening, plate_length = geometry.centre, geometry.opening, geometry.plate_length
-    a = np.array([np.cos(geometry.angle), np.sin(geometry.angle)])
     p = np.asarray(corners, np.float64).reshape(4, 2)
-    # plate direction as drawn (p1->p2), whichever handedness the rectangle has
+    # closing (p0->p1) and plate (p1->p2, whichever handedness) directions from the corners
+    # themselves: a division, where cos/sin of the angle would need libm
+    a = (p[1] - p[0]) / opening
     b = (p[2] - p[1]) / max(plate_length, 1e-9)
     hw = opening / 2
     s = np.arange(-hw - rules.plate_thickness_px, hw + rules.plate_thickness_px + 1e-9, 1.0)
@@ -132,7 +136,7 @@ def _stable_contacts(high, interior, s, q, plate_length, rules: GraspRules) -> b
     end = plate_length / 2 - 1.5
     if (np.abs(left) >= end).all() or (np.abs(right) >= end).all():
         return False
-    slack = (s_hi - s_lo) * np.tan(np.radians(rules.friction_deg))
+    slack = (s_hi - s_lo) * em.tan(math.radians(rules.friction_deg))
     return bool(left.max() + slack >= right.min() and right.max() + slack >= left.min())
 
 
@@ -151,15 +155,24 @@ class RectangleSampling:
     border_px: float = 2.0  # corners keep this far inside the image
 
 
+#: Candidates whose centres are within 4 px, openings within 6 px and closing lines within this
+#: cosine (12 degrees) of an accepted one are near duplicates.
+_DUPLICATE_COS = em.cos(math.radians(12))
+
+
 def _principal_axes(mask: np.ndarray) -> tuple[float, float]:
-    """Angle (radians, image coords) of the mask's major axis and its elongation (>= 1)."""
+    """Angle (radians, image coords, in (-pi/2, pi/2]) of the mask's major axis and its
+    elongation (>= 1), from the pixel covariance in closed form (no BLAS, no LAPACK)."""
     ys, xs = np.nonzero(mask)
     if xs.size < 5:
         return 0.0, 1.0
-    cov = np.cov(np.stack([xs, ys]).astype(np.float64))
-    evals, evecs = np.linalg.eigh(cov)
-    major = evecs[:, 1]
-    return float(np.arctan2(major[1], major[0])), float(np.sqrt(max(evals[1], 1e-9) / max(evals[0], 1e-9)))
+    dx, dy = xs - xs.mean(), ys - ys.mean()
+    n = xs.size - 1
+    cxx, cyy, cxy = np.sum(dx * dx) / n, np.sum(dy * dy) / n, np.sum(dx * dy) / n
+    half_diff = (cxx - cyy) / 2
+    root = np.sqrt(half_diff * half_diff + cxy * cxy)
+    major, minor = (cxx + cyy) / 2 + root, (cxx + cyy) / 2 - root
+    return em.atan2(2 * cxy, cxx - cyy) / 2, float(np.sqrt(max(major, 1e-9) / max(minor, 1e-9)))
 
 
 def _section_run(height, mask, centre, a, rules: GraspRules, span: float = 70.0):
@@ -218,7 +231,8 @@ def propose(rng, height, mask, obj_pixels, ring_pixels, axis, elong, want_positi
         angle = rng.uniform(0, np.pi)
     if rng.random() < 0.5:
         angle += np.pi  # either corner order along the closing line
-    a = np.array([np.cos(angle), np.sin(angle)])
+    sin, cos = em.sincos(angle)
+    a = np.array([cos, sin])
     if kind == "off_object" and len(ring_pixels):
         centre = ring_pixels[rng.integers(len(ring_pixels))].astype(np.float64)
         opening = rng.uniform(o_lo, o_hi)
@@ -260,7 +274,7 @@ def sample_rectangles(
     ring_pixels = np.argwhere(ring)[:, ::-1]
     axis, elong = _principal_axes(mask)
     budget = sampling.tries_per_rectangle * max(n_positive + n_negative, 1)
-    accepted: list[tuple[np.ndarray, float, float]] = []
+    accepted: list[tuple[np.ndarray, np.ndarray, float]] = []  # centre, closing direction, opening
     for _ in range(budget):
         need_pos, need_neg = len(pos) < n_positive, len(neg) < n_negative
         if not (need_pos or need_neg):
@@ -272,10 +286,11 @@ def sample_rectangles(
         if not _inside(corners, mask.shape, sampling.border_px):
             continue
         geometry = rectangle_geometry(corners)
-        c, ang, op = np.asarray(geometry.centre), geometry.angle, geometry.opening
-        if any(np.hypot(*(c - c2)) < 4 and abs(op - op2) < 6 and
-               abs(((ang - ang2 + np.pi / 2) % np.pi) - np.pi / 2) < np.radians(12)
-               for c2, ang2, op2 in accepted):
+        c, op = np.asarray(geometry.centre), geometry.opening
+        d = (corners[1] - corners[0]) / op
+        # closing lines within 12 degrees: |cos| of the angle between them above cos(12 deg)
+        if any(np.sum((c - c2) ** 2) < 16 and abs(op - op2) < 6 and abs(np.sum(d * d2)) > _DUPLICATE_COS
+               for c2, d2, op2 in accepted):
             continue  # near duplicate
         verdict = label_grasp(height, mask, corners, rules)
         if verdict.positive and need_pos:
@@ -285,5 +300,5 @@ def sample_rectangles(
             reasons.append(verdict.reason)
         else:
             continue
-        accepted.append((c, ang, op))
+        accepted.append((c, d, op))
     return pos, neg, reasons

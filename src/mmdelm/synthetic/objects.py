@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from mmdelm import exactmath as em
+
 RES_M = 0.001  # local grid resolution (about 0.8 px at 0.65 m)
 PAD_M = 0.004  # empty border around every model
 
@@ -231,7 +233,7 @@ def rounded_rect_sdf(U, V, half_u, half_v, radius):
     radius = min(radius, half_u, half_v)
     qx = np.abs(U) - (half_u - radius)
     qy = np.abs(V) - (half_v - radius)
-    outside = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0))
+    outside = em.hypot(np.maximum(qx, 0), np.maximum(qy, 0))
     inside = np.minimum(np.maximum(qx, qy), 0)
     return outside + inside - radius
 
@@ -254,7 +256,7 @@ def shape_cylinder_standing(U, V, r, H, aspect=1.0, cap_r=0.0, cap_h=0.0, bevel=
     h = _bevelled(sdf, H, bevel)
     part = np.zeros(h.shape, np.uint8)
     if cap_h > 0:
-        rc = np.hypot(U, V) / (rv * cap_r)  # a round cap / neck on top
+        rc = em.hypot(U, V) / (rv * cap_r)  # a round cap / neck on top
         cap = _bevelled((rc - 1.0) * rv * cap_r, H + cap_h, 0.002)
         part[cap > H] = SECONDARY
         h = np.maximum(h, cap)
@@ -266,7 +268,7 @@ def shape_cylinder_lying(U, V, r, L, cap=0.0):
     end = min(0.004, r)
     du = np.maximum(np.abs(U) - (L / 2 - end), 0.0)
     # cross-section radius shrinks over the last `end` metres (rounded ends)
-    rr = np.sqrt(np.maximum(r**2 - np.maximum(du, 0) ** 2 * (r / end) ** 2, 0.0))
+    rr = np.sqrt(np.maximum(r * r - np.maximum(du, 0) ** 2 * ((r / end) * (r / end)), 0.0))
     inside = (np.abs(U) <= L / 2) & (np.abs(V) < rr)
     h = np.where(inside, r + np.sqrt(np.maximum(rr**2 - V**2, 0.0)), 0.0).astype(np.float32)
     part = np.zeros(h.shape, np.uint8)
@@ -286,14 +288,14 @@ def shape_sphere(U, V, r, aspect=1.0, squash=1.0):
 
 def shape_bowl(U, V, R, H, t, b, p, handle=0.0, inverted=0.0):
     """Hollow vessel: rim of thickness t at height H, inside rising from b (centre) as r^p."""
-    r = np.hypot(U, V)
+    r = em.hypot(U, V)
     r_in = R - t
-    inner = b + (H - b) * np.clip(r / r_in, 0, 1) ** p
+    inner = b + (H - b) * em.power(np.clip(r / r_in, 0, 1), p)
     rim = _bevelled(r - R, H, 0.0015)
     h = np.where(r <= r_in, np.minimum(inner, H), rim).astype(np.float32)
     part = np.where(r <= r_in, INTERIOR, RIM).astype(np.uint8)
     if inverted:  # a frisbee: a domed top with a lip; grasp at the rim
-        dome = H - (H - b * 8) * np.clip(r / R, 0, 1) ** p
+        dome = H - (H - b * 8) * em.power(np.clip(r / R, 0, 1), p)
         h = np.where(r <= R, np.maximum(dome, rim * 0.9), 0).astype(np.float32)
         part[:] = BODY
     if handle:
@@ -321,7 +323,7 @@ def shape_tool(U, V, L, Lh, Wh, Hh, head, Wb, Hb, Lb=0.0):
         rs = Wb / 2
         inside = (U > u1 - 0.002) & (U < L / 2) & (np.abs(V) < rs)
         axis = Hh / 2
-        hd = np.where(inside, axis + np.sqrt(np.maximum(rs**2 - V**2, 0)), 0.0)
+        hd = np.where(inside, axis + np.sqrt(np.maximum(rs * rs - V**2, 0)), 0.0)
     elif head == 1:  # flat blade (spatula) or a bar across (squeegee)
         Lb = Lb if Lb > 0 else L - Lh - 0.02
         neck = np.where((U > u1 - 0.003) & (U < L / 2 - Lb + 0.003) & (np.abs(V) < 0.006), 0.006, 0.0)
@@ -331,7 +333,7 @@ def shape_tool(U, V, L, Lh, Wh, Hh, head, Wb, Hb, Lb=0.0):
         Lb = L - Lh - 0.03
         neck = np.where((U > u1 - 0.003) & (U < L / 2 - Lb + 0.004) & (np.abs(V) < 0.005), 0.007, 0.0)
         e = ((U - (L / 2 - Lb / 2)) / (Lb / 2)) ** 2 + (V / (Wb / 2)) ** 2
-        bowl = np.where(e < 1, Hb - 0.6 * Hb * np.clip(1 - e, 0, 1) ** 0.7, 0.0)
+        bowl = np.where(e < 1, Hb - 0.6 * Hb * em.power(np.clip(1 - e, 0, 1), 0.7), 0.0)
         hd = np.maximum(neck, bowl)
     elif head == 3:  # brush head: a block with bristles
         Lb = L - Lh
@@ -342,7 +344,7 @@ def shape_tool(U, V, L, Lh, Wh, Hh, head, Wb, Hb, Lb=0.0):
         neck = np.where((U > u1 - 0.003) & (U < L / 2 - Lb + 0.003) & (np.abs(V) < 0.005), Hh * 0.7, 0.0)
         du, dv = U - (L / 2 - Lb / 2), V
         sdf_b = rounded_rect_sdf(du, dv, Lb / 2, Wb / 2, Wb / 4)
-        holes = (np.cos(du * 2 * np.pi / 0.012) * np.cos(dv * 2 * np.pi / 0.012)) > 0.4
+        holes = (em.cos(du * 2 * np.pi / 0.012) * em.cos(dv * 2 * np.pi / 0.012)) > 0.4
         hd = np.maximum(neck, np.where((sdf_b < 0) & ~holes, Hb, 0.0))
     part[(hd > handle)] = SECONDARY
     return np.maximum(handle, hd).astype(np.float32), part
@@ -358,7 +360,7 @@ def shape_flat(U, V, L, W, H, shape):
     h = _bevelled(sdf, H, 0.0015)
     part = np.zeros(h.shape, np.uint8)
     if shape == 1:  # bottle opener: a hole near one end, darker tip
-        hole = np.hypot(U - (L / 2 - W / 2), V) < W * 0.28
+        hole = em.hypot(U - (L / 2 - W / 2), V) < W * 0.28
         h[hole] = 0
         part[U > L / 4] = SECONDARY
     return h, part
@@ -416,7 +418,7 @@ def smooth_noise(rng: np.random.Generator, shape: tuple[int, int], scale: float)
     h, w = shape
     sh, sw = max(2, int(np.ceil(h / max(scale, 1.0))) + 2), max(2, int(np.ceil(w / max(scale, 1.0))) + 2)
     small = rng.standard_normal((sh, sw), dtype=np.float32)
-    big = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+    big = em.resize(small, (h, w)).astype(np.float32)
     std = float(big.std())
     return (big - big.mean()) / (std if std > 0 else 1.0)
 
@@ -454,7 +456,7 @@ def paint(rng, U, V, part, height, pattern: str, colours: list[np.ndarray], amou
         body[band] = c0 + amount * (c1 - c0)
         # rows of "text": small dark marks inside the band
         pitch = rng.uniform(0.004, 0.008)
-        text = (np.sin(U * 2 * np.pi / 0.0035 + 1.7 * np.floor(V / pitch)) > 0.3) & (
+        text = (em.sin(U * 2 * np.pi / 0.0035 + 1.7 * np.floor(V / pitch)) > 0.3) & (
             (V / pitch) % 1.0 < 0.45
         ) & band & (np.abs(V) < 0.4 * float(V.max()))
         text &= smooth_noise(rng, shape, 6) > -0.3
@@ -470,14 +472,18 @@ def paint(rng, U, V, part, height, pattern: str, colours: list[np.ndarray], amou
             body[red] = c0 + amount * (np.array([0.8, 0.15, 0.1], np.float32) - c0)
     elif pattern == "seams":  # baseball: two red curved seams
         r = float(U.max())
-        seam = np.abs(V - 0.45 * r * np.sin(U / r * np.pi * 1.2)) < 0.0012
-        seam |= np.abs(U - 0.45 * r * np.sin(V / r * np.pi * 1.2)) < 0.0012
+        seam = np.abs(V - 0.45 * r * em.sin(U / r * np.pi * 1.2)) < 0.0012
+        seam |= np.abs(U - 0.45 * r * em.sin(V / r * np.pi * 1.2)) < 0.0012
         body[seam & (height > 0)] = c0 + amount * (np.array([0.75, 0.1, 0.1], np.float32) - c0)
     # "plain" and "two_tone": one colour for the body (the second comes from the part map)
     if sides_only:
-        foot = (height > 0).astype(np.uint8)
-        dist = cv2.distanceTransform(np.pad(foot, 1), cv2.DIST_L2, 3)[1:-1, 1:-1] * RES_M
-        body = np.where((dist < 0.0025)[..., None], body, plain)
+        # within 2.5 mm of the outline: the background dilated by a disc (an integer max,
+        # where cv2.distanceTransform sums floats)
+        r = 0.0025 / RES_M
+        off = np.arange(-int(r), int(r) + 1)
+        disc = (off[:, None] ** 2 + off[None, :] ** 2 < r * r).astype(np.uint8)
+        wall = cv2.dilate(np.pad((height <= 0).astype(np.uint8), 1, constant_values=1), disc)[1:-1, 1:-1]
+        body = np.where(wall.astype(bool)[..., None], body, plain)
     albedo = body * (1 + 0.015 * rng.standard_normal(shape, dtype=np.float32))[..., None]
     secondary = part == SECONDARY
     albedo[secondary] = (c0 + amount * (c1 - c0)) * (

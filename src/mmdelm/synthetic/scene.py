@@ -11,25 +11,28 @@ sensor in metres, which is what the Kaggle TIFFs hold and what
 A *backdrop* (one per background id, i.e. per recording session) holds everything static: the
 camera, the table (foam board, cloth or wood) with its texture and uneven lighting, the floor
 and a board behind the table. An object is a 2.5-D height map (:mod:`mmdelm.synthetic.objects`);
-it is rotated onto a world-aligned grid and ray cast per pixel: for a stack of heights ``z_k`` the
-plane ``Z = z_k`` maps to the image by a homography, so each level is one ``cv2.warpPerspective``
-of the height grid; the first level where the grid is at least that high is the hit, refined by
-bisection. Shading is Lambertian from the height-map normals plus ambient light, soft cast
+it is rotated onto a world-aligned grid and ray cast per pixel: for a stack of heights ``z_k``
+each pixel's ray is followed to the plane ``Z = z_k`` and the height grid looked up there; the
+first level where the grid is at least that high is the hit, refined by bisection. Shading is Lambertian from the height-map normals plus ambient light, soft cast
 shadows from a height-field shadow test, ambient occlusion at contacts and in cavities, and a
 highlight on shiny / transparent objects. Sensor models: RGB blur and noise; depth noise growing
 with distance, disparity quantisation, holes at depth discontinuities, the projector's shadow
 beside objects, random dropouts, and material-dependent loss over dark, shiny and transparent
 objects.
+
+Every number here is computed with :mod:`mmdelm.exactmath` (no libm transcendental, BLAS product
+or OpenCV float filter), so the files are the same bytes on every machine; OpenCV draws only on
+integer paths (``ellipse``, ``dilate`` of uint8 masks).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from statistics import NormalDist
 
 import cv2
 import numpy as np
 
+from mmdelm import exactmath as em
 from mmdelm.data.cornell import IMAGE_HEIGHT, IMAGE_WIDTH
 from mmdelm.synthetic.objects import ObjectModel, hsv, smooth_noise
 
@@ -71,16 +74,16 @@ class Camera:
     @property
     def ray_matrix(self) -> np.ndarray:
         """World direction of pixel (u, v, 1), scaled so that its camera-z component is 1."""
-        return self.rotation @ self.k_inv
+        return em.matmul(self.rotation, self.k_inv)
 
     def rays(self) -> np.ndarray:
         u, v = np.meshgrid(np.arange(self.width), np.arange(self.height))
         pix = np.stack([u, v, np.ones_like(u)], axis=-1).astype(np.float64)
-        return (pix @ self.ray_matrix.T).astype(np.float32)
+        return em.matmul(pix, self.ray_matrix.T).astype(np.float32)
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates (N, 2) and camera z (N,) of world points (N, 3)."""
-        cam = (np.asarray(points, np.float64) - self.position) @ self.rotation
+        cam = em.matmul(np.asarray(points, np.float64) - self.position, self.rotation)
         z = cam[:, 2]
         uv = np.stack([self.fx * cam[:, 0] / z + self.cx, self.fy * cam[:, 1] / z + self.cy], axis=1)
         return uv, z
@@ -88,14 +91,14 @@ class Camera:
 
 def make_camera(height_m: float, tilt_deg: float, roll_deg: float = 0.0, yaw_deg: float = 0.0) -> Camera:
     """Camera at (0, 0, height) looking down, tilted forward (+Y) by ``tilt_deg``."""
-    t, r, y = np.radians([tilt_deg, roll_deg, yaw_deg])
-    z_c = np.array([0.0, np.sin(t), -np.cos(t)])
+    (st, sr, sy), (ct, cr, cy) = em.sincos(np.radians([tilt_deg, roll_deg, yaw_deg]))
+    z_c = np.array([0.0, st, -ct])
     x_c = np.array([1.0, 0.0, 0.0])
     y_c = np.cross(z_c, x_c)
-    x_r = np.cos(r) * x_c + np.sin(r) * y_c
-    y_r = -np.sin(r) * x_c + np.cos(r) * y_c
-    rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
-    rot = rz @ np.stack([x_r, y_r, z_c], axis=1)
+    x_r = cr * x_c + sr * y_c
+    y_r = -sr * x_c + cr * y_c
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    rot = em.matmul(rz, np.stack([x_r, y_r, z_c], axis=1))
     return Camera(position=np.array([0.0, 0.0, height_m]), rotation=rot)
 
 
@@ -159,7 +162,7 @@ def _speckles(rng, img: np.ndarray, n: int, strength: float, size: tuple[float, 
         a, b = rng.uniform(*size), rng.uniform(0.6, 2.0)
         cv2.ellipse(mask, (cx, cy), (max(1, int(a)), max(1, int(b))), float(rng.uniform(0, 180)), 0,
                     360, float(rng.uniform(0.3, 1.0)), -1)
-    mask = cv2.GaussianBlur(mask, (0, 0), 0.8)
+    mask = em.gaussian_blur(mask, 0.8)
     return img * (1 - strength * mask)[..., None]
 
 
@@ -176,29 +179,27 @@ def _table_texture(rng, style: str, shape) -> tuple[np.ndarray, np.ndarray]:
         img = np.broadcast_to(base, (h, w, 3)).astype(np.float32)
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
         period = rng.uniform(2.2, 3.5)
-        ang = rng.uniform(0, np.pi)
-        a = np.cos(ang) * xx + np.sin(ang) * yy
-        b = -np.sin(ang) * xx + np.cos(ang) * yy
-        weave = np.sin(2 * np.pi * a / period) * np.sin(2 * np.pi * b / period)
+        sa, ca = em.sincos(rng.uniform(0, np.pi))
+        a = ca * xx + sa * yy
+        b = -sa * xx + ca * yy
+        weave = em.sin(2 * np.pi * a / period) * em.sin(2 * np.pi * b / period)
         # soft folds: stretched along one direction
         small = smooth_noise(rng, (max(4, h // 25), max(4, w // 100)), 2)
-        folds = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+        folds = em.resize(small, (h, w))
         if rng.random() < 0.5:
-            folds = cv2.resize(smooth_noise(rng, (max(4, h // 100), max(4, w // 25)), 2), (w, h),
-                               interpolation=cv2.INTER_CUBIC)
+            folds = em.resize(smooth_noise(rng, (max(4, h // 100), max(4, w // 25)), 2), (h, w))
         var = 1 + 0.02 * weave + 0.025 * folds + 0.015 * smooth_noise(rng, shape, 1.5)
         img = img * var[..., None]
     else:  # wood
         base = hsv(rng.uniform(0.07, 0.11), rng.uniform(0.3, 0.5), rng.uniform(0.65, 0.85))
         img = np.broadcast_to(base, (h, w, 3)).astype(np.float32)
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-        ang = rng.uniform(-0.2, 0.2)
-        a = -np.sin(ang) * xx + np.cos(ang) * yy
+        sa, ca = em.sincos(rng.uniform(-0.2, 0.2))
+        a = -sa * xx + ca * yy
         warp = 0.5 * smooth_noise(rng, shape, 120) + 0.15 * smooth_noise(rng, shape, 25)
-        grain = np.sin(2 * np.pi * (a / rng.uniform(3, 7) + warp))
+        grain = em.sin(2 * np.pi * (a / rng.uniform(3, 7) + warp))
         # streaks along the grain (x): noise stretched 30x along x
-        streaks = cv2.resize(smooth_noise(rng, (max(4, h // 2), max(4, w // 60)), 1), (w, h),
-                             interpolation=cv2.INTER_CUBIC)
+        streaks = em.resize(smooth_noise(rng, (max(4, h // 2), max(4, w // 60)), 1), (h, w))
         var = (1 + 0.03 * grain + 0.03 * streaks + 0.02 * smooth_noise(rng, shape, 60)
                + 0.01 * smooth_noise(rng, shape, 1.5))
         img = img * var[..., None]
@@ -329,8 +330,8 @@ class Lighting:
 
     @property
     def direction(self) -> np.ndarray:
-        ce = np.cos(self.elevation)
-        return np.array([ce * np.cos(self.azimuth), ce * np.sin(self.azimuth), np.sin(self.elevation)])
+        (se, sa), (ce, ca) = em.sincos([self.elevation, self.azimuth])
+        return np.array([ce * ca, ce * sa, se])
 
 
 def sample_lighting(rng: np.random.Generator) -> Lighting:
@@ -355,14 +356,14 @@ def sample_pose(rng: np.random.Generator, backdrop: Backdrop, obj: ObjectModel) 
     """Object near the image centre, fully on the table, fully in view."""
     cam = backdrop.camera
     nv, nu = obj.height.shape
-    radius = 0.5 * np.hypot(nu, nv) * obj.res
+    radius = 0.5 * em.hypot(nu, nv) * obj.res
     xl, xr, yn, yf = backdrop.table_rect
     fallback = None
     for attempt in range(30):
         spread = 0.2 if attempt < 20 else 0.05
         u = rng.uniform(0.5 - spread, 0.5 + spread) * cam.width
         v = rng.uniform(0.5 - spread, 0.5 + spread * 1.1) * cam.height
-        d = cam.ray_matrix @ np.array([u, v, 1.0])
+        d = em.matmul(cam.ray_matrix, np.array([u, v, 1.0]))
         s = cam.position[2] / -d[2]
         x, y = cam.position[0] + s * d[0], cam.position[1] + s * d[1]
         yaw = float(rng.uniform(-np.pi, np.pi))
@@ -404,36 +405,34 @@ def place_on_grid(obj: ObjectModel, pose: Pose, light: Lighting) -> WorldGrid:
     res = obj.res
     nv, nu = obj.height.shape
     hmax = max(obj.max_height, 1e-4)
-    radius = 0.5 * np.hypot(nu, nv) * res
-    tan_e = np.tan(light.elevation)
+    radius = 0.5 * em.hypot(nu, nv) * res
+    tan_e = em.tan(light.elevation)
     reach = min(hmax / tan_e, 0.15)
     pad = reach + 3 * light.softness_m + 0.01
     half = radius + pad
     n = int(np.ceil(2 * half / res)) + 1
     x0 = pose.x - (n - 1) / 2 * res
     y0 = pose.y - (n - 1) / 2 * res
-    c, s = np.cos(pose.yaw), np.sin(pose.yaw)
+    s, c = em.sincos(pose.yaw)
     ox, oy = (x0 - pose.x) / res, (y0 - pose.y) / res
     m = np.array(
         [[c, s, c * ox + s * oy + (nu - 1) / 2], [-s, c, -s * ox + c * oy + (nv - 1) / 2]],
         dtype=np.float64,
     )
-    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    border = dict(borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    height = cv2.warpAffine(obj.height, m, (n, n), flags=flags, **border)
-    albedo = cv2.warpAffine(obj.albedo, m, (n, n), flags=flags, **border)
+    height = em.warp_affine_linear(obj.height, m, (n, n))
+    albedo = em.warp_affine_linear(obj.albedo, m, (n, n))
     foot = height > 3e-4
     height = np.where(foot, height, 0).astype(np.float32)
     # normals from the lightly smoothed height field (walls come out nearly horizontal)
-    hs = cv2.GaussianBlur(height, (0, 0), 0.8)
-    gx = cv2.Sobel(hs, cv2.CV_32F, 1, 0, ksize=3) / (8 * res)
-    gy = cv2.Sobel(hs, cv2.CV_32F, 0, 1, ksize=3) / (8 * res)
+    hs = em.gaussian_blur(height, 0.8)
+    gx = em.sobel(hs, 1) / (8 * res)
+    gy = em.sobel(hs, 0) / (8 * res)
     normal = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1)
     normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
     shadow = _cast_shadow(height, res, light, reach)
     # ambient occlusion: contact shadow on the table, darker cavities (cup insides)
-    fp = cv2.GaussianBlur(foot.astype(np.float32), (0, 0), 0.004 / res)
-    cav = np.clip((cv2.GaussianBlur(height, (0, 0), 0.008 / res) - height) / 0.03, 0, 1)
+    fp = em.gaussian_blur(foot.astype(np.float32), 0.004 / res)
+    cav = np.clip((em.gaussian_blur(height, 0.008 / res) - height) / 0.03, 0, 1)
     ao = np.where(foot, 1 - 0.45 * cav, 1 - 0.3 * fp).astype(np.float32)
     core = (pose.x - radius, pose.x + radius, pose.y - radius, pose.y + radius)
     return WorldGrid(x0, y0, res, height, albedo.astype(np.float32), normal.astype(np.float32),
@@ -451,8 +450,8 @@ def _cast_shadow(height: np.ndarray, res: float, light: Lighting, reach: float) 
     h2 = hp.reshape(ny2, f, nx2, f).max(axis=(1, 3))
     step = f * res
     n_steps = int(np.ceil(reach / step))
-    ca, sa = np.cos(light.azimuth), np.sin(light.azimuth)
-    tan_e = np.tan(light.elevation)
+    sa, ca = em.sincos(light.azimuth)
+    tan_e = em.tan(light.elevation)
     r = n_steps + 1
     padded = np.pad(h2, r)
     shadow = np.zeros(h2.shape, bool)
@@ -460,9 +459,9 @@ def _cast_shadow(height: np.ndarray, res: float, light: Lighting, reach: float) 
         dx, dy = int(round(k * ca)), int(round(k * sa))
         shifted = padded[r + dy : r + dy + ny2, r + dx : r + dx + nx2]
         shadow |= shifted > h2 + k * step * tan_e + 5e-4
-    full = cv2.resize(shadow.astype(np.float32), (nx2 * f, ny2 * f), interpolation=cv2.INTER_LINEAR)[:ny, :nx]
+    full = em.resize(shadow, (ny2 * f, nx2 * f), cubic=False)[:ny, :nx].astype(np.float32)
     sigma = max(light.softness_m / res, 0.5)
-    return cv2.GaussianBlur(full, (0, 0), sigma).astype(np.float32)
+    return em.gaussian_blur(full, sigma)
 
 
 # --------------------------------------------------------------------------------------------
@@ -480,17 +479,6 @@ def _bbox(cam: Camera, xs, ys, zs, margin: int = 2) -> tuple[int, int, int, int]
     if u1 <= u0 or v1 <= v0:
         return None
     return u0, u1, v0, v1
-
-
-def _plane_homography(cam: Camera, grid: WorldGrid, z: float, u0: int, v0: int) -> np.ndarray:
-    """Homography from bbox pixel (col, row) to grid (col, row) through the plane Z = z."""
-    m = cam.ray_matrix
-    c = cam.position
-    rx, ry, rz = m[0], m[1], m[2]
-    mz = np.stack([-c[0] * rz + (c[2] - z) * rx, -c[1] * rz + (c[2] - z) * ry, -rz])
-    a = np.array([[1 / grid.res, 0, -grid.x0 / grid.res], [0, 1 / grid.res, -grid.y0 / grid.res], [0, 0, 1]])
-    t = np.array([[1, 0, u0], [0, 1, v0], [0, 0, 1]], dtype=np.float64)
-    return a @ mz @ t
 
 
 def _sample(grid_arr: np.ndarray, grid: WorldGrid, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -527,19 +515,19 @@ def ray_cast(cam: Camera, rays: np.ndarray, grid: WorldGrid) -> Hits | None:
     bw, bh = u1 - u0, v1 - v0
     n_levels = int(np.clip(np.ceil(hmax / 0.0015), 8, 140))
     dz_level = hmax / n_levels
+    c = cam.position
+    box = rays[v0:v1, u0:u1].astype(np.float64)
+    # where each ray crosses the plane Z = z: c + (c_z - z) * t, t = ray / -ray_z
+    tx, ty = box[..., 0] / -box[..., 2], box[..., 1] / -box[..., 2]
     level = np.full((bh, bw), -1, np.int32)
     for k in range(n_levels):
         z = hmax - k * dz_level
-        hk = cv2.warpPerspective(
-            grid.height, _plane_homography(cam, grid, z, u0, v0), (bw, bh),
-            flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT, borderValue=0,
-        )
-        new = (level < 0) & (hk >= z - 1e-7) & (hk > 3e-4)
-        level[new] = k
+        open_ = np.flatnonzero(level < 0)  # rays without a hit yet
+        hk = _sample(grid.height, grid, c[0] + (c[2] - z) * tx.flat[open_], c[1] + (c[2] - z) * ty.flat[open_])
+        level.flat[open_[(hk >= z - 1e-7) & (hk > 3e-4)]] = k
     mask = level >= 0
     vi, ui = np.nonzero(mask)
-    r = rays[v0:v1, u0:u1][vi, ui].astype(np.float64)
-    c = cam.position
+    r = box[vi, ui]
     lo = hmax - level[vi, ui] * dz_level
     hi = np.where(level[vi, ui] > 0, lo + dz_level, lo)
     for _ in range(6):  # bisection between the last miss (hi) and the first hit (lo)
@@ -603,19 +591,22 @@ def render_backdrop_rgb(backdrop: Backdrop, light: Lighting, rng: np.random.Gene
 def _rgb_sensor(lin: np.ndarray, wb: np.ndarray, rng, noise: SensorNoise) -> np.ndarray:
     img = lin * (255.0 * wb)
     if noise.rgb_blur > 0:
-        img = cv2.GaussianBlur(img, (0, 0), noise.rgb_blur)
+        img = em.gaussian_blur(img, noise.rgb_blur)
     n = rng.standard_normal(img.shape, dtype=np.float32) * noise.rgb_sigma
     n += rng.standard_normal(img.shape[:2], dtype=np.float32)[..., None] * (0.6 * noise.rgb_sigma)
     return np.clip(img + n + 0.5, 0, 255).astype(np.uint8)
 
 
 def _blobs(rng, shape, fraction: float, scale: float) -> np.ndarray:
-    """Random blobby mask covering about ``fraction`` of ``shape``."""
+    """Random blobby mask covering ``fraction`` of ``shape``: a smooth field above its own
+    quantile (a sorted value, exact, where a Gaussian quantile would need libm's ``log``)."""
     if fraction <= 0:
         return np.zeros(shape, bool)
     if fraction >= 1:
         return np.ones(shape, bool)
-    return smooth_noise(rng, shape, scale) > NormalDist().inv_cdf(1 - fraction)
+    field = smooth_noise(rng, shape, scale)
+    k = min(int(round((1 - fraction) * field.size)), field.size - 1)
+    return field > np.partition(field.ravel(), k)[k]
 
 
 def render_scene(
@@ -633,7 +624,7 @@ def render_scene(
     shade = _shade_table(backdrop, light)
     ambient = light.ambient
     ldir = light.direction
-    sin_e = np.sin(light.elevation)
+    sin_e = em.sin(light.elevation)
 
     # the empty scene with the object's shadow and contact occlusion on the table
     xs, ys = (grid.x0, grid.x0 + grid.res * (grid.height.shape[1] - 1)), (
@@ -670,11 +661,11 @@ def render_scene(
         ao = np.where(ao > 0, ao, 1.0)
         r = backdrop.rays[gv, gu].astype(np.float64)
         view = -r / np.linalg.norm(r, axis=1, keepdims=True)
-        ndl = np.clip(n @ ldir, 0, None) / sin_e
+        ndl = np.clip(em.matmul(n, ldir), 0, None) / sin_e
         diffuse = ambient + (1 - ambient) * np.minimum(ndl, 1.6) * (1 - sh)
         half = view + ldir
         half /= np.linalg.norm(half, axis=1, keepdims=True)
-        spec = obj.specular * np.clip(np.sum(n * half, axis=1), 0, 1) ** obj.shininess * (1 - sh)
+        spec = obj.specular * em.power(np.clip(np.sum(n * half, axis=1), 0, 1), obj.shininess) * (1 - sh)
         nv = np.abs(np.sum(n * view, axis=1))
         colour = alb * (diffuse * ao)[:, None]
         if obj.material == "transparent":
