@@ -66,6 +66,7 @@ def test_default_dispatch_gives_committed_bytes(tmp_path: Path) -> None:
     _compare(file_digests(tmp_path / "raw"), "default dispatch")
 
 
+@pytest.mark.slow  # a fresh interpreter and a generation per setting: ~4 s each
 @pytest.mark.parametrize("setting", sorted(SETTINGS))
 def test_other_dispatch_gives_committed_bytes(setting: str) -> None:
     env = SETTINGS[setting]()

@@ -169,7 +169,9 @@ def _axis_filter(img: np.ndarray, axis: int, offsets: np.ndarray, weights: np.nd
     n = img.shape[axis]
     out = None
     for off, w in zip(offsets, weights):
-        term = np.take(padded, np.arange(r + off, r + off + n), axis=axis) * img.dtype.type(w)
+        window = [slice(None)] * img.ndim
+        window[axis] = slice(r + off, r + off + n)
+        term = padded[tuple(window)] * img.dtype.type(w)
         out = term if out is None else out + term
     return out
 

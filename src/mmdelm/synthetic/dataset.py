@@ -6,8 +6,9 @@
 
 Randomness: every object, background and image draws from its own generator
 ``default_rng(SeedSequence(seed, spawn_key=(kind, index...)))``, so the files are a pure function
-of the config (same seed: byte-identical files) and image ``j`` of object ``k`` does not depend
-on the images before it.
+of the config (same seed: byte-identical files, on every machine, by the arithmetic rule of
+docs/method.md section 4: :mod:`mmdelm.exactmath`) and image ``j`` of object ``k`` does not
+depend on the images before it.
 """
 
 from __future__ import annotations

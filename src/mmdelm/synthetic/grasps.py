@@ -31,9 +31,8 @@ Failures get a reason: ``outside_image``, ``centre_off_object``, ``nothing_to_gr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
