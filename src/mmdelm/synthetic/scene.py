@@ -13,12 +13,12 @@ camera, the table (foam board, cloth or wood) with its texture and uneven lighti
 and a board behind the table. An object is a 2.5-D height map (:mod:`mmdelm.synthetic.objects`);
 it is rotated onto a world-aligned grid and ray cast per pixel: for a stack of heights ``z_k``
 each pixel's ray is followed to the plane ``Z = z_k`` and the height grid looked up there; the
-first level where the grid is at least that high is the hit, refined by bisection. Shading is Lambertian from the height-map normals plus ambient light, soft cast
-shadows from a height-field shadow test, ambient occlusion at contacts and in cavities, and a
-highlight on shiny / transparent objects. Sensor models: RGB blur and noise; depth noise growing
-with distance, disparity quantisation, holes at depth discontinuities, the projector's shadow
-beside objects, random dropouts, and material-dependent loss over dark, shiny and transparent
-objects.
+first level where the grid is at least that high is the hit, refined by bisection. Shading is
+Lambertian from the height-map normals plus ambient light, soft cast shadows from a height-field
+shadow test, ambient occlusion at contacts and in cavities, and a highlight on shiny /
+transparent objects. Sensor models: RGB blur and noise; depth noise growing with distance,
+disparity quantisation, holes at depth discontinuities, the projector's shadow beside objects,
+random dropouts, and material-dependent loss over dark, shiny and transparent objects.
 
 Every number here is computed with :mod:`mmdelm.exactmath` (no libm transcendental, BLAS product
 or OpenCV float filter), so the files are the same bytes on every machine; OpenCV draws only on
