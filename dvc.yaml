@@ -27,6 +27,7 @@ stages:
       - src/mmdelm/data/download/http.py
       - src/mmdelm/data/download/layout.py
       - src/mmdelm/data/download/prepare.py
+      - src/mmdelm/exactmath.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/synthetic/__init__.py
@@ -55,6 +56,7 @@ stages:
       - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
+      - src/mmdelm/exactmath.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/report/__init__.py
@@ -80,6 +82,7 @@ stages:
       - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
+      - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
@@ -108,6 +111,7 @@ stages:
       - src/mmdelm/data/cornell.py
       - src/mmdelm/evaluation/__init__.py
       - src/mmdelm/evaluation/splits.py
+      - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
@@ -140,6 +144,7 @@ stages:
       - src/mmdelm/evaluation/__init__.py
       - src/mmdelm/evaluation/splits.py
       - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
@@ -200,6 +205,7 @@ stages:
       - src/mmdelm/evaluation/splits.py
       - src/mmdelm/evaluation/sweep_analysis.py
       - src/mmdelm/evaluation/table1.py
+      - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
@@ -258,6 +264,7 @@ stages:
       - src/mmdelm/evaluation/sweep.py
       - src/mmdelm/evaluation/sweep_analysis.py
       - src/mmdelm/evaluation/table1.py
+      - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
@@ -335,6 +342,7 @@ stages:
       - src/mmdelm/evaluation/detection_cv.py
       - src/mmdelm/evaluation/splits.py
       - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
@@ -415,6 +423,7 @@ stages:
       - src/mmdelm/detection/settings.py
       - src/mmdelm/evaluation/__init__.py
       - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
@@ -480,6 +489,7 @@ stages:
       - src/mmdelm/detection/settings.py
       - src/mmdelm/evaluation/__init__.py
       - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
@@ -537,6 +547,7 @@ stages:
       - src/mmdelm/evaluation/sweep.py
       - src/mmdelm/evaluation/sweep_analysis.py
       - src/mmdelm/evaluation/table1.py
+      - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
@@ -597,6 +608,7 @@ stages:
       - src/mmdelm/evaluation/splits.py
       - src/mmdelm/evaluation/sweep_analysis.py
       - src/mmdelm/evaluation/table1.py
+      - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py

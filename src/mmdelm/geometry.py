@@ -33,6 +33,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from mmdelm import exactmath as em
+
 #: (start corner, end corner) of each edge kind.
 CLOSING_EDGES = ((0, 1), (2, 3))
 PLATE_EDGES = ((1, 2), (3, 0))
@@ -82,8 +84,8 @@ def rectangle_problem(
         raise ValueError(f"expected (4, 2) corners, got shape {corners.shape}")
     if not np.isfinite(corners).all():
         return RectangleProblem("non_finite", f"non-finite corner coordinates {corners.tolist()}")
-    opening = float(np.hypot(*(corners[1] - corners[0])))
-    plate_length = float(np.hypot(*(corners[2] - corners[1])))
+    opening = float(em.hypot(*(corners[1] - corners[0])))
+    plate_length = float(em.hypot(*(corners[2] - corners[1])))
     if min(opening, plate_length) < MIN_SIDE_PX:
         return RectangleProblem(
             "degenerate",
@@ -142,8 +144,8 @@ def rectangle_geometry(corners: np.ndarray) -> RectangleGeometry:
         mirrored=bool(closing[0] * plate[1] - closing[1] * plate[0] < 0),
         centre=(float(centre[0]), float(centre[1])),
         angle=float(np.arctan2(closing[1], closing[0])),
-        opening=float(np.hypot(*closing)),
-        plate_length=float(np.hypot(*plate)),
+        opening=float(em.hypot(*closing)),
+        plate_length=float(em.hypot(*plate)),
     )
 
 
@@ -155,7 +157,8 @@ def rectangle_corners(
     ``opening`` |p0p1| and ``plate_length`` |p1p2| in px; p1->p2 turns clockwise on screen
     from p0->p1 (counter-clockwise when ``mirrored``)."""
     c = np.asarray(centre, dtype=np.float64)
-    along = np.array([np.cos(angle), np.sin(angle)])
+    sin, cos = em.sincos(angle)  # reproducible: the synthetic generator writes these corners
+    along = np.array([cos, sin])
     # +90 degrees in image axes (y down) is a clockwise turn on screen.
     across = np.array([-along[1], along[0]]) * (-1.0 if mirrored else 1.0)
     half_open, half_plate = opening / 2, plate_length / 2
