@@ -3,6 +3,13 @@ PYTHON ?= $(shell for p in python3 python3.14 python3.13 python3.12 python3.11; 
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# pyproject.toml's extras to install: `make test EXTRAS=dev,ray` adds the Ray launcher, as CI does.
+EXTRAS ?= dev
+
+# The stamp holds the extras it installed: other extras than those reinstall.
+ifneq ($(shell cat $(STAMP) 2>/dev/null),$(EXTRAS))
+.PHONY: $(STAMP)
+endif
 
 .PHONY: install repro test bench clean
 
@@ -11,8 +18,8 @@ install: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
-	touch $(STAMP)
+	$(PY) -m pip install --quiet -e '.[$(EXTRAS)]'
+	echo '$(EXTRAS)' > $(STAMP)
 
 # dvc.yaml's commands call `python`: put the venv first on PATH so they run in it.
 repro: $(STAMP)

@@ -1,7 +1,8 @@
 """Scale-out launchers: the shipped launcher configs run the single-model app for real.
 
 submitit's local executor goes through the same submission path as SLURM; the Ray launcher runs
-on a local Ray instance when the `ray` extra is installed (skipped otherwise).
+on a local Ray instance when the `ray` extra is installed (skipped otherwise, except where
+MMDELM_REQUIRE_RAY=1, as CI sets it: there a missing extra fails).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import importlib.util
 import os
 import subprocess
 import sys
+import tempfile
 
 import pandas as pd
 import pytest
@@ -28,11 +30,11 @@ def data_dir(tmp_path_factory):
     return path
 
 
-def run_multirun(launcher: str, data_dir, sweep_dir, extra: list[str] = ()) -> pd.DataFrame:
+def run_multirun(launcher: str, data_dir, sweep_dir, extra: list[str] = (), env: dict[str, str] | None = None) -> pd.DataFrame:
     cmd = [sys.executable, "-m", "stages.train", "-m", f"hydra/launcher={launcher}", *extra,
            f"hydra.sweep.dir={sweep_dir}", f"paths.data={data_dir}", "evaluate.splits=[image]",
            "model.n_hidden=20", "model.lam=1,1e4"]
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = dict(os.environ, **(env or {}), PYTHONPATH=str(ROOT))
     done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     out = sweep_dir / "results.csv"
@@ -48,9 +50,26 @@ def test_submitit_local_executor(data_dir, tmp_path):
     assert table["accuracy"].between(0, 1).all()
 
 
+RAY_MISSING = "the `ray` extra is not installed (pip install -e '.[ray]')"
+
+
 @pytest.mark.slow
-@pytest.mark.skipif(importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is None,
-                    reason="the `ray` extra is not installed (pip install -e '.[ray]')")
 def test_ray_launcher_on_a_local_instance(data_dir, tmp_path):
-    table = run_multirun("ray_cluster", data_dir, tmp_path / "multirun", ["+hydra.launcher.ray.init.num_cpus=2"])
+    if importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is None:
+        if os.environ.get("MMDELM_REQUIRE_RAY") == "1":
+            pytest.fail(f"MMDELM_REQUIRE_RAY=1 but {RAY_MISSING}", pytrace=False)
+        pytest.skip(RAY_MISSING)
+    import psutil  # a dependency of ray
+
+    # A fresh instance of our own (address=local: never RAY_ADDRESS's cluster or one `ray start`
+    # left); its sockets live under its temp dir and a unix socket path has at most 107 bytes,
+    # too few for pytest's tmp_path. No usage stats: the test must not reach for the network.
+    with tempfile.TemporaryDirectory(prefix="ray", dir="/tmp") as ray_dir:
+        table = run_multirun("ray_cluster", data_dir, tmp_path / "multirun",
+                             ["hydra.launcher.ray.init.address=local", "+hydra.launcher.ray.init.num_cpus=2",
+                              f"+hydra.launcher.ray.init._temp_dir={ray_dir}"],
+                             env={"RAY_USAGE_STATS_ENABLED": "0"})
+        left = [p.info["cmdline"] for p in psutil.process_iter(["cmdline"])
+                if any(ray_dir in arg for arg in p.info["cmdline"] or ())]
     assert len(table) == 2 * 3 and table["accuracy"].between(0, 1).all()
+    assert not left, f"Ray processes left running: {left}"
