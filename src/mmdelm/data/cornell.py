@@ -637,7 +637,8 @@ def point_cloud_points(path: PathLike) -> int:
     """The POINTS of a PCD file's header, read without its data rows (to bound a read)."""
     path = _require_file(path)
     with open(path, "rb") as fh:
-        return _check_pcd_header(path, _read_pcd_header(path, fh))[1]
+        header, _ = _read_pcd_header(path, fh)
+    return _check_pcd_header(path, header)[1]
 
 
 # --------------------------------------------------------------------------------------------
