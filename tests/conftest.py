@@ -7,11 +7,8 @@ from pathlib import Path
 import pytest
 
 import mmdelm  # noqa: F401  (before any test module loads numpy: see mmdelm.OPENBLAS_THREAD_TIMEOUT)
+from tests.helpers import REAL_DIR
 
-REPO = Path(__file__).resolve().parent.parent
-#: Real Cornell files vendored in the repository (provenance in their SOURCES.md); the same
-#: folder as ``paths.cornell_real`` in conf/paths/default.yaml.
-REAL_DIR = REPO / "tests" / "data" / "cornell-real"
 #: Every file of REAL_DIR; a test needing one fails (never skips) when any is missing.
 REAL_FILES = (
     "SOURCES.md", "README.txt", "backgroundMapping.txt", "y.txt", "z.txt",

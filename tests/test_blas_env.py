@@ -6,11 +6,10 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import mmdelm
+from tests.helpers import ROOT
 
-REPO = Path(__file__).resolve().parent.parent
 
 PRINT_TIMEOUT = "import os, sys; print(os.environ.get('OPENBLAS_THREAD_TIMEOUT'), 'numpy' in sys.modules)"
 
@@ -19,8 +18,8 @@ def _run(code: str, timeout: str | None = None) -> str:
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_THREAD_TIMEOUT"}
     if timeout is not None:
         env["OPENBLAS_THREAD_TIMEOUT"] = timeout
-    env["PYTHONPATH"] = str(REPO / "src")
-    return subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True, text=True,
+    env["PYTHONPATH"] = str(ROOT / "src")
+    return subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
                           check=True).stdout.strip()
 
 

@@ -2,22 +2,12 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import pytest
 import yaml
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
+from tests.helpers import ROOT, compose_conf, stage_paths
 
-ROOT = Path(__file__).resolve().parent.parent
-PATH_VAR = re.compile(r"\$\{paths\.(\w+)\}")
-
-
-def compose_conf(overrides: list[str] | None = None) -> dict:
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("config", overrides=overrides or [])
-    return OmegaConf.to_container(cfg, resolve=True)
 
 
 def test_params_yaml_equals_composed_conf():
@@ -80,14 +70,6 @@ def test_predict_default_model_is_where_the_ship_stage_writes_it():
 
     cfg = compose_conf()
     assert DEFAULT_MODEL == Path(cfg["paths"]["model"]) / f"{cfg['scorer']['model']}.npz"
-
-
-def stage_paths(stage: dict, kinds: tuple[str, ...], paths) -> list[str]:
-    """A dvc.yaml stage's entries of ``kinds`` ("deps", "outs", "metrics", "plots"), with
-    ``${paths.<key>}`` replaced by ``paths[key]``."""
-    entries = [e for kind in kinds for e in stage.get(kind, [])]
-    names = [next(iter(e)) if isinstance(e, dict) else e for e in entries]
-    return [PATH_VAR.sub(lambda m: str(paths[m.group(1)]), name) for name in names]
 
 
 def test_the_report_stage_runs_after_every_other_stage():

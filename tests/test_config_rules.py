@@ -16,7 +16,7 @@ from omegaconf import OmegaConf
 from mmdelm.config import EXIT_CONFIG, FLOAT_DTYPES, RULES, ConfigError, check_config, exit_on_config_error
 from mmdelm.models.linalg.common import float_dtype
 from mmdelm.models.registry import build_model
-from tests.test_config import ROOT
+from tests.helpers import ROOT
 
 # How dvc.yaml runs a stage: the run folder is the working directory, no Hydra output, logs on stdout.
 HYDRA_QUIET = ["hydra.run.dir=.", "hydra.output_subdir=null", "hydra/job_logging=stdout", "hydra/hydra_logging=none"]

@@ -37,7 +37,7 @@ from mmdelm.data.download import (
 )
 from mmdelm.data.download import http as dl_http
 from mmdelm.data.download import prepare as dl_prepare
-from tests.test_config import compose_conf
+from tests.helpers import compose_conf
 
 # --------------------------------------------------------------------------------------------
 # tiny fake Cornell files

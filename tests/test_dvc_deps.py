@@ -19,7 +19,7 @@ import yaml
 from mmdelm.models.registry import REGISTRY
 from mmdelm.report.index import CONFIG_GROUPS
 from stages import dvcyaml
-from tests.test_config import PATH_VAR, ROOT
+from tests.helpers import PATH_VAR, ROOT
 
 STAGES = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
 CONFIG = yaml.safe_load((ROOT / "params.yaml").read_text())

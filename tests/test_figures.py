@@ -570,7 +570,7 @@ def report_config() -> dict:
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from tests.test_config import ROOT
+    from tests.helpers import ROOT
 
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         return OmegaConf.to_container(compose("config"), resolve=True)
@@ -662,7 +662,7 @@ def test_provenance_from_the_download_manifest(tmp_path):
 
 
 def test_git_revision_in_and_outside_a_checkout(tmp_path, monkeypatch):
-    from tests.test_config import ROOT
+    from tests.helpers import ROOT
 
     monkeypatch.chdir(ROOT)
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
@@ -680,7 +680,7 @@ def test_report_stage_writes_its_declared_outputs(tmp_path):
 
     from mmdelm.evaluation.splits import fold_indices, make_splits, save_splits
     from stages import report as report_stage
-    from tests.test_config import ROOT, stage_paths
+    from tests.helpers import ROOT, stage_paths
 
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("config", overrides=[f"paths.data={tmp_path}/data", f"paths.metrics={tmp_path}/metrics",

@@ -17,8 +17,7 @@ import pandas as pd
 import pytest
 
 from mmdelm.evaluation.splits import make_splits, save_splits
-from tests.test_config import ROOT
-from tests.test_staged import small_patches
+from tests.helpers import ROOT, small_patches
 
 
 @pytest.fixture(scope="module")

@@ -17,9 +17,7 @@ from mmdelm.cli import main
 from mmdelm.data.cornell import read_depth_tiff, read_rgb, write_depth_tiff, write_point_cloud
 from mmdelm.models import RidgeReadout
 from mmdelm.models._base import ModelFileError, load_model_with_metadata
-from tests.conftest import REAL_DIR, REPO
-from tests.test_ship import compose_cfg, rewrite_meta, ship_inputs, tiny_model
-from tests.test_staged import small_patches
+from tests.helpers import REAL_DIR, ROOT, compose_cfg, rewrite_meta, ship_inputs, small_patches, tiny_model
 
 RGB = REAL_DIR / "pcd0100r.png"
 DEPTH = REAL_DIR / "pcd0100d.tiff"
@@ -411,7 +409,7 @@ def test_usage_errors_exit_2(capsys):
 
 
 def test_help_documents_the_command():
-    done = subprocess.run([sys.executable, "-m", "mmdelm", "predict", "--help"], cwd=REPO, capture_output=True,
+    done = subprocess.run([sys.executable, "-m", "mmdelm", "predict", "--help"], cwd=ROOT, capture_output=True,
                           text=True, timeout=60)
     assert done.returncode == 0
     for option in ("--rgb PNG", "--depth TIFF|PCD", "--folder DIR", "--model NPZ", "--out DIR", "--top-k K",

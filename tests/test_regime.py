@@ -7,7 +7,7 @@ import pandas as pd
 
 from mmdelm.evaluation.regime import object_subset, train_rows_per_fold
 from mmdelm.report.figures.regime import figure_regime, regime_curves, regime_paragraph
-from tests.test_staged import small_patches
+from tests.helpers import small_patches
 
 
 def test_object_subset_keeps_whole_objects_deterministically():

@@ -8,37 +8,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
 import mmdelm
 from mmdelm.shipping import SHIP_SCHEMA
 from mmdelm.detection import DetectionSettings
 from mmdelm.evaluation.staged import model_inputs
-from mmdelm.features.dataset import PatchSet
 from mmdelm.io import sha256_file
 from mmdelm.models import DeepELM, load_model
 from mmdelm.models._base import FORMAT, load_model_with_metadata
 from mmdelm.models.registry import build_model, get_spec
-from tests.test_config import ROOT
-from tests.test_staged import small_patches
-
-#: A tiny model config: the tests fit in well under a second.
-TINY = ["model.n_hidden=24", "model.lam=10", "model.k1=1", "model.k2=1", "model.n_layers=2", "scorer.prune_n_hidden=16"]
-
-
-def tiny_model(patches: PatchSet) -> DeepELM:
-    return DeepELM(layer_sizes=(16,), random_state=0).fit(patches.x_depth, patches.label)
-
-
-def rewrite_meta(source: Path, target: Path, **changes) -> None:
-    """Copy the model file ``source`` to ``target`` with keys of its ``__meta__`` changed."""
-    with np.load(source) as z:
-        doc = json.loads(str(z["__meta__"][()]))
-        arrays = {k: z[k] for k in z.files if k != "__meta__"}
-    doc.update(changes)
-    with open(target, "wb") as fh:
-        np.savez(fh, __meta__=np.array(json.dumps(doc)), **arrays)
-
+from tests.helpers import compose_cfg, rewrite_meta, ship_inputs, small_patches, tiny_model
 
 # ---------------------------------------------------------------------------------------------
 # metadata in the model file
@@ -89,24 +68,6 @@ def test_errors_name_the_file_in_one_line(tmp_path):
 
 # ---------------------------------------------------------------------------------------------
 # the ship stage
-
-
-def compose_cfg(tmp_path: Path, overrides: list[str] = ()):
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        return compose("config", overrides=[
-            f"paths.data={tmp_path}/data", f"paths.metrics={tmp_path}/metrics",
-            # ++: the entry proposed for conf/paths/default.yaml, set whether it is there yet or not
-            f"++paths.model={tmp_path}/data/model", *TINY, *overrides,
-        ])
-
-
-def ship_inputs(cfg, tmp_path: Path) -> PatchSet:
-    """The ship stage's inputs: the patch artifact and metrics/download.json."""
-    patches = small_patches()
-    patches.save(cfg.paths.patches)
-    (tmp_path / "metrics").mkdir(exist_ok=True)
-    (tmp_path / "metrics" / "download.json").write_text(json.dumps({"source": "test", "counts": {"images": 40}}))
-    return patches
 
 
 def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):

@@ -14,21 +14,10 @@ from mmdelm.evaluation.splits import fold_indices, make_splits, save_splits
 from mmdelm.evaluation.staged import cross_validate_fold, model_inputs, plan_units
 from mmdelm.features.dataset import PatchSet
 from mmdelm.models.registry import REGISTRY, build_model
-from tests.test_config import ROOT
+from tests.helpers import ROOT, small_patches
 
 PARAMS = {"name": "mm_delm", "n_hidden": 24, "lam": 10.0, "lam_ae": 10.0, "k1": 2, "k2": 2, "n_layers": 4,
           "dtype": "float32", "random_state": 3}
-
-
-def small_patches(n: int = 160, seed: int = 0) -> PatchSet:
-    """Rectangles whose label depends on both modalities (so every model has signal)."""
-    rng = np.random.default_rng(seed)
-    x_rgb = rng.normal(size=(n, 1728)).astype(np.float32)
-    x_depth = rng.normal(size=(n, 576)).astype(np.float32)
-    label = ((x_rgb[:, :50].sum(1) + x_depth[:, :50].sum(1)) > 0).astype(np.int8)
-    image_id = np.repeat(np.arange(n // 4), 4).astype(np.int32)
-    return PatchSet(x_rgb, x_depth, np.ones((n, 576), bool), label, image_id, image_id // 2,
-                    np.zeros((n, 4, 2), np.float32))
 
 
 def test_shared_units_are_the_branches_and_nothing_else():

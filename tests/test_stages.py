@@ -10,7 +10,7 @@ import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 
-from tests.test_config import ROOT, stage_paths
+from tests.helpers import ROOT, stage_paths
 
 @pytest.mark.slow
 def test_every_stage_runs_and_writes_its_declared_outputs(tmp_path, monkeypatch):

@@ -16,8 +16,7 @@ from mmdelm.evaluation.splits import fold_indices, make_splits, save_splits
 from mmdelm.evaluation.staged import cross_validate_fold
 from mmdelm.evaluation.sweep import fit_predict_fold, point_params, readout_sweep_fold, run_sweep, same_encoder
 from mmdelm.models import NumericalWarning
-from tests.test_config import ROOT
-from tests.test_staged import small_patches
+from tests.helpers import ROOT, small_patches
 
 BASE = {"name": "mm_delm", "n_hidden": 30, "lam": 1.0, "lam_ae": 1.0, "k1": 2, "k2": 2, "n_layers": 4,
         "dtype": "float32", "random_state": 0}

@@ -1,0 +1,82 @@
+"""Plain helpers shared by the test modules (constants, data builders, config composition);
+fixtures live in conftest.py. A test module imports from here, never from another test module."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from mmdelm.features.dataset import PatchSet
+from mmdelm.models import DeepELM
+
+ROOT = Path(__file__).resolve().parent.parent
+#: Real Cornell files vendored in the repository (provenance in their SOURCES.md); the same
+#: folder as ``paths.cornell_real`` in conf/paths/default.yaml.
+REAL_DIR = ROOT / "tests" / "data" / "cornell-real"
+PATH_VAR = re.compile(r"\$\{paths\.(\w+)\}")
+
+
+def compose_conf(overrides: list[str] | None = None) -> dict:
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("config", overrides=overrides or [])
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def stage_paths(stage: dict, kinds: tuple[str, ...], paths) -> list[str]:
+    """A dvc.yaml stage's entries of ``kinds`` ("deps", "outs", "metrics", "plots"), with
+    ``${paths.<key>}`` replaced by ``paths[key]``."""
+    entries = [e for kind in kinds for e in stage.get(kind, [])]
+    names = [next(iter(e)) if isinstance(e, dict) else e for e in entries]
+    return [PATH_VAR.sub(lambda m: str(paths[m.group(1)]), name) for name in names]
+
+
+def small_patches(n: int = 160, seed: int = 0) -> PatchSet:
+    """Rectangles whose label depends on both modalities (so every model has signal)."""
+    rng = np.random.default_rng(seed)
+    x_rgb = rng.normal(size=(n, 1728)).astype(np.float32)
+    x_depth = rng.normal(size=(n, 576)).astype(np.float32)
+    label = ((x_rgb[:, :50].sum(1) + x_depth[:, :50].sum(1)) > 0).astype(np.int8)
+    image_id = np.repeat(np.arange(n // 4), 4).astype(np.int32)
+    return PatchSet(x_rgb, x_depth, np.ones((n, 576), bool), label, image_id, image_id // 2,
+                    np.zeros((n, 4, 2), np.float32))
+
+
+#: A tiny model config: the tests fit in well under a second.
+TINY = ["model.n_hidden=24", "model.lam=10", "model.k1=1", "model.k2=1", "model.n_layers=2", "scorer.prune_n_hidden=16"]
+
+
+def tiny_model(patches: PatchSet) -> DeepELM:
+    return DeepELM(layer_sizes=(16,), random_state=0).fit(patches.x_depth, patches.label)
+
+
+def rewrite_meta(source: Path, target: Path, **changes) -> None:
+    """Copy the model file ``source`` to ``target`` with keys of its ``__meta__`` changed."""
+    with np.load(source) as z:
+        doc = json.loads(str(z["__meta__"][()]))
+        arrays = {k: z[k] for k in z.files if k != "__meta__"}
+    doc.update(changes)
+    with open(target, "wb") as fh:
+        np.savez(fh, __meta__=np.array(json.dumps(doc)), **arrays)
+
+
+def compose_cfg(tmp_path: Path, overrides: list[str] = ()):
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        return compose("config", overrides=[
+            f"paths.data={tmp_path}/data", f"paths.metrics={tmp_path}/metrics",
+            # ++: the entry proposed for conf/paths/default.yaml, set whether it is there yet or not
+            f"++paths.model={tmp_path}/data/model", *TINY, *overrides,
+        ])
+
+
+def ship_inputs(cfg, tmp_path: Path) -> PatchSet:
+    """The ship stage's inputs: the patch artifact and metrics/download.json."""
+    patches = small_patches()
+    patches.save(cfg.paths.patches)
+    (tmp_path / "metrics").mkdir(exist_ok=True)
+    (tmp_path / "metrics" / "download.json").write_text(json.dumps({"source": "test", "counts": {"images": 40}}))
+    return patches
