@@ -30,6 +30,7 @@ stages:
       - src/mmdelm/exactmath.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
+      - src/mmdelm/legend.py
       - src/mmdelm/synthetic/__init__.py
       - src/mmdelm/synthetic/config.py
       - src/mmdelm/synthetic/dataset.py
@@ -59,6 +60,7 @@ stages:
       - src/mmdelm/exactmath.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
+      - src/mmdelm/legend.py
       - src/mmdelm/report/__init__.py
       - src/mmdelm/report/contact_sheet.py
       - ${paths.raw}
@@ -88,6 +90,7 @@ stages:
       - src/mmdelm/features/patches.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
+      - src/mmdelm/legend.py
       - ${paths.raw}
     params:
       - patches
@@ -117,6 +120,7 @@ stages:
       - src/mmdelm/features/patches.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
+      - src/mmdelm/legend.py
       - ${paths.patches}
     params:
       - splits
@@ -125,9 +129,11 @@ stages:
       - ${paths.metrics}/splits.json:
           cache: false
 
-  # Every registered Table 1 model (mmdelm.models.registry), fitted together fold by fold so that
-  # shared pieces are computed once. params: the union of the registry entries' `keys`
-  # (tests/test_dvc_deps.py checks every stage's params against what its module reads).
+  # Every model of `models` (one conf/models/<name>.yaml each; Table 1's rows), fitted together
+  # fold by fold so that shared pieces are computed once. A stage that builds models from their
+  # `_target_` depends on the whole src/mmdelm/models/ folder, where model classes live, and on
+  # the `models` node (or the one model it reads); tests/test_dvc_deps.py checks every stage's
+  # params against what its module reads.
   cv:
     cmd: python -m stages.cv ${hydra}
     deps:
@@ -135,6 +141,7 @@ stages:
       - stages/__init__.py
       - stages/_app.py
       - stages/_compute.py
+      - stages/_models.py
       - stages/cv.py
       - src/mmdelm/__init__.py
       - src/mmdelm/checks.py
@@ -142,43 +149,21 @@ stages:
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/evaluation/__init__.py
+      - src/mmdelm/evaluation/crossval.py
       - src/mmdelm/evaluation/splits.py
-      - src/mmdelm/evaluation/staged.py
       - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
-      - src/mmdelm/models/__init__.py
-      - src/mmdelm/models/_base.py
-      - src/mmdelm/models/_format.py
-      - src/mmdelm/models/autoencoder.py
-      - src/mmdelm/models/deep.py
-      - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg/__init__.py
-      - src/mmdelm/models/linalg/activation.py
-      - src/mmdelm/models/linalg/common.py
-      - src/mmdelm/models/linalg/orthonormal.py
-      - src/mmdelm/models/linalg/polar.py
-      - src/mmdelm/models/linalg/reflectors.py
-      - src/mmdelm/models/linalg/ridge.py
-      - src/mmdelm/models/linalg/threads.py
-      - src/mmdelm/models/preprocessing.py
-      - src/mmdelm/models/registry.py
-      - src/mmdelm/models/scratch.py
+      - src/mmdelm/legend.py
+      - src/mmdelm/models
       - src/mmdelm/profiling.py
       - ${paths.patches}
       - ${paths.splits}
     params:
-      - model.n_hidden
-      - model.lam
-      - model.lam_ae
-      - model.k1
-      - model.k2
-      - model.n_layers
-      - model.dtype
-      - model.random_state
+      - models
       - evaluate
       - scorer.model
     outs:
@@ -211,28 +196,13 @@ stages:
       - src/mmdelm/features/patches.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
-      - src/mmdelm/models/__init__.py
-      - src/mmdelm/models/_base.py
-      - src/mmdelm/models/_format.py
-      - src/mmdelm/models/autoencoder.py
-      - src/mmdelm/models/deep.py
-      - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg/__init__.py
-      - src/mmdelm/models/linalg/activation.py
-      - src/mmdelm/models/linalg/common.py
-      - src/mmdelm/models/linalg/orthonormal.py
-      - src/mmdelm/models/linalg/polar.py
-      - src/mmdelm/models/linalg/reflectors.py
-      - src/mmdelm/models/linalg/ridge.py
-      - src/mmdelm/models/linalg/threads.py
-      - src/mmdelm/models/preprocessing.py
-      - src/mmdelm/models/registry.py
-      - src/mmdelm/models/scratch.py
-      - src/mmdelm/profiling.py
+      - src/mmdelm/legend.py
       - ${paths.patches}
       - ${paths.splits}
       - ${paths.predictions}
       - ${paths.metrics}/download.json
+    params:
+      - legend   # the rows' labels and the paper's numbers
     outs:
       - ${paths.reports}/table1.md:
           cache: false
@@ -242,8 +212,8 @@ stages:
       - ${paths.metrics}/table1.json:
           cache: false
 
-  # The grid sets n_hidden and lambda itself, so model.lam is not a param; model.n_hidden says
-  # which grid column Table 1's fold models encode (lam_scope=classifier).
+  # The swept model's node (its n_hidden says which grid column Table 1's fold models encode,
+  # lam_scope=classifier; the grid sets n_hidden and lambda itself).
   sweep:
     cmd: python -m stages.sweep ${hydra}
     deps:
@@ -251,6 +221,7 @@ stages:
       - stages/__init__.py
       - stages/_app.py
       - stages/_compute.py
+      - stages/_models.py
       - stages/sweep.py
       - src/mmdelm/__init__.py
       - src/mmdelm/checks.py
@@ -258,9 +229,9 @@ stages:
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/evaluation/__init__.py
+      - src/mmdelm/evaluation/crossval.py
       - src/mmdelm/evaluation/results.py
       - src/mmdelm/evaluation/splits.py
-      - src/mmdelm/evaluation/staged.py
       - src/mmdelm/evaluation/sweep.py
       - src/mmdelm/evaluation/sweep_analysis.py
       - src/mmdelm/evaluation/table1.py
@@ -270,23 +241,8 @@ stages:
       - src/mmdelm/features/patches.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
-      - src/mmdelm/models/__init__.py
-      - src/mmdelm/models/_base.py
-      - src/mmdelm/models/_format.py
-      - src/mmdelm/models/autoencoder.py
-      - src/mmdelm/models/deep.py
-      - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg/__init__.py
-      - src/mmdelm/models/linalg/activation.py
-      - src/mmdelm/models/linalg/common.py
-      - src/mmdelm/models/linalg/orthonormal.py
-      - src/mmdelm/models/linalg/polar.py
-      - src/mmdelm/models/linalg/reflectors.py
-      - src/mmdelm/models/linalg/ridge.py
-      - src/mmdelm/models/linalg/threads.py
-      - src/mmdelm/models/preprocessing.py
-      - src/mmdelm/models/registry.py
-      - src/mmdelm/models/scratch.py
+      - src/mmdelm/legend.py
+      - src/mmdelm/models
       - src/mmdelm/profiling.py
       - ${paths.patches}
       - ${paths.splits}
@@ -298,13 +254,8 @@ stages:
       - sweep.lam
       - sweep.lam_scope
       - sweep.split
-      - model.n_hidden
-      - model.lam_ae
-      - model.k1
-      - model.k2
-      - model.n_layers
-      - model.dtype
-      - model.random_state
+      - models.${sweep.model}
+      - scorer.model   # whose fold models cv keeps
     outs:
       # One row per (grid point, fold), keyed by a hash of everything that determines it. DVC
       # caches it (and restores it in temporary and queued experiments); persist: the stage adds
@@ -325,6 +276,7 @@ stages:
       - stages/__init__.py
       - stages/_app.py
       - stages/_compute.py
+      - stages/_models.py
       - stages/detection.py
       - src/mmdelm/__init__.py
       - src/mmdelm/checks.py
@@ -338,33 +290,18 @@ stages:
       - src/mmdelm/detection/scoring.py
       - src/mmdelm/detection/settings.py
       - src/mmdelm/evaluation/__init__.py
+      - src/mmdelm/evaluation/crossval.py
       - src/mmdelm/evaluation/detection.py
       - src/mmdelm/evaluation/detection_cv.py
       - src/mmdelm/evaluation/splits.py
-      - src/mmdelm/evaluation/staged.py
       - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
-      - src/mmdelm/models/__init__.py
-      - src/mmdelm/models/_base.py
-      - src/mmdelm/models/_format.py
-      - src/mmdelm/models/autoencoder.py
-      - src/mmdelm/models/deep.py
-      - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg/__init__.py
-      - src/mmdelm/models/linalg/activation.py
-      - src/mmdelm/models/linalg/common.py
-      - src/mmdelm/models/linalg/orthonormal.py
-      - src/mmdelm/models/linalg/polar.py
-      - src/mmdelm/models/linalg/reflectors.py
-      - src/mmdelm/models/linalg/ridge.py
-      - src/mmdelm/models/linalg/threads.py
-      - src/mmdelm/models/preprocessing.py
-      - src/mmdelm/models/registry.py
-      - src/mmdelm/models/scratch.py
+      - src/mmdelm/legend.py
+      - src/mmdelm/models
       - src/mmdelm/profiling.py
       - src/mmdelm/synthetic/__init__.py
       - src/mmdelm/synthetic/config.py
@@ -385,13 +322,7 @@ stages:
       - patches.size
       - patches.depth_outlier_sigma
       - patches.depth_std_floor
-      - model.lam
-      - model.lam_ae
-      - model.k1
-      - model.k2
-      - model.n_layers
-      - model.dtype
-      - model.random_state
+      - models   # scorer.prune may be null, which DVC cannot template into models.${scorer.prune}
     outs:
       - ${paths.metrics}/detection_images.csv:
           cache: false
@@ -409,6 +340,7 @@ stages:
       - stages/__init__.py
       - stages/_app.py
       - stages/_compute.py
+      - stages/_models.py
       - stages/ship.py
       - src/mmdelm/__init__.py
       - src/mmdelm/checks.py
@@ -422,30 +354,15 @@ stages:
       - src/mmdelm/detection/scoring.py
       - src/mmdelm/detection/settings.py
       - src/mmdelm/evaluation/__init__.py
-      - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/evaluation/crossval.py
       - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
-      - src/mmdelm/models/__init__.py
-      - src/mmdelm/models/_base.py
-      - src/mmdelm/models/_format.py
-      - src/mmdelm/models/autoencoder.py
-      - src/mmdelm/models/deep.py
-      - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg/__init__.py
-      - src/mmdelm/models/linalg/activation.py
-      - src/mmdelm/models/linalg/common.py
-      - src/mmdelm/models/linalg/orthonormal.py
-      - src/mmdelm/models/linalg/polar.py
-      - src/mmdelm/models/linalg/reflectors.py
-      - src/mmdelm/models/linalg/ridge.py
-      - src/mmdelm/models/linalg/threads.py
-      - src/mmdelm/models/preprocessing.py
-      - src/mmdelm/models/registry.py
-      - src/mmdelm/models/scratch.py
+      - src/mmdelm/legend.py
+      - src/mmdelm/models
       - src/mmdelm/profiling.py
       - src/mmdelm/shipping.py
       - ${paths.patches}
@@ -454,14 +371,7 @@ stages:
       - scorer
       - detect
       - patches
-      - model.n_hidden
-      - model.lam
-      - model.lam_ae
-      - model.k1
-      - model.k2
-      - model.n_layers
-      - model.dtype
-      - model.random_state
+      - models   # (as detection)
     outs:
       - ${paths.model}
     metrics:
@@ -488,30 +398,15 @@ stages:
       - src/mmdelm/detection/scoring.py
       - src/mmdelm/detection/settings.py
       - src/mmdelm/evaluation/__init__.py
-      - src/mmdelm/evaluation/staged.py
+      - src/mmdelm/evaluation/crossval.py
       - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
       - src/mmdelm/features/patches.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
-      - src/mmdelm/models/__init__.py
-      - src/mmdelm/models/_base.py
-      - src/mmdelm/models/_format.py
-      - src/mmdelm/models/autoencoder.py
-      - src/mmdelm/models/deep.py
-      - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg/__init__.py
-      - src/mmdelm/models/linalg/activation.py
-      - src/mmdelm/models/linalg/common.py
-      - src/mmdelm/models/linalg/orthonormal.py
-      - src/mmdelm/models/linalg/polar.py
-      - src/mmdelm/models/linalg/reflectors.py
-      - src/mmdelm/models/linalg/ridge.py
-      - src/mmdelm/models/linalg/threads.py
-      - src/mmdelm/models/preprocessing.py
-      - src/mmdelm/models/registry.py
-      - src/mmdelm/models/scratch.py
+      - src/mmdelm/legend.py
+      - src/mmdelm/models
       - src/mmdelm/predict.py
       - src/mmdelm/profiling.py
       - src/mmdelm/shipping.py
@@ -533,6 +428,7 @@ stages:
       - stages/__init__.py
       - stages/_app.py
       - stages/_compute.py
+      - stages/_models.py
       - stages/regime.py
       - src/mmdelm/__init__.py
       - src/mmdelm/checks.py
@@ -540,10 +436,10 @@ stages:
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
       - src/mmdelm/evaluation/__init__.py
+      - src/mmdelm/evaluation/crossval.py
       - src/mmdelm/evaluation/regime.py
       - src/mmdelm/evaluation/results.py
       - src/mmdelm/evaluation/splits.py
-      - src/mmdelm/evaluation/staged.py
       - src/mmdelm/evaluation/sweep.py
       - src/mmdelm/evaluation/sweep_analysis.py
       - src/mmdelm/evaluation/table1.py
@@ -553,34 +449,14 @@ stages:
       - src/mmdelm/features/patches.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
-      - src/mmdelm/models/__init__.py
-      - src/mmdelm/models/_base.py
-      - src/mmdelm/models/_format.py
-      - src/mmdelm/models/autoencoder.py
-      - src/mmdelm/models/deep.py
-      - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg/__init__.py
-      - src/mmdelm/models/linalg/activation.py
-      - src/mmdelm/models/linalg/common.py
-      - src/mmdelm/models/linalg/orthonormal.py
-      - src/mmdelm/models/linalg/polar.py
-      - src/mmdelm/models/linalg/reflectors.py
-      - src/mmdelm/models/linalg/ridge.py
-      - src/mmdelm/models/linalg/threads.py
-      - src/mmdelm/models/preprocessing.py
-      - src/mmdelm/models/registry.py
-      - src/mmdelm/models/scratch.py
+      - src/mmdelm/legend.py
+      - src/mmdelm/models
       - src/mmdelm/profiling.py
       - ${paths.patches}
     params:
       - regime
       - splits
-      - model.lam_ae
-      - model.k1
-      - model.k2
-      - model.n_layers
-      - model.dtype
-      - model.random_state
+      - models.${regime.model}
     outs:
       - ${paths.regime_cache}:
           persist: true
@@ -614,24 +490,7 @@ stages:
       - src/mmdelm/features/patches.py
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
-      - src/mmdelm/models/__init__.py
-      - src/mmdelm/models/_base.py
-      - src/mmdelm/models/_format.py
-      - src/mmdelm/models/autoencoder.py
-      - src/mmdelm/models/deep.py
-      - src/mmdelm/models/elm.py
-      - src/mmdelm/models/linalg/__init__.py
-      - src/mmdelm/models/linalg/activation.py
-      - src/mmdelm/models/linalg/common.py
-      - src/mmdelm/models/linalg/orthonormal.py
-      - src/mmdelm/models/linalg/polar.py
-      - src/mmdelm/models/linalg/reflectors.py
-      - src/mmdelm/models/linalg/ridge.py
-      - src/mmdelm/models/linalg/threads.py
-      - src/mmdelm/models/preprocessing.py
-      - src/mmdelm/models/registry.py
-      - src/mmdelm/models/scratch.py
-      - src/mmdelm/profiling.py
+      - src/mmdelm/legend.py
       - src/mmdelm/report/__init__.py
       - src/mmdelm/report/figures/__init__.py
       - src/mmdelm/report/figures/bars.py
@@ -663,7 +522,9 @@ stages:
       - data
       - patches
       - splits
-      - model
+      - common
+      - models
+      - legend
       - evaluate
       - sweep
       - regime

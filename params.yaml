@@ -44,16 +44,76 @@ contact_sheet:
   real_ids:
   - 100
   - 312
-model:
+common:
   n_hidden: 4000
   lam: 1.0
   lam_ae: 1.0
-  k1: 2
-  k2: 2
   n_layers: 4
   dtype: float32
   random_state: 0
-  name: mm_delm
+models:
+  rgb:
+    _target_: mmdelm.models.DeepELM
+    inputs:
+    - rgb
+    name: rgb
+    n_hidden: 4000
+    n_layers: 4
+    lam: 1.0
+    lam_ae: 1.0
+    dtype: float32
+    random_state: 0
+  depth:
+    _target_: mmdelm.models.DeepELM
+    inputs:
+    - depth
+    name: depth
+    n_hidden: 4000
+    n_layers: 4
+    lam: 1.0
+    lam_ae: 1.0
+    dtype: float32
+    random_state: 0
+  shallow_fusion:
+    _target_: mmdelm.models.ShallowFusionELM
+    inputs:
+    - rgb
+    - depth
+    n_hidden: 4000
+    n_layers: 4
+    lam: 1.0
+    lam_ae: 1.0
+    dtype: float32
+    random_state: 0
+  mm_delm:
+    _target_: mmdelm.models.MMDELM
+    inputs:
+    - rgb
+    - depth
+    n_hidden: 4000
+    k1: 2
+    k2: 2
+    lam: 1.0
+    lam_ae: 1.0
+    dtype: float32
+    random_state: 0
+legend:
+  rgb:
+    label: RGB
+    colour: '#D55E00'
+    paper_accuracy: 87.47
+  depth:
+    label: Depth
+    colour: '#009E73'
+    paper_accuracy: 90.52
+  shallow_fusion:
+    label: Shallow fusion
+    colour: '#CC79A7'
+    paper_accuracy: 90.39
+  mm_delm:
+    label: Proposed method (MM-DELM)
+    colour: '#0072B2'
+    paper_accuracy: 92.58
 evaluate:
   splits:
   - image
@@ -134,3 +194,5 @@ report:
   - 100
   - 101
   predict_top_k: 5
+train:
+  model: mm_delm

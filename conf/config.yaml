@@ -6,13 +6,17 @@ defaults:
   - patches: default
   - splits: default
   - contact_sheet: default
-  - model: mm_delm
+  - common: default
+  # Table 1's models, in its row order (one conf/models/<name>.yaml each); add one to a run with
+  # `dvc exp run -S +models=<name>`
+  - models: [rgb, depth, shallow_fusion, mm_delm]
   - evaluate: default
   - sweep: default
   - regime: default
   - detect: default
   - scorer: default
   - report: default
+  - train: default
   - _self_
 
 hydra:

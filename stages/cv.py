@@ -1,4 +1,4 @@
-"""Stage: cross-validate every registered Table 1 model, fold by fold -> data/predictions.npz.
+"""Stage: cross-validate every configured model (Table 1), fold by fold -> data/predictions.npz.
 
 All models are fitted together on each fold's training rectangles, so a piece two models share
 (MM-DELM's branches are the first k1 layers of the RGB-only and depth-only networks) is computed
@@ -17,13 +17,13 @@ from omegaconf import DictConfig
 from tqdm import tqdm
 
 from mmdelm.evaluation.splits import fold_indices, load_splits
-from mmdelm.evaluation.staged import cross_validate_fold, fold_model_path
+from mmdelm.evaluation.crossval import cross_validate_fold, fold_model_path
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import write_json, write_npz
 from mmdelm.models import reuse_random_weights
-from mmdelm.models.registry import REGISTRY
-from stages._app import hydra_app, to_dict
+from stages._app import hydra_app
 from stages._compute import compute_record
+from stages._models import all_models, one_model
 
 log = logging.getLogger(__name__)
 
@@ -31,15 +31,16 @@ log = logging.getLogger(__name__)
 def run(cfg: DictConfig) -> None:
     patches = PatchSet.load(cfg.paths.patches)
     splits = load_splits(cfg.paths.splits)
-    params = to_dict(cfg.model)
+    specs = all_models(cfg.models)
+    one_model(cfg.models, cfg.scorer.model, "scorer.model")  # the model whose fold models are kept
     arrays: dict[str, np.ndarray] = {}
-    timings: dict[str, dict[str, list[dict[str, float]]]] = {name: {} for name in REGISTRY}
+    timings: dict[str, dict[str, list[dict[str, float]]]] = {name: {} for name in specs}
     with compute_record("cv") as record, reuse_random_weights():  # every fold draws the same random weights
         for split in cfg.evaluate.splits:
             folds = splits[split]
             for f in tqdm(range(int(folds.max()) + 1), desc=f"Table 1 models ({split}-wise)", unit="fold"):
                 train, test = fold_indices(folds, f)
-                fitted = cross_validate_fold(list(REGISTRY), params, patches, train, test, keep=(cfg.scorer.model,))
+                fitted = cross_validate_fold(list(specs.values()), patches, train, test, keep=(cfg.scorer.model,))
                 fitted[cfg.scorer.model].model.save(fold_model_path(cfg.paths.fold_models, split, f))
                 for name, pred in fitted.items():
                     arrays[f"{name}/{split}/{f}/predicted"] = pred.predicted
@@ -47,11 +48,11 @@ def run(cfg: DictConfig) -> None:
                     timings[name].setdefault(split, []).append(
                         {"fit_seconds": pred.fit_seconds, "predict_seconds": pred.predict_seconds})
     arrays["timings"] = np.array(json.dumps(timings))
-    # The hyper-parameters the predictions were made with (Table 1 is labelled from here).
-    arrays["model_params"] = np.array(json.dumps(params))
+    # The models the predictions were made with (Table 1 is labelled from here).
+    arrays["model_params"] = np.array(json.dumps({name: spec.config() for name, spec in specs.items()}))
     write_npz(cfg.paths.predictions, **arrays)
     write_json(Path(cfg.paths.metrics) / "cv.json", record)
-    log.info("%d models x %s -> %s", len(REGISTRY), list(cfg.evaluate.splits), cfg.paths.predictions)
+    log.info("%d models x %s -> %s", len(specs), list(cfg.evaluate.splits), cfg.paths.predictions)
 
 
 main = hydra_app(run)

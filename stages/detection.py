@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 from tqdm import tqdm
 
 from mmdelm.data.cornell import find_samples
-from mmdelm.detection import DetectionSettings, scorer_params
+from mmdelm.detection import DetectionSettings, scorer_specs
 from mmdelm.evaluation.detection_cv import (
     backgrounds,
     detect_fold,
@@ -27,7 +27,7 @@ from mmdelm.evaluation.detection_cv import (
     table2_markdown,
 )
 from mmdelm.evaluation.splits import fold_indices, load_splits
-from mmdelm.evaluation.staged import fold_model_path
+from mmdelm.evaluation.crossval import fold_model_path
 from mmdelm.features.dataset import PatchSet
 from mmdelm.features.patches import PatchSettings
 from mmdelm.io import atomic_path, write_json, write_text
@@ -36,6 +36,7 @@ from mmdelm.synthetic.oracle import SCENE_FOLDER, load_scene
 from mmdelm.synthetic.oracle import judge as judge_grasp
 from stages._app import hydra_app, to_dict
 from stages._compute import compute_record
+from stages._models import all_models
 
 log = logging.getLogger(__name__)
 
@@ -56,8 +57,8 @@ def run(cfg: DictConfig) -> None:
     settings = DetectionSettings.from_config(to_dict(cfg.detect))
     patch_settings = PatchSettings.from_config(cfg.patches)
     background = backgrounds(raw)
-    final_params, prune_params = scorer_params(to_dict(cfg.model), cfg.scorer.model, cfg.scorer.prune,
-                                               cfg.scorer.prune_n_hidden)
+    final_spec, prune_spec = scorer_specs(all_models(cfg.models), cfg.scorer.model, cfg.scorer.prune,
+                                          cfg.scorer.prune_n_hidden)
     # Synthetic data keeps each scene's geometry: the generator's own rule judges the top-1 grasps.
     judge = oracle(raw) if (raw / SCENE_FOLDER).is_dir() else None
     results = []
@@ -67,9 +68,9 @@ def run(cfg: DictConfig) -> None:
             for f in range(int(folds.max()) + 1):
                 train, test = fold_indices(folds, f)
                 final = load_model(fold_model_path(cfg.paths.fold_models, split, f))
-                prune = pruning_model(prune_params, patches, train)
+                prune = pruning_model(prune_spec, patches, train)
                 results += detect_fold(
-                    split, f, final, final_params["name"], prune, patches, test, samples, patch_settings, settings,
+                    split, f, final, final_spec, prune, patches, test, samples, patch_settings, settings,
                     background, judge,
                     progress=lambda ids: tqdm(ids, desc=f"detect ({split}-wise fold {f})", unit="image"),
                 )

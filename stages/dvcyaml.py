@@ -9,7 +9,11 @@ top or inside a function (a lazy import runs too), with the ``__init__.py`` of e
 the way (``import mmdelm.models.linalg`` runs ``mmdelm/__init__.py`` and
 ``mmdelm/models/__init__.py``). Only the code deps are rewritten; the data deps, outs and params
 stay as written. Imports by computed name (``importlib``, ``__import__``, Hydra's
-``instantiate``) cannot be followed statically: a file in a closure that uses one is an error.
+``instantiate``) cannot be followed statically: a file in a closure that uses one is an error,
+but for the one home of such imports, :mod:`mmdelm.models.spec`, which builds a model from the
+``_target_`` of its config and refuses any outside ``mmdelm.models``: a stage whose closure
+holds it depends on the whole folder ``src/mmdelm/models/`` instead of its files, so a model a
+user adds there (a new file, no other edit) is a code dep of every stage that may build it.
 tests/test_dvc_deps.py fails while dvc.yaml differs from what this writes, and checks each
 stage's params against the config keys its module reads (:func:`config_reads`).
 """
@@ -32,6 +36,9 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = {"stages": ROOT / "stages", "mmdelm": ROOT / "src" / "mmdelm"}
 #: Calls that import a module named at run time (what the closure cannot follow).
 DYNAMIC_IMPORTS = frozenset({"import_module", "__import__", "instantiate", "spec_from_file_location"})
+#: Files that may import by computed name -> the folder every such import stays in (a stage
+#: whose closure holds the file depends on that folder whole).
+DYNAMIC_IMPORT_HOMES = {ROOT / "src" / "mmdelm" / "models" / "spec.py": ROOT / "src" / "mmdelm" / "models"}
 DVC_YAML = ROOT / "dvc.yaml"
 STAGE_CMD = re.compile(r"^python -m ([\w.]+)")
 CODE_DEP = re.compile(r"^ {6}- (?:stages|src)/\S+\s*(?:#.*)?$")
@@ -92,7 +99,8 @@ def _imports(path: Path, mtime_ns: int, package: str) -> frozenset[str]:
                 base = ".".join([*anchor, *([base] if base else [])])
             found.add(base)
             found.update(f"{base}.{alias.name}" for alias in node.names)
-        elif isinstance(node, ast.Call) and _called_name(node) in DYNAMIC_IMPORTS:
+        elif (isinstance(node, ast.Call) and _called_name(node) in DYNAMIC_IMPORTS
+              and path not in DYNAMIC_IMPORT_HOMES):
             raise ValueError(f"{path}:{node.lineno}: {_called_name(node)}() imports by a name computed at run "
                              "time, which stages.dvcyaml cannot follow; import the module by name")
     return frozenset(found)
@@ -200,9 +208,13 @@ def stage_module(cmd: str) -> str | None:
 
 def code_deps(module: str) -> list[str]:
     """The code deps of a stage running ``module``: its closure's files relative to the
-    repository root, the stages' own package (``stages/``) first."""
-    files = [path.relative_to(ROOT).as_posix() for path in import_closure(module)]
-    return sorted(files, key=lambda f: (not f.startswith("stages/"), f))
+    repository root, the stages' own package (``stages/``) first; the files of a folder of
+    :data:`DYNAMIC_IMPORT_HOMES` as that folder, where the closure holds its home."""
+    closure = import_closure(module)
+    folders = [folder for home, folder in DYNAMIC_IMPORT_HOMES.items() if home in closure]
+    kept = [path for path in closure if not any(path.is_relative_to(folder) for folder in folders)]
+    deps = [path.relative_to(ROOT).as_posix() for path in [*kept, *folders]]
+    return sorted(deps, key=lambda f: (not f.startswith("stages/"), f))
 
 
 def render(text: str, source: Path = DVC_YAML) -> str:

@@ -23,6 +23,7 @@ from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_path, write_json
 from stages._app import hydra_app, to_dict
 from stages._compute import compute_record
+from stages._models import one_model
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +40,7 @@ def run(cfg: DictConfig) -> None:
     cache.mkdir(parents=True, exist_ok=True)
     with compute_record("regime") as record:
         rows, computed = run_sweep(
-            r.model, dict(to_dict(cfg.model), name=r.model), [r.n_hidden], list(r.lam), "all", small, folds,
+            one_model(cfg.models, r.model, "regime.model"), [r.n_hidden], list(r.lam), "all", small, folds,
             "image", cache, fingerprint, progress=lambda jobs: tqdm(jobs, desc="regime (fold)", unit="fold"),
         )
     frame = rows_frame(rows).assign(rectangles=len(small),

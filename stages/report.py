@@ -19,6 +19,7 @@ from mmdelm.evaluation.results import table1_results
 from mmdelm.evaluation.splits import fold_indices, load_splits
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_path, write_text
+from mmdelm.legend import legends
 from mmdelm.report.figures.fig9_verdicts import plot_verdicts
 from mmdelm.report.figures.fig10 import plot_fig10
 from mmdelm.report.figures.fig11_12 import plot_fig11, plot_fig12, slice_tables
@@ -27,6 +28,7 @@ from mmdelm.report.figures.table1 import plot_table1
 from mmdelm.report.figures.timings import plot_timings
 from mmdelm.report.figures.detections import plot_detections
 from mmdelm.report.index import detection_panels, fold_predictions, index_markdown, verdict_panels
+from mmdelm.report.figures.style import using_legend
 from mmdelm.report.provenance import Provenance
 from stages._app import hydra_app, to_dict
 
@@ -49,25 +51,26 @@ def run(cfg: DictConfig) -> None:
     panels = verdict_panels(patches, test, rgb_files, fold_predictions(cfg.paths.predictions, split, VERDICT_FOLD),
                             cfg.report.n_verdict_images)
 
-    plot_table1(results, figures / "table1")
-    plot_timings(results, figures / "timings")
-    plot_fig10(sweep, figures / "fig10_surface", figures / "fig10_heatmap")
-    plot_fig11(sweep, cfg.sweep.fixed_lam, figures / "fig11")
-    plot_fig12(sweep, cfg.sweep.fixed_n_hidden, figures / "fig12")
-    plot_verdicts(panels, figures / "fig9_verdicts")
-    n_train = train_rows_per_fold(len(patches), cfg.splits.n_folds)
-    plot_regime(sweep, regime, n_train, figures / "regime")
-    plot_detections(detection_panels(detections, patches, rgb_files, cfg.report.n_detection_images),
-                    figures / "detections")
-    for name, rows in slice_tables(sweep, cfg.sweep.fixed_lam, cfg.sweep.fixed_n_hidden).items():
-        with atomic_path(reports / "plots" / f"{name}.csv") as tmp:
-            rows.to_csv(tmp, index=False)
+    with using_legend(legends(to_dict(cfg.legend))):
+        plot_table1(results, figures / "table1")
+        plot_timings(results, figures / "timings")
+        plot_fig10(sweep, figures / "fig10_surface", figures / "fig10_heatmap")
+        plot_fig11(sweep, cfg.sweep.fixed_lam, figures / "fig11")
+        plot_fig12(sweep, cfg.sweep.fixed_n_hidden, figures / "fig12")
+        plot_verdicts(panels, figures / "fig9_verdicts")
+        n_train = train_rows_per_fold(len(patches), cfg.splits.n_folds)
+        plot_regime(sweep, regime, n_train, figures / "regime")
+        plot_detections(detection_panels(detections, patches, rgb_files, cfg.report.n_detection_images),
+                        figures / "detections")
+        for name, rows in slice_tables(sweep, cfg.sweep.fixed_lam, cfg.sweep.fixed_n_hidden).items():
+            with atomic_path(reports / "plots" / f"{name}.csv") as tmp:
+                rows.to_csv(tmp, index=False)
 
-    provenance = Provenance.collect(metrics / "download.json", len(patches))
-    markdown = index_markdown(to_dict(cfg), results, sweep, provenance, os.path.relpath(figures, reports),
-                              regime_text=regime_paragraph(sweep, regime, n_train),
-                              table2_text=(reports / "table2.md").read_text(),
-                              predict_pictures=sorted(p.stem for p in (reports / "predict").glob("*.png")))
+        provenance = Provenance.collect(metrics / "download.json", len(patches))
+        markdown = index_markdown(to_dict(cfg), results, sweep, provenance, os.path.relpath(figures, reports),
+                                  regime_text=regime_paragraph(sweep, regime, n_train),
+                                  table2_text=(reports / "table2.md").read_text(),
+                                  predict_pictures=sorted(p.stem for p in (reports / "predict").glob("*.png")))
     write_text(reports / "index.md", markdown)
     log.info("report -> %s", reports / "index.md")
 

@@ -2,9 +2,9 @@
 
 Each (grid point, fold) row is cached in paths.sweep_cache under a hash of its parameters, the
 data artifacts and the library code it ran, so adding a grid point computes only that point.
-Rows Table 1's cross-validation computed (sweep.model at model.n_hidden and model.lam) are taken
-from its predictions, on the grid or beside it; with lam_scope=classifier its saved fold models
-(scorer.model) encode the grid's model.n_hidden instead of fitting it again. The same
+Rows Table 1's cross-validation computed (sweep.model at its configured n_hidden and lam) are
+taken from its predictions, on the grid or beside it; with lam_scope=classifier its saved fold
+models (of scorer.model, when that is sweep.model) encode that n_hidden instead of fitting it again. The same
 table comes from a Hydra multirun of stages.train collected with stages.collect.
 """
 
@@ -19,13 +19,14 @@ from tqdm import tqdm
 
 from mmdelm.evaluation.results import prediction_rows, rows_frame
 from mmdelm.evaluation.splits import load_splits
-from mmdelm.evaluation.staged import fold_model_path
+from mmdelm.evaluation.crossval import fold_model_path
 from mmdelm.evaluation.sweep import code_fingerprint, file_fingerprint, run_sweep
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_path, write_json
 from mmdelm.models import BaseModel, NumericalWarning, load_model
-from stages._app import hydra_app, to_dict
+from stages._app import hydra_app
 from stages._compute import compute_record
+from stages._models import one_model
 
 log = logging.getLogger(__name__)
 
@@ -34,15 +35,16 @@ def run(cfg: DictConfig) -> None:
     patches = PatchSet.load(cfg.paths.patches)
     splits = load_splits(cfg.paths.splits)
     folds = splits[s.split]
-    # Table 1's cross-validation already fitted sweep.model at model.n_hidden, model.lam
+    spec = one_model(cfg.models, s.model, "sweep.model")
+    # Table 1's cross-validation already fitted sweep.model at its own n_hidden and lam
     known = prediction_rows(cfg.paths.predictions, patches, splits)
-    base = dict(to_dict(cfg.model), name=s.model)
     fingerprint = file_fingerprint([cfg.paths.patches, cfg.paths.splits]) + code_fingerprint()
 
     def table1_model(n_hidden: int, fold: int) -> BaseModel | None:
         """The cv stage's fold model, where it may be a point's encoder (lam_scope=classifier)."""
         path = fold_model_path(cfg.paths.fold_models, s.split, fold)
-        return load_model(path) if n_hidden == cfg.model.n_hidden and path.exists() else None
+        fitted = s.model == cfg.scorer.model and n_hidden == spec.params["n_hidden"] and path.exists()
+        return load_model(path) if fitted else None
 
     cache = Path(cfg.paths.sweep_cache)
     cache.mkdir(parents=True, exist_ok=True)
@@ -51,7 +53,7 @@ def run(cfg: DictConfig) -> None:
     with compute_record("sweep") as record, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", NumericalWarning)
         rows, computed = run_sweep(
-            s.model, base, list(s.n_hidden), list(s.lam), s.lam_scope, patches, folds, s.split, cache,
+            spec, list(s.n_hidden), list(s.lam), s.lam_scope, patches, folds, s.split, cache,
             fingerprint, known=known, progress=lambda jobs: tqdm(jobs, desc="sweep (n_hidden, fold)", unit="job"),
             encoders=table1_model,
         )

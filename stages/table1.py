@@ -1,4 +1,4 @@
-"""Stage: Table 1 (every registered model, mean +- std over folds, the paper's numbers beside ours).
+"""Stage: Table 1 (every configured model, mean +- std over folds, the paper's numbers beside ours).
 
 Writes metrics/table1.json (metrics only: accuracy mean and std, seconds per fold), the per-fold
 rows metrics/table1_folds.csv and reports/table1.md.
@@ -17,7 +17,8 @@ from mmdelm.evaluation.splits import load_splits
 from mmdelm.evaluation.table1 import table1_markdown, table1_metrics
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_path, write_json, write_text
-from stages._app import hydra_app
+from mmdelm.legend import legends
+from stages._app import hydra_app, to_dict
 
 log = logging.getLogger(__name__)
 
@@ -34,7 +35,7 @@ def run(cfg: DictConfig) -> None:
     first = frame.iloc[0]
     title = (f"Table 1 ({source} data, {len(patches)} rectangles, "
              f"lambda = {first['lambda']:g}, n_h = {first['n_hidden']})")
-    write_text(Path(cfg.paths.reports) / "table1.md", table1_markdown(results, title))
+    write_text(Path(cfg.paths.reports) / "table1.md", table1_markdown(results, title, legends(to_dict(cfg.legend))))
     for split, models in results.items():
         log.info("%s-wise: %s", split, ", ".join(f"{m} {r['accuracy']['mean']:.2f}%" for m, r in models.items()))
 

@@ -27,3 +27,10 @@ def check_lam(lam: Any, what: str = "lam") -> float | None:
     if np.isnan(v) or v <= 0:
         raise ValueError(f"{what} must be a positive number, inf or None, got {lam!r}")
     return None if np.isposinf(v) else v
+
+
+def check_choice(value: Any, choices: tuple[str, ...], what: str) -> str:
+    """``value`` if it is one of ``choices``; ValueError naming ``what`` otherwise."""
+    if value not in choices:
+        raise ValueError(f"{what} must be one of {choices}, got {value!r}")
+    return value

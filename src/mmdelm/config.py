@@ -1,9 +1,9 @@
 """What every config key the stages read may hold, in one table, checked once when a stage starts.
 
-A wrong value would otherwise be cut silently (``model.n_hidden=2.5`` -> 2) or fail deep inside
-the first fold with a traceback (``model.lam=0``). :func:`check_config` checks the composed
+A wrong value would otherwise be cut silently (``common.n_hidden=2.5`` -> 2) or fail deep inside
+the first fold with a traceback (``models.mm_delm.lam=0``). :func:`check_config` checks the composed
 config against :data:`RULES` before any stage does work and raises :class:`ConfigError`, one
-line: ``config: model.n_hidden = 2.5: expected an integer >= 1``. The rules are the library's
+line: ``config: common.n_hidden = 2.5: expected an integer >= 1``. The rules are the library's
 own: the estimators' checks (:mod:`mmdelm.checks`), and the choice lists defined here and used
 by the modules that act on them (``ON_PROBLEM``, ``DEPTH_SOURCES``, ``SPLIT_KINDS``,
 ``LAM_SCOPES``, ``INTEGER_KEYS``).
@@ -11,8 +11,9 @@ by the modules that act on them (``ON_PROBLEM``, ``DEPTH_SOURCES``, ``SPLIT_KIND
 Every stage imports this module, so it imports nothing heavy (no model, evaluation or detection
 code): those files would otherwise become code deps of every stage in dvc.yaml (rerunning
 download after a model change) and enter the sweep's row fingerprint. Hence not in the table:
-model names (``model.name``, ``sweep.model``, ``scorer.*``, ``regime.model``: the registry's
-``get_spec`` refuses an unknown one, naming the registered ones), the ``detect`` group and
+the models' own nodes beyond the parameters of :data:`MODEL_PARAMETERS` (``_target_``,
+``inputs``, a user's parameters, and model names such as ``sweep.model``: the stages that build
+models refuse a bad one in one line, :mod:`stages._models`), the ``detect`` group and
 ``data.synthetic`` (:class:`~mmdelm.detection.DetectionSettings` and
 :class:`~mmdelm.synthetic.SyntheticConfig` refuse a bad value before their stages do work).
 """
@@ -30,6 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
 
 from mmdelm.checks import check_int, check_lam
+from mmdelm.legend import legends
 
 #: What to do with an image without the requested depth file, and with an invalid rectangle:
 #: ``skip`` (warn, leave it out, count it in the summary) or ``error`` (raise).
@@ -40,7 +42,7 @@ DEPTH_SOURCES = ("auto", "tiff", "pcd")
 SPLIT_KINDS = ("image", "object")
 #: Which lambdas a sweep point sets: every layer's (Algorithm 1's lambda_h) or the readout's only.
 LAM_SCOPES = ("all", "classifier")
-#: The integer ``model`` keys and their least values: the estimators' bounds (a layer needs a
+#: The integer model parameters and their least values: the estimators' bounds (a layer needs a
 #: node; a network may have no ELM-AE layer; seeds are non-negative).
 INTEGER_KEYS = {"n_hidden": 1, "n_layers": 0, "k1": 0, "k2": 0, "random_state": 0}
 #: The model precisions (those :func:`mmdelm.models.linalg.common.float_dtype` accepts by name).
@@ -103,6 +105,17 @@ LAMBDA = Rule("a number > 0, inf or null",
 GRID_LAMBDA = Rule("a number > 0 or inf", lambda v: v is not None and LAMBDA.accepts(v))
 N_HIDDEN = integer(INTEGER_KEYS["n_hidden"])
 
+#: The rule of a model parameter of this name, wherever a ``models.<name>`` node has it (the
+#: parameters of the library's models; a user's model checks its own others in ``fit``).
+MODEL_PARAMETERS: dict[str, Rule] = {
+    **{key: integer(minimum) for key, minimum in INTEGER_KEYS.items()},
+    "n_hidden": Rule("an integer >= 1, or a list of them",
+                     lambda v: N_HIDDEN.accepts(v) or (isinstance(v, list) and bool(v) and all(map(N_HIDDEN.accepts, v)))),
+    "lam": LAMBDA,
+    "lam_ae": LAMBDA,
+    "dtype": one_of(FLOAT_DTYPES),
+}
+
 #: Every checked key (dotted, as on the command line) and its rule.
 RULES: dict[str, Rule] = {
     "patches.size": integer(1),
@@ -115,10 +128,10 @@ RULES: dict[str, Rule] = {
     "splits.seed": integer(0),
     "contact_sheet.n_synthetic": integer(0),
     "contact_sheet.real_ids": list_of(integer(0)),
-    **{f"model.{key}": integer(minimum) for key, minimum in INTEGER_KEYS.items()},
-    "model.lam": LAMBDA,
-    "model.lam_ae": LAMBDA,
-    "model.dtype": one_of(FLOAT_DTYPES),
+    **{f"common.{key}": integer(INTEGER_KEYS[key]) for key in ("n_hidden", "n_layers", "random_state")},
+    "common.lam": LAMBDA,
+    "common.lam_ae": LAMBDA,
+    "common.dtype": one_of(FLOAT_DTYPES),
     "evaluate.splits": list_of(one_of(SPLIT_KINDS)),
     "sweep.n_hidden": list_of(N_HIDDEN),
     "sweep.lam": list_of(GRID_LAMBDA),
@@ -170,10 +183,21 @@ def check_config(cfg: DictConfig) -> None:
         raise ConfigError(f"config: {exc.full_key} is not set") from None
     except OmegaConfBaseException as exc:
         raise ConfigError(f"config: {exc.full_key}: {' '.join(str(exc.msg).split())}") from None
-    for key, rule in RULES.items():
+    checked = dict(RULES)
+    models = _lookup(config, "models")  # type: ignore[arg-type]
+    if not isinstance(models, Mapping) or not models:
+        raise ConfigError("config: models: expected at least one model (conf/models/<name>.yaml)")
+    for name, node in models.items():
+        if isinstance(node, Mapping):
+            checked.update({f"models.{name}.{key}": MODEL_PARAMETERS[key] for key in node if key in MODEL_PARAMETERS})
+    for key, rule in checked.items():
         value = _lookup(config, key)  # type: ignore[arg-type]
         if not rule.accepts(value):
             raise ConfigError(f"config: {key} = {_shown(value)}: expected {rule.expected}")
+    try:
+        legends(_lookup(config, "legend"))  # type: ignore[arg-type]
+    except ValueError as exc:
+        raise ConfigError(f"config: {exc}") from None
     path = _lookup(config, "data.path")  # type: ignore[arg-type]
     if _lookup(config, "data.source") == "local" and not (isinstance(path, str) and path):  # type: ignore[arg-type]
         raise ConfigError(_LOCAL_PATH)

@@ -10,8 +10,8 @@ or unreadable file; an image of more than ``max_pixels`` pixels (read from the f
 before decoding); depth of another size than the RGB image, not in metres of a tabletop scene
 (:data:`TABLETOP_DEPTH_M`), or with too few valid pixels (:data:`MIN_VALID_DEPTH_FRACTION`); a
 model file that is not a valid model file of its format version
-(:class:`~mmdelm.models._base.ModelFileError`), without shipping metadata or with metadata of
-the wrong types, or not the registry model its metadata names; a model that gives non-finite
+(:class:`~mmdelm.models.ModelFileError`), without shipping metadata or with metadata of
+the wrong types, or not the model its metadata describes; a model that gives non-finite
 scores; an output that cannot be written.
 """
 
@@ -42,8 +42,8 @@ from mmdelm.detection import Detection, DetectionSettings, Grasp, Scorer, Scorin
 from mmdelm.features.patches import PatchSettings
 from mmdelm.geometry import draw_rectangle
 from mmdelm.io import atomic_path, fsync_path, sha256_file
-from mmdelm.models._base import load_model_with_metadata
-from mmdelm.models.registry import get_spec
+from mmdelm.models import load_model_with_metadata
+from mmdelm.models.spec import model_spec
 from mmdelm.shipping import PRUNE_KEYS, SHIP_KEYS, SHIP_SCHEMA
 
 #: Where the ship stage writes the model with the default config (relative to the checkout).
@@ -111,7 +111,7 @@ def _require(path: Path, metadata: dict[str, Any], keys: Mapping[str, type | tup
 
 
 def _scoring_model(path: Path) -> tuple[ScoringModel, dict[str, Any]]:
-    """The registry model in the shipped file ``path`` and the file's metadata."""
+    """The model in the shipped file ``path`` and the file's metadata."""
     try:
         model, metadata = load_model_with_metadata(path)
     except FileNotFoundError as exc:
@@ -128,16 +128,13 @@ def _scoring_model(path: Path) -> tuple[ScoringModel, dict[str, Any]]:
     _require(path, metadata, SHIP_KEYS)
     name = metadata["model"]
     try:
-        spec = get_spec(name)
-    except ValueError as exc:
-        raise InputError(f"{path}: metadata names {one_line(exc)}", "model file") from None
-    try:
-        expected = spec.build(metadata["model_config"])
-    except (KeyError, TypeError, ValueError) as exc:
+        spec = model_spec(name, metadata["model_config"])
+        expected = spec.build()
+    except (TypeError, ValueError) as exc:
         raise InputError(f"{path}: model_config cannot build {name!r} ({one_line(exc)})", "model file") from None
     # The class and the parameters: a DeepELM of the rgb entry is not one of the depth entry.
     if type(model) is not type(expected) or model.get_params() != expected.get_params():
-        raise InputError(f"{path}: holds {model!r}, not the registry model {name!r} its metadata names ({expected!r})",
+        raise InputError(f"{path}: holds {model!r}, not the model {name!r} its metadata describes ({expected!r})",
                          "model file")
     return ScoringModel(model, spec), metadata
 

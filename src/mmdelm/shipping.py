@@ -4,11 +4,12 @@
 :func:`mmdelm.predict.load_shipped` reads them back for ``mmdelm predict``.
 
 A shipped model is a model file of :mod:`mmdelm.models` (one npz) whose metadata
-(:func:`mmdelm.models._base.load_model_with_metadata`) follows :data:`SHIP_SCHEMA`:
+(:func:`mmdelm.models.load_model_with_metadata`) follows :data:`SHIP_SCHEMA`:
 
 - ``schema``: :data:`SHIP_SCHEMA`;
-- ``model``: its registry name (:data:`mmdelm.models.registry.REGISTRY`);
-- ``model_config``: the ``model`` config group it was built from (``name`` = ``model``);
+- ``model``: its name (the key of its ``models.<name>`` config node);
+- ``model_config``: that node as it was built from (``_target_``, ``inputs`` and its parameters,
+  :meth:`mmdelm.models.spec.ModelSpec.config`);
 - ``patches``: the ``patches`` config group, so candidates are cut as the training patches
   were (:class:`~mmdelm.features.patches.PatchSettings` reads ``size``,
   ``depth_outlier_sigma``, ``depth_std_floor``);
@@ -16,7 +17,7 @@ A shipped model is a model file of :mod:`mmdelm.models` (one npz) whose metadata
 - ``data``: what it was fitted on: ``source`` and ``counts`` of metrics/download.json,
   ``rectangles``, ``positives``, ``images``, ``patches_file`` and ``patches_sha256``;
 - ``mmdelm_version``;
-- ``prune``: the cascade's pruning model, ``{"file": name beside this file, "model": registry
+- ``prune``: the cascade's pruning model, ``{"file": name beside this file, "model": its
   name, "sha256": of that file}``, or null (the pruning model's own file has null here).
 """
 
@@ -33,16 +34,16 @@ import numpy as np
 
 from mmdelm import __version__
 from mmdelm.detection import DetectionSettings
-from mmdelm.evaluation.staged import model_inputs
+from mmdelm.evaluation.crossval import model_inputs
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_dir, sha256_file
-from mmdelm.models._base import BaseModel
-from mmdelm.models.registry import build_model, get_spec
+from mmdelm.models import BaseModel
+from mmdelm.models.spec import ModelSpec
 
 log = logging.getLogger(__name__)
 
 #: Identifier of the metadata layout of a shipped model (the module docstring).
-SHIP_SCHEMA = "mmdelm.ship/1"
+SHIP_SCHEMA = "mmdelm.ship/2"  # /1: model_config was the old shared `model` config group
 #: Key -> JSON type of a shipped model's metadata (the module docstring), but ``schema``.
 SHIP_KEYS: dict[str, type | tuple[type, ...]] = {
     "model": str, "model_config": dict, "patches": dict, "detect": dict, "data": dict, "mmdelm_version": str,
@@ -54,12 +55,11 @@ PRUNE_KEYS: dict[str, type] = {"file": str, "model": str, "sha256": str}
 PRUNE_SUFFIX = ".prune.npz"
 
 
-def fit_on_all(params: Mapping[str, Any], patches: PatchSet) -> BaseModel:
-    """The registry model ``params["name"]`` fitted on every rectangle of ``patches``."""
-    spec = get_spec(params["name"])
+def fit_on_all(spec: ModelSpec, patches: PatchSet) -> BaseModel:
+    """The model of ``spec`` fitted on every rectangle of ``patches``."""
     rows = np.arange(len(patches))
     start = time.perf_counter()
-    model = build_model(spec.name, params).fit(model_inputs(spec, patches, rows), patches.label)
+    model = spec.build().fit(model_inputs(spec, patches, rows), patches.label)
     log.info("%s fitted on %d rectangles in %.1f s", spec.name, len(patches), time.perf_counter() - start)
     return model
 
@@ -88,28 +88,29 @@ def check_patch_size(patches_path: Path, patches: PatchSet, size: int) -> None:
 
 
 def ship(
-    out: Path, final_params: Mapping[str, Any], prune_params: Mapping[str, Any] | None, patches_path: Path,
+    out: Path, final: ModelSpec, prune: ModelSpec | None, patches_path: Path,
     patches_config: Mapping[str, Any], settings: DetectionSettings, download: Mapping[str, Any],
 ) -> Path:
     """Fit the scoring models on every rectangle of the artifact ``patches_path`` and write the
     folder ``out`` (replaced whole): ``<name>.npz`` and, with ``prune_params``,
-    ``<name>.prune.npz``, with :data:`SHIP_SCHEMA` metadata. Returns the chosen model's file."""
+    ``<name>.prune.npz`` (with ``prune``), with :data:`SHIP_SCHEMA` metadata. Returns the chosen
+    model's file."""
     patches = PatchSet.load(patches_path)
     check_patch_size(patches_path, patches, int(patches_config["size"]))
     data = fitted_on(patches_path, patches, download)
 
-    def metadata(params: Mapping[str, Any], prune: dict[str, Any] | None) -> dict[str, Any]:
-        return {"schema": SHIP_SCHEMA, "model": params["name"], "model_config": dict(params),
+    def metadata(spec: ModelSpec, pruner: dict[str, Any] | None) -> dict[str, Any]:
+        return {"schema": SHIP_SCHEMA, "model": spec.name, "model_config": spec.config(),
                 "patches": dict(patches_config), "detect": dataclasses.asdict(settings), "data": data,
-                "mmdelm_version": __version__, "prune": prune}
+                "mmdelm_version": __version__, "prune": pruner}
 
-    name = f"{final_params['name']}.npz"
+    name = f"{final.name}.npz"
     # One folder, replaced whole: no file of an earlier scoring or pruning model lingers.
     with atomic_dir(out) as tmp:
-        prune = None
-        if prune_params is not None:
-            prune_file = final_params["name"] + PRUNE_SUFFIX
-            saved = fit_on_all(prune_params, patches).save(tmp / prune_file, metadata(prune_params, None))
-            prune = {"file": prune_file, "model": prune_params["name"], "sha256": sha256_file(saved)}
-        fit_on_all(final_params, patches).save(tmp / name, metadata(final_params, prune))
+        pruner = None
+        if prune is not None:
+            prune_file = final.name + PRUNE_SUFFIX
+            saved = fit_on_all(prune, patches).save(tmp / prune_file, metadata(prune, None))
+            pruner = {"file": prune_file, "model": prune.name, "sha256": sha256_file(saved)}
+        fit_on_all(final, patches).save(tmp / name, metadata(final, pruner))
     return out / name

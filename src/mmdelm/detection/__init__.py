@@ -25,7 +25,7 @@ from mmdelm.detection.scoring import (
     ScoringModel,
     non_maximum_suppression,
     score_candidates,
-    scorer_params,
+    scorer_specs,
 )
 from mmdelm.detection.settings import DetectionSettings
 
@@ -47,4 +47,5 @@ __all__ = [
     "object_region",
     "rotate_views",
     "score_candidates",
+    "scorer_specs",
 ]

@@ -1,6 +1,6 @@
-"""Scoring candidates with registry models, non-maximum suppression and the :class:`Grasp` output.
+"""Scoring candidates with configured models, non-maximum suppression and the :class:`Grasp` output.
 
-Any fitted model of :data:`mmdelm.models.registry.REGISTRY` scores candidates: its
+Any fitted model of the config (:class:`~mmdelm.models.spec.ModelSpec`) scores candidates: its
 ``ModelSpec.inputs`` says which modalities it takes (one: ``X``; several: ``[X, ...]``), and
 column 1 of its ``decision_function`` is the graspable class's score. A :class:`Scorer` is the
 chosen model, optionally preceded by a small pruning model (the cascade of Lenz et al. 2015: the
@@ -19,8 +19,8 @@ import numpy as np
 from mmdelm.detection.candidates import CandidatePatches, Candidates
 from mmdelm.features.patches import PatchSettings
 from mmdelm.geometry import rectangle_iou
-from mmdelm.models._base import BaseModel
-from mmdelm.models.registry import ModelSpec
+from mmdelm.models import BaseModel
+from mmdelm.models.spec import ModelSpec
 
 #: The labels a scoring model must have been fitted on, in ``classes_`` order: 0 not graspable,
 #: 1 graspable, so that ``decision_function(...)[:, 1]`` is the graspable score.
@@ -29,7 +29,7 @@ LABELS = (0, 1)
 
 @dataclass(frozen=True, eq=False)
 class ScoringModel:
-    """A fitted registry model and its registry entry."""
+    """A fitted model and the spec it was built from."""
 
     model: BaseModel
     spec: ModelSpec
@@ -132,12 +132,12 @@ def grasps_of(candidates: Candidates, rows: np.ndarray, scores: np.ndarray) -> l
     ]
 
 
-def scorer_params(model: Mapping[str, Any], final: str, prune: str | None,
-                  prune_n_hidden: int) -> tuple[dict[str, Any], dict[str, Any] | None]:
-    """The hyper-parameters (the ``model`` config group, ``name`` set) of the final scoring
-    model ``final`` and of the cascade's pruning model ``prune`` (None without one): the same
-    group, the pruner with ``n_hidden = prune_n_hidden`` (config group ``scorer``)."""
-    final_params = {**model, "name": final}
+def scorer_specs(models: Mapping[str, ModelSpec], final: str, prune: str | None,
+                 prune_n_hidden: int) -> tuple[ModelSpec, ModelSpec | None]:
+    """The specs of the final scoring model ``final`` and of the cascade's pruning model
+    ``prune`` (None without one) among ``models``: the pruner with ``n_hidden = prune_n_hidden``
+    (config group ``scorer``)."""
+    final_spec = models[final]
     if prune is None:
-        return final_params, None
-    return final_params, {**model, "name": prune, "n_hidden": int(prune_n_hidden)}
+        return final_spec, None
+    return final_spec, models[prune].replace(n_hidden=int(prune_n_hidden))

@@ -20,11 +20,11 @@ import numpy as np
 from mmdelm.data.cornell import SampleFiles, load_sample, read_background_mapping, read_rgb
 from mmdelm.detection import DetectionSettings, Scorer, ScoringModel, detect
 from mmdelm.evaluation.detection import grasp_match
-from mmdelm.evaluation.staged import model_inputs
+from mmdelm.evaluation.crossval import model_inputs
 from mmdelm.features.dataset import PatchSet
 from mmdelm.features.patches import PatchSettings
-from mmdelm.models._base import BaseModel
-from mmdelm.models.registry import build_model, get_spec
+from mmdelm.models import BaseModel
+from mmdelm.models.spec import ModelSpec
 
 #: Lenz et al. 2015, Table 3 (real Cornell data): detection accuracy (%) of their two-stage
 #: deep network, image-wise and object-wise 5-fold.
@@ -69,21 +69,19 @@ def backgrounds(raw: Path) -> Callable[[int], np.ndarray | None]:
     return lookup
 
 
-def pruning_model(params: Mapping[str, Any] | None, patches: PatchSet, train: np.ndarray) -> ScoringModel | None:
-    """The cascade's first stage (``params``: from :func:`mmdelm.detection.scorer_params`, None
+def pruning_model(spec: ModelSpec | None, patches: PatchSet, train: np.ndarray) -> ScoringModel | None:
+    """The cascade's first stage (``spec``: from :func:`mmdelm.detection.scorer_specs`, None
     for none) fitted on the rows ``train``."""
-    if params is None:
+    if spec is None:
         return None
-    spec = get_spec(params["name"])
-    model = build_model(spec.name, params)
-    return ScoringModel(model.fit(model_inputs(spec, patches, train), patches.label[train]), spec)
+    return ScoringModel(spec.build().fit(model_inputs(spec, patches, train), patches.label[train]), spec)
 
 
 def detect_fold(
     split: str,
     fold: int,
     final: BaseModel,
-    final_name: str,
+    final_spec: ModelSpec,
     prune: ScoringModel | None,
     patches: PatchSet,
     test: np.ndarray,
@@ -97,7 +95,7 @@ def detect_fold(
     """Top-1 detection of every test image of one fold that has a positive rectangle. ``test``:
     the fold's test rows of ``patches`` (their images are the test images, their positive
     rectangles the truths); ``judge(image_id, corners)``: the synthetic generator's rule, if any."""
-    scorer = Scorer(ScoringModel(final, get_spec(final_name)), prune, patch_settings)
+    scorer = Scorer(ScoringModel(final, final_spec), prune, patch_settings)
     results = []
     for image_id in progress(np.unique(patches.image_id[test]).tolist()):
         rows = test[patches.image_id[test] == image_id]

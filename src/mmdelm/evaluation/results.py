@@ -45,15 +45,25 @@ def table1_results(frame: pd.DataFrame) -> dict[str, dict[str, dict]]:
                 "accuracy": summarise_folds(rows["accuracy"].tolist()),
                 "fit_seconds": float(rows["fit_seconds"].sum()),
                 "predict_seconds": float(rows["predict_seconds"].sum()),
-                "n_hidden": int(rows["n_hidden"].iloc[0]),
-                "lambda": float(rows["lambda"].iloc[0]),
+                "n_hidden": None if pd.isna(rows["n_hidden"].iloc[0]) else int(rows["n_hidden"].iloc[0]),
+                "lambda": None if pd.isna(rows["lambda"].iloc[0]) else float(rows["lambda"].iloc[0]),
             }
     return out
 
 
+def hyper_parameters(params: Mapping[str, Any]) -> dict[str, Any]:
+    """A result row's ``n_hidden``, ``lambda`` and ``lambda_ae`` from a model's parameters (None
+    for a model that has no such parameter; ``lambda_ae`` is ``lambda`` where unset)."""
+    n_hidden, lam = params.get("n_hidden"), params.get("lam")
+    lam_ae = params.get("lam_ae", lam)
+    return {"n_hidden": int(n_hidden) if isinstance(n_hidden, int) else None,
+            "lambda": None if lam is None else float(lam), "lambda_ae": None if lam_ae is None else float(lam_ae)}
+
+
 def prediction_rows(predictions: str | Path, patches: PatchSet, splits: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
     """The result rows of the predictions artifact of the ``cv`` stage: every model, split and
-    fold in it, labelled with the hyper-parameters it records."""
+    fold in it, labelled with the hyper-parameters it records (``model_params``: each model's
+    ``models.<name>`` node)."""
     rows = []
     with np.load(predictions, allow_pickle=False) as pred:
         timings = json.loads(str(pred["timings"]))
@@ -63,8 +73,7 @@ def prediction_rows(predictions: str | Path, patches: PatchSet, splits: Mapping[
                 for f, seconds in enumerate(folds):
                     _, test = fold_indices(splits[split], f)
                     rows.append({
-                        "model": model, "n_hidden": int(params["n_hidden"]), "lambda": float(params["lam"]),
-                        "lambda_ae": float(params["lam_ae"]), "split": split, "fold": f,
+                        "model": model, **hyper_parameters(params[model]), "split": split, "fold": f,
                         "accuracy": accuracy(patches.label[test], pred[f"{model}/{split}/{f}/predicted"]),
                         **seconds,
                     })

@@ -29,49 +29,51 @@ import numpy as np
 import scipy
 
 from mmdelm.evaluation.splits import fold_indices
-from mmdelm.evaluation.staged import FoldCode, cross_validate_fold, model_codes, model_inputs
+from mmdelm.evaluation.crossval import cross_validate_fold, members, model_inputs, patch_data
 from mmdelm.evaluation.table1 import accuracy
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import sha256_file, write_json
 from mmdelm.models import BaseModel, reuse_random_weights
 from mmdelm.config import LAM_SCOPES
-from mmdelm.models.registry import build_model, get_spec
+from mmdelm.models.joint import FoldCode, model_codes
+from mmdelm.models.spec import ModelSpec
 
-def point_params(base: Mapping[str, Any], n_hidden: int, lam: float, lam_scope: str) -> dict[str, Any]:
-    """Model parameters of one grid point."""
+def point_spec(spec: ModelSpec, n_hidden: int, lam: float, lam_scope: str) -> ModelSpec:
+    """The model of one grid point: ``spec`` with ``n_hidden`` and ``lam`` set, and ``lam_ae``
+    too for ``lam_scope="all"`` (a swept model has these three parameters)."""
     if lam_scope not in LAM_SCOPES:
         raise ValueError(f"lam_scope must be one of {LAM_SCOPES}, got {lam_scope!r}")
-    params = dict(base, n_hidden=int(n_hidden), lam=float(lam))
-    params["lam_ae"] = float(lam) if lam_scope == "all" else float(base["lam_ae"])
-    return params
+    lam_ae = float(lam) if lam_scope == "all" else float(spec.params["lam_ae"])
+    return spec.replace(n_hidden=int(n_hidden), lam=float(lam), lam_ae=lam_ae)
 
 
-def _row(name: str, params: Mapping[str, Any], lam: float, split: str, fold: int, accuracy_: float,
+def _row(spec: ModelSpec, lam: float, split: str, fold: int, accuracy_: float,
          fit_seconds: float, predict_seconds: float) -> dict[str, Any]:
+    params = spec.params
     return {
-        "model": name, "n_hidden": int(params["n_hidden"]), "lambda": float(lam),
+        "model": spec.name, "n_hidden": int(params["n_hidden"]), "lambda": float(lam),
         "lambda_ae": float(params["lam_ae"]), "split": split, "fold": fold, "accuracy": accuracy_,
         "fit_seconds": fit_seconds, "predict_seconds": predict_seconds,
     }
 
 
 def fit_predict_fold(
-    name: str, params: Mapping[str, Any], patches: PatchSet, folds: np.ndarray, fold: int, split: str,
+    spec: ModelSpec, patches: PatchSet, folds: np.ndarray, fold: int, split: str,
     starts: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Fit model ``name`` on a fold's training rows; the result row of its test rows.
+    """Fit the model of ``spec`` on a fold's training rows; the result row of its test rows.
     ``starts``: shared by the calls of one fold's lambda grid (see
-    :func:`mmdelm.evaluation.staged.model_codes`)."""
+    :func:`mmdelm.models.joint.model_codes`)."""
     train, test = fold_indices(folds, fold)
-    pred = cross_validate_fold([name], params, patches, train, test, starts=starts)[name]
-    return _row(name, params, params["lam"], split, fold, accuracy(patches.label[test], pred.predicted),
+    pred = cross_validate_fold([spec], patches, train, test, starts=starts)[spec.name]
+    return _row(spec, spec.params["lam"], split, fold, accuracy(patches.label[test], pred.predicted),
                 pred.fit_seconds, pred.predict_seconds)
 
 
-def same_encoder(model: BaseModel, name: str, params: Mapping[str, Any]) -> bool:
-    """Whether the fitted ``model`` is model ``name`` at ``params`` but perhaps another ``lam``
+def same_encoder(model: BaseModel, spec: ModelSpec) -> bool:
+    """Whether the fitted ``model`` is the model of ``spec`` but perhaps for another ``lam``
     (the readout's): then its code is that point's encoding."""
-    built = build_model(name, params)
+    built = spec.build()
 
     def lam_free(p: Mapping[str, Any]) -> dict[str, Any]:
         return {k: v for k, v in p.items() if k != "lam"}
@@ -80,7 +82,7 @@ def same_encoder(model: BaseModel, name: str, params: Mapping[str, Any]) -> bool
 
 
 def readout_sweep_fold(
-    name: str, params: Mapping[str, Any], lams: Sequence[float], patches: PatchSet,
+    spec: ModelSpec, lams: Sequence[float], patches: PatchSet,
     folds: np.ndarray, fold: int, split: str, encoder: BaseModel | None = None,
 ) -> list[dict[str, Any]]:
     """``lam_scope="classifier"``: encode once, then the readout for each lambda from one Gram
@@ -93,30 +95,29 @@ def readout_sweep_fold(
     ``transform`` instead of a fit (its fit time is then that transform's).
     """
     train, test = fold_indices(folds, fold)
-    if encoder is not None and same_encoder(encoder, name, params):
-        spec = get_spec(name)
+    if encoder is not None and same_encoder(encoder, spec):
         t0 = time.perf_counter()
         code_train = encoder.transform(model_inputs(spec, patches, train))
         t1 = time.perf_counter()
         code = FoldCode(code_train, encoder.transform(model_inputs(spec, patches, test)),
                         t1 - t0, time.perf_counter() - t1)
     else:
-        (_, code, _), = model_codes([name], params, patches, train, test)
+        (_, code, _), = model_codes(members([spec]), patch_data(patches), train, test)
     t0 = time.perf_counter()
-    readouts = build_model(name, params).make_readout().fit_path(code.train, patches.label[train], lams)
+    readouts = spec.build().make_readout().fit_path(code.train, patches.label[train], lams)
     path_seconds = (time.perf_counter() - t0) / len(lams)
     rows = []
     for lam, readout in zip(lams, readouts):
         t1 = time.perf_counter()
         predicted = readout.predict(code.test)
-        rows.append(_row(name, params, lam, split, fold, accuracy(patches.label[test], predicted),
+        rows.append(_row(spec, lam, split, fold, accuracy(patches.label[test], predicted),
                          code.fit_seconds + path_seconds, code.predict_seconds + time.perf_counter() - t1))
     return rows
 
 
-def cache_key(params: Mapping[str, Any], split: str, fold: int, fingerprint: str) -> str:
+def cache_key(spec: ModelSpec, split: str, fold: int, fingerprint: str) -> str:
     """Name of a grid point's cached row: a hash of everything that determines it."""
-    blob = json.dumps({"params": dict(params), "split": split, "fold": fold, "data": fingerprint}, sort_keys=True)
+    blob = json.dumps({"model": spec.config(), "split": split, "fold": fold, "data": fingerprint}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
@@ -145,8 +146,7 @@ def _point(row: Mapping[str, Any]) -> tuple[int, float, float, int]:
 
 
 def run_sweep(
-    name: str,
-    base: Mapping[str, Any],
+    spec: ModelSpec,
     n_hiddens: Sequence[int],
     lams: Sequence[float],
     lam_scope: str,
@@ -162,8 +162,8 @@ def run_sweep(
     """Every (n_hidden, lambda, fold) row of the grid, computing only the rows neither cached nor
     ``known``; then the ``known`` rows off the grid.
 
-    ``known``: rows of model ``name`` on ``split`` computed elsewhere with the same data and
-    folds (Table 1's cross-validation: the same model at ``model.n_hidden``, ``model.lam``); a
+    ``known``: rows of the model of ``spec`` on ``split`` computed elsewhere with the same data
+    and folds (Table 1's cross-validation: the same model at its configured n_hidden and lam); a
     grid point with the same n_hidden, lambda, lambda_ae and fold is taken from there, and the
     others extend the table (Fig. 11 then reaches Table 1's n_h). ``encoders(n_hidden, fold)``:
     a model fitted elsewhere on that fold, or None (Table 1's fold models); with
@@ -171,34 +171,34 @@ def run_sweep(
     :func:`readout_sweep_fold`). Returns (rows, number of rows computed now).
     """
     with reuse_random_weights():  # the same weights for every fold and lambda at one n_h
-        return _run_sweep(name, base, n_hiddens, lams, lam_scope, patches, folds, split, cache_dir,
+        return _run_sweep(spec, n_hiddens, lams, lam_scope, patches, folds, split, cache_dir,
                           fingerprint, known, progress, encoders)
 
 
 def _run_sweep(
-    name: str, base: Mapping[str, Any], n_hiddens: Sequence[int], lams: Sequence[float], lam_scope: str,
+    spec: ModelSpec, n_hiddens: Sequence[int], lams: Sequence[float], lam_scope: str,
     patches: PatchSet, folds: np.ndarray, split: str, cache_dir: Path, fingerprint: str,
     known: Sequence[Mapping[str, Any]], progress: Callable[[Iterable], Iterable],
     encoders: Callable[[int, int], BaseModel | None],
 ) -> tuple[list[dict[str, Any]], int]:
-    given = {_point(r): dict(r) for r in known if r["model"] == name and r["split"] == split}
+    given = {_point(r): dict(r) for r in known if r["model"] == spec.name and r["split"] == split}
     n_folds = int(folds.max()) + 1
     rows: list[dict[str, Any]] = []
     computed = 0
     jobs = [(n_h, f) for n_h in n_hiddens for f in range(n_folds)]
     for n_h, f in progress(jobs):
-        points = {lam: point_params(base, n_h, lam, lam_scope) for lam in lams}
+        points = {lam: point_spec(spec, n_h, lam, lam_scope) for lam in lams}
         keyed = {lam: cache_dir / f"{cache_key(p, split, f, fingerprint)}.json" for lam, p in points.items()}
         for lam, p in points.items():
-            row = given.get((int(n_h), float(lam), float(p["lam_ae"]), f))
+            row = given.get((int(n_h), float(lam), float(p.params["lam_ae"]), f))
             if row is not None and not keyed[lam].exists():
                 write_json(keyed[lam], row)
         missing = [lam for lam, path in keyed.items() if not path.exists()]
         if missing and lam_scope == "classifier":
-            fresh = readout_sweep_fold(name, points[missing[0]], missing, patches, folds, f, split, encoders(n_h, f))
+            fresh = readout_sweep_fold(points[missing[0]], missing, patches, folds, f, split, encoders(n_h, f))
         else:
             starts: dict[str, Any] = {}  # the first layers' lambda-free work, once per (n_h, fold)
-            fresh = [fit_predict_fold(name, points[lam], patches, folds, f, split, starts) for lam in missing]
+            fresh = [fit_predict_fold(points[lam], patches, folds, f, split, starts) for lam in missing]
         for row in fresh:
             write_json(keyed[row["lambda"]], row)
         computed += len(fresh)

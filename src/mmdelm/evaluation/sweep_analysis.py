@@ -16,8 +16,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from mmdelm.models.registry import REGISTRY
-
 SUMMARY_KEYS = ["model", "split", "n_hidden", "lambda"]
 SUMMARY_COLUMNS = SUMMARY_KEYS + ["accuracy_mean", "accuracy_std", "n_folds", "fit_seconds_mean",
                                   "predict_seconds_mean"]
@@ -27,9 +25,9 @@ GRID_PARAMETERS = ("n_hidden", "lambda")
 
 
 def model_order(models: Iterable[str]) -> list[str]:
-    """The distinct ``models`` in Table 1's order (the registry's), then other names as given."""
-    models = list(dict.fromkeys(models))
-    return [m for m in REGISTRY if m in models] + [m for m in models if m not in REGISTRY]
+    """The distinct ``models`` in the order they first appear (the cv stage writes Table 1's,
+    the order of the ``models`` config node)."""
+    return list(dict.fromkeys(models))
 
 
 def check_sweep(sweep: pd.DataFrame) -> pd.DataFrame:

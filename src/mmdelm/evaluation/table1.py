@@ -1,5 +1,6 @@
-"""Table 1 of the paper: accuracy of the registered models, ours (mean +- std over folds) beside
-the paper's (labels and paper numbers from :data:`mmdelm.models.registry.REGISTRY`)."""
+"""Table 1 of the paper: accuracy of the configured models, ours (mean +- std over folds) beside
+the paper's (labels and paper numbers from each model's ``legend`` entry,
+:class:`mmdelm.legend.Legend`)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from mmdelm.models.registry import REGISTRY
+from mmdelm.legend import Legend
 
 
 def accuracy(y_true: np.ndarray, y_pred: np.ndarray) -> float:
@@ -38,8 +39,9 @@ def table1_metrics(results: Mapping[str, Mapping[str, Mapping]]) -> dict[str, di
     return out
 
 
-def table1_markdown(results: Mapping[str, Mapping[str, Mapping]], title: str = "") -> str:
-    """Markdown Table 1.
+def table1_markdown(results: Mapping[str, Mapping[str, Mapping]], title: str = "",
+                    legend: Mapping[str, Legend] | None = None) -> str:
+    """Markdown Table 1, each model labelled by its ``legend`` entry (its name without one).
 
     ``results[split][model]`` holds ``accuracy`` ({mean, std, folds} in %), ``fit_seconds`` and
     ``predict_seconds`` (totals over folds). One table per split; the paper's column is shown
@@ -57,10 +59,10 @@ def table1_markdown(results: Mapping[str, Mapping[str, Mapping]], title: str = "
             acc = row["accuracy"]
             n = len(acc["folds"])
             folds = ", ".join(f"{a:.2f}" for a in acc["folds"].values())
-            spec = REGISTRY.get(model)
-            paper = spec.paper_accuracy if spec is not None else None
+            shown = (legend or {}).get(model)
+            paper = shown.paper_accuracy if shown is not None else None
             lines.append(
-                f"| {spec.label if spec is not None else model} | {acc['mean']:.2f} +- {acc['std']:.2f} | {folds} | "
+                f"| {shown.label if shown is not None else model} | {acc['mean']:.2f} +- {acc['std']:.2f} | {folds} | "
                 f"{'' if paper is None else f'{paper:.2f}'} | {row['fit_seconds'] / n:.2f} | "
                 f"{row['predict_seconds'] / n:.3f} |"
             )

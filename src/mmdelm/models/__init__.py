@@ -8,7 +8,11 @@ Public, scikit-learn-style models (``fit`` / ``predict`` / ``predict_proba`` /
 * :class:`ShallowFusionELM` - ELM-AE stack on the concatenated modalities + readout (Fig. 3);
 * :class:`MMDELM` - per-modality ELM-AE branches, shared ELM-AE layers, readout (Fig. 4, Alg. 1).
 
-Building blocks (for staged pipelines; composing them reproduces the models bit for bit):
+A model of the pipeline is one class and one config file (:mod:`mmdelm.models.spec`); models
+that implement the protocol of :mod:`mmdelm.models.joint` (the three deep ones) are fitted
+together, sharing what their plans (:mod:`mmdelm.models.plan`) have in common.
+
+Building blocks (composing them reproduces the models bit for bit):
 :class:`Standardizer`, :class:`ELMAutoEncoder`, :class:`ELMAEStack`, :class:`RidgeReadout`,
 :func:`layer_rng`; numerical kernels: :func:`solve_ridge` (and :func:`ridge_system`, its
 lambda-free part), :func:`polar_factor`,
@@ -24,6 +28,7 @@ from ._base import (
     clone,
     layer_rng,
     load_model,
+    load_model_with_metadata,
     resolve_seed,
     stack_name_hash,
 )
@@ -50,6 +55,7 @@ __all__ = [
     "stack_name_hash",
     "load",
     "load_model",
+    "load_model_with_metadata",
     "Standardizer",
     "ELMAutoEncoder",
     "ELMAEStack",

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ..checks import check_int as _check_int
+from ..checks import check_choice, check_int, check_lam
 from . import scratch
 from ._base import (
     BaseModel,
@@ -22,7 +22,7 @@ from ._base import (
     stack_name_hash,
     sub_state,
 )
-from .elm import _check_choice, _check_lam, hidden_layer, random_hidden_weights
+from .elm import hidden_layer, random_hidden_weights
 from .linalg.common import SolveInfo, float_dtype
 from .linalg.polar import procrustes
 from .linalg.ridge import RidgeSystem, ridge_system, solve_ridge
@@ -164,13 +164,13 @@ class ELMAutoEncoder(BaseModel):
 
     def _validate(self) -> tuple[np.dtype, int, float | None]:
         dtype = float_dtype(self.dtype)
-        L = _check_int(self.n_hidden, "n_hidden", 1)
-        lam = _check_lam(self.lam)
-        _check_int(self.layer_index, "layer_index", 0)
+        L = check_int(self.n_hidden, "n_hidden", 1)
+        lam = check_lam(self.lam)
+        check_int(self.layer_index, "layer_index", 0)
         stack_name_hash(self.name)
-        _check_choice(self.solver, _SOLVERS, "solver")
-        _check_choice(self.form, ("auto", "primal", "dual"), "form")
-        _check_choice(self.polar, ("auto", "newton", "svd"), "polar")
+        check_choice(self.solver, _SOLVERS, "solver")
+        check_choice(self.form, ("auto", "primal", "dual"), "form")
+        check_choice(self.polar, ("auto", "newton", "svd"), "polar")
         return dtype, L, lam
 
     def fit(self, X: Any, y: Any = None) -> "ELMAutoEncoder":
@@ -317,8 +317,8 @@ class ELMAEStack(BaseModel):
         sizes = self.layer_sizes
         if isinstance(sizes, (int, np.integer)) or not isinstance(sizes, Sequence):
             raise ValueError(f"layer_sizes must be a sequence of ints, got {sizes!r}")
-        sizes = [_check_int(s, "every layer size", 1) for s in sizes]
-        first = _check_int(self.first_layer, "first_layer", 0)
+        sizes = [check_int(s, "every layer size", 1) for s in sizes]
+        first = check_int(self.first_layer, "first_layer", 0)
         lam = self.lam
         if isinstance(lam, Sequence) and not isinstance(lam, str):
             if len(lam) != len(sizes):

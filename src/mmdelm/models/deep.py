@@ -1,21 +1,22 @@
 """Deep ELM models: single-modality DeepELM, ShallowFusionELM (Fig. 3) and MMDELM (Fig. 4, Algorithm 1).
 
-Each model is defined once, by its :meth:`~_DeepBase.plan`: an ordered list of :class:`Piece`
-steps (inputs side by side -> optional :class:`Standardizer` -> optional :class:`ELMAEStack`),
-followed by :class:`RidgeReadout` on the last step's code. ``fit`` / ``transform`` run the plan;
-the staged cross-validation (:mod:`mmdelm.evaluation.staged`) runs the same plans of several
-models at once, sharing the pieces they have in common. The paper's final "original ELM" uses
+Each model is defined once, by its :meth:`~_DeepBase.plan`: an ordered list of
+:class:`~mmdelm.models.plan.Piece` steps (inputs side by side -> optional :class:`Standardizer`
+-> optional :class:`ELMAEStack`), followed by :class:`RidgeReadout` on the last step's code.
+``fit`` / ``transform`` run the plan; :mod:`mmdelm.models.joint` runs the plans of several
+models at once, sharing the pieces they have in common (the three classes implement its
+protocol: ``plan``, ``make_readout``, ``adopt``). The paper's final "original ELM" uses
 ``H_{k1+k2}`` itself as its hidden layer (eqs. 12, 15), so no further random layer is drawn.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from ..checks import check_int, check_lam
 from . import scratch
 from ._base import (
     BaseModel,
@@ -27,103 +28,16 @@ from ._base import (
     resolve_seed,
     sub_state,
 )
-from .autoencoder import ELMAEStack, LayerStart, _check_int
-from .elm import ReadoutPredictor, RidgeReadout, _check_lam
+from .autoencoder import ELMAEStack
+from .elm import ReadoutPredictor, RidgeReadout
 from .linalg.common import float_dtype
+from .plan import Piece, input_name, run_plan
 from .preprocessing import Standardizer
 
-__all__ = ["Piece", "DeepELM", "ShallowFusionELM", "MMDELM", "input_name"]
+__all__ = ["DeepELM", "ShallowFusionELM", "MMDELM"]
 
 #: ELM-AE options shared by the deep models and passed unchanged to their stacks
 _AE_KEYS = ("solver", "weights", "bias", "weight_scale", "update_bias", "form", "polar", "rcond_min", "dtype")
-
-
-def input_name(j: int) -> str:
-    """Name of a model's ``j``-th input in its plan (``Piece.inputs``)."""
-    return f"input{j}"
-
-
-@dataclass
-class Piece:
-    """One step of a deep model's plan.
-
-    ``inputs`` names the model inputs (:func:`input_name`) or earlier pieces whose outputs are
-    joined side by side (eq. 10, in that order); then ``standardizer`` (if any) and ``stack``
-    (if any) are applied. Unfitted in a plan, fitted in ``model.pieces_``.
-    """
-
-    name: str
-    inputs: tuple[str, ...]
-    standardizer: Standardizer | None
-    stack: ELMAEStack | None
-
-    def fit_transform(self, X: np.ndarray) -> np.ndarray:
-        """Fit on ``X`` (n, d) and return its code (n, d_out)."""
-        if self.standardizer is None:
-            return self.stack.fit_transform(X) if self.stack is not None else X
-        Z = self.standardizer.fit_transform(X)
-        if self.stack is None:
-            return Z
-        code = self.stack.fit_transform(Z)
-        if code is not Z:
-            scratch.give(Z)  # (the standardised copy: this fit's own)
-        return code
-
-    def start(self, X: np.ndarray) -> tuple[Standardizer | None, LayerStart]:
-        """The lambda-free part of fitting a piece with a stack on ``X``: the fitted
-        standardizer and the stack's first-layer :class:`LayerStart` (see :meth:`fit_start`)."""
-        if self.standardizer is not None:
-            X = self.standardizer.fit_transform(X)
-        return self.standardizer, self.stack.start(X)
-
-    def fit_start(self, start: tuple[Standardizer | None, LayerStart]) -> np.ndarray:
-        """Fit from :meth:`start` of a piece equal to this one but perhaps for ``lam`` (the
-        standardizer is adopted, not copied); the same code bit for bit as ``fit_transform``."""
-        standardizer, layer_start = start
-        if (standardizer is None) != (self.standardizer is None) or (
-                standardizer is not None and standardizer.get_params() != self.standardizer.get_params()):
-            raise ValueError("start was computed by a piece with another standardizer")
-        self.standardizer = standardizer
-        return self.stack.fit_start(layer_start)
-
-    def transform(self, X: np.ndarray) -> np.ndarray:
-        if self.standardizer is not None:
-            X = self.standardizer.transform(X)
-        return self.stack.transform(X) if self.stack is not None else X
-
-
-def join(codes: Sequence[np.ndarray]) -> np.ndarray:
-    """Codes side by side (eq. 10; a :func:`~mmdelm.models.scratch.take` buffer); a single code
-    as it is."""
-    if len(codes) == 1:
-        return codes[0]
-    n = codes[0].shape[0]
-    dtype = np.result_type(*codes)
-    out = scratch.take((n, sum(c.shape[1] for c in codes)), dtype)
-    return np.concatenate(codes, axis=1, out=out)
-
-
-def run_plan(pieces: Sequence[Piece], inputs: Sequence[np.ndarray], fit: bool) -> np.ndarray:
-    """The last piece's code of ``inputs``, fitting each piece first if ``fit``.
-
-    A code is released as soon as no later piece reads it (the n x n_h codes dominate memory),
-    its memory kept for the next ones (:mod:`~mmdelm.models.scratch`) when the plan made it.
-    """
-    codes: dict[str, np.ndarray] = {input_name(j): X for j, X in enumerate(inputs)}
-    made = {piece.name for piece in pieces if piece.stack is not None or piece.standardizer is not None}
-    last_use = {name: i for i, piece in enumerate(pieces) for name in piece.inputs}
-    for i, piece in enumerate(pieces):
-        X = join([codes[name] for name in piece.inputs])
-        # a join, or a code the plan made that no later piece reads: this run's own
-        own = len(piece.inputs) > 1 or (piece.inputs[0] in made and last_use[piece.inputs[0]] == i)
-        for name in piece.inputs:
-            if last_use[name] == i:
-                del codes[name]
-        codes[piece.name] = piece.fit_transform(X) if fit else piece.transform(X)
-        if own:
-            scratch.give(X)
-        del X
-    return codes[pieces[-1].name]
 
 
 def _labels(y: Any, n: int) -> np.ndarray:
@@ -137,8 +51,8 @@ def _sizes(n_hidden: Any, count: int, what: str) -> list[int]:
     if isinstance(n_hidden, Sequence) and not isinstance(n_hidden, str):
         if len(n_hidden) != count:
             raise ValueError(f"{what} has {len(n_hidden)} sizes for {count} layers")
-        return [_check_int(s, f"every size in {what}", 1) for s in n_hidden]
-    return [_check_int(n_hidden, what, 1)] * count
+        return [check_int(s, f"every size in {what}", 1) for s in n_hidden]
+    return [check_int(n_hidden, what, 1)] * count
 
 
 class _DeepBase(ReadoutPredictor, BaseModel):
@@ -191,9 +105,9 @@ class _DeepBase(ReadoutPredictor, BaseModel):
 
     def _validate_common(self) -> None:
         float_dtype(self.dtype)
-        _check_lam(self.lam)
+        check_lam(self.lam)
         if self.lam_ae is not None:
-            _check_lam(self.lam_ae, "lam_ae")
+            check_lam(self.lam_ae, "lam_ae")
         self.make_readout()._validate()
 
     def _checked_inputs(self, X: Any, n_expected: int | None) -> list[Any]:
@@ -237,7 +151,7 @@ class _DeepBase(ReadoutPredictor, BaseModel):
               seed: int | None = None) -> "_DeepBase":
         """This model, fitted: ``pieces`` are its plan's pieces fitted in order on inputs of
         ``n_features_in`` features each, ``readout`` the readout fitted on the last code (what
-        ``fit`` does; the staged cross-validation fits the pieces itself)."""
+        ``fit`` does; :mod:`mmdelm.models.joint` fits the pieces itself)."""
         if [(p.name, p.inputs) for p in pieces] != [(p.name, p.inputs) for p in self.plan(seed)]:
             raise ValueError("pieces are not this model's plan")
         self.pieces_ = list(pieces)
@@ -321,12 +235,14 @@ class DeepELM(_DeepBase):
     Table 1).
 
     ``fit(X, y)``: :class:`Standardizer` (if ``standardize``) ->
-    ``ELMAEStack(layer_sizes, lam_ae, name=name)`` -> :class:`RidgeReadout` (``lam``).
+    ``ELMAEStack(n_layers layers of n_hidden, lam_ae, name=name)`` -> :class:`RidgeReadout` (``lam``).
 
     Parameters
     ----------
-    layer_sizes : sequence of int
-        Hidden sizes of the ELM-AE layers.
+    n_hidden : int or sequence of int
+        Size of every ELM-AE layer, or one size per layer.
+    n_layers : int
+        Number of ELM-AE layers (0: the readout on the standardised input).
     lam : float, inf or None
         Regularisation of the readout, and of the AE layers unless ``lam_ae`` is given.
     lam_ae : float, inf or None
@@ -346,8 +262,9 @@ class DeepELM(_DeepBase):
 
     def __init__(
         self,
-        layer_sizes: Sequence[int] = (1000, 1000),
+        n_hidden: int | Sequence[int] = 1000,
         lam: float | None = 1.0,
+        n_layers: int = 2,
         lam_ae: float | None = None,
         random_state: int | None = None,
         name: str = "input",
@@ -364,8 +281,9 @@ class DeepELM(_DeepBase):
         rcond_min: float | None = None,
         dtype: Any = "float32",
     ):
-        self.layer_sizes = layer_sizes
+        self.n_hidden = n_hidden
         self.lam = lam
+        self.n_layers = n_layers
         self.lam_ae = lam_ae
         self.random_state = random_state
         self.name = name
@@ -384,7 +302,7 @@ class DeepELM(_DeepBase):
 
     def plan(self, seed: int | None = None) -> list[Piece]:
         seed = self._seed(seed)
-        sizes = [_check_int(s, "every size in layer_sizes", 1) for s in self.layer_sizes]
+        sizes = _sizes(self.n_hidden, check_int(self.n_layers, "n_layers", 0), "n_hidden")
         return [Piece(self.name, (input_name(0),), self._standardizer(), self._stack(sizes, seed, self.name))]
 
     def _inputs(self, X: Any) -> list[Any]:
@@ -395,8 +313,7 @@ class ShallowFusionELM(_DeepBase):
     """Shallow fusion (Fig. 3): the modalities are concatenated, standardised together, encoded by
     ``n_layers`` ELM-AE layers (stack name ``name``, default "concat"), then the ridge readout.
 
-    ``fit([X_rgb, X_depth], y)``; parameters as :class:`DeepELM` with ``n_hidden`` (int, or one
-    size per layer) and ``n_layers`` instead of ``layer_sizes``.
+    ``fit([X_rgb, X_depth], y)``; parameters as :class:`DeepELM`.
     """
 
     def __init__(
@@ -441,7 +358,7 @@ class ShallowFusionELM(_DeepBase):
 
     def plan(self, seed: int | None = None) -> list[Piece]:
         seed = self._seed(seed)
-        n_layers = _check_int(self.n_layers, "n_layers", 0)
+        n_layers = check_int(self.n_layers, "n_layers", 0)
         sizes = _sizes(self.n_hidden, n_layers, "n_hidden")
         # The inputs are joined before standardising: one standardiser over all features.
         return [Piece(self.name, (input_name(0), input_name(1)), self._standardizer(),
@@ -541,8 +458,8 @@ class MMDELM(_DeepBase):
 
     def plan(self, seed: int | None = None) -> list[Piece]:
         seed = self._seed(seed)
-        k1 = _check_int(self.k1, "k1", 0)
-        k2 = _check_int(self.k2, "k2", 0)
+        k1 = check_int(self.k1, "k1", 0)
+        k2 = check_int(self.k2, "k2", 0)
         sizes = _sizes(self.n_hidden, k1 + k2, "n_hidden")
         names = self._names()
         branches = [Piece(name, (input_name(j),), self._standardizer(), self._stack(sizes[:k1], seed, name))

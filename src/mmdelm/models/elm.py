@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ..checks import check_lam as _check_lam
+from ..checks import check_choice, check_lam
 from ..profiling import tic, toc
 from . import scratch
 from ._base import BaseModel, check_array, check_labels, clone, layer_rng, prefixed, resolve_seed, sub_state
@@ -22,12 +22,6 @@ __all__ = ["RidgeReadout", "ELMClassifier", "random_hidden_weights", "hidden_lay
 
 _TARGETS = ("zero_one", "plus_minus_one")
 _OUTPUT_ACTIVATIONS = ("identity", "sigmoid")
-
-
-def _check_choice(value: Any, choices: tuple[str, ...], what: str) -> str:
-    if value not in choices:
-        raise ValueError(f"{what} must be one of {choices}, got {value!r}")
-    return value
 
 
 class RidgeReadout(BaseModel):
@@ -77,10 +71,10 @@ class RidgeReadout(BaseModel):
 
     def _validate(self) -> tuple[np.dtype, float | None]:
         dtype = float_dtype(self.dtype)
-        lam = _check_lam(self.lam)
-        _check_choice(self.targets, _TARGETS, "targets")
-        _check_choice(self.output_activation, _OUTPUT_ACTIVATIONS, "output_activation")
-        _check_choice(self.form, ("auto", "primal", "dual"), "form")
+        lam = check_lam(self.lam)
+        check_choice(self.targets, _TARGETS, "targets")
+        check_choice(self.output_activation, _OUTPUT_ACTIVATIONS, "output_activation")
+        check_choice(self.form, ("auto", "primal", "dual"), "form")
         return dtype, lam
 
     def encode_targets(self, y: np.ndarray) -> np.ndarray:

@@ -6,6 +6,7 @@ with what it shows, and the config groups that produced them.
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -18,22 +19,23 @@ from omegaconf import OmegaConf
 from mmdelm.data.cornell import read_rgb
 from mmdelm.evaluation.sweep_analysis import best_point
 from mmdelm.features.dataset import PatchSet
-from mmdelm.models.registry import REGISTRY
 from mmdelm.report.figures.style import model_label, paper_accuracy
 from mmdelm.report.provenance import Provenance
 
 #: The config groups index.md lists (those that change the numbers it shows).
-CONFIG_GROUPS = ("data", "patches", "splits", "model", "evaluate", "sweep", "regime", "detect", "scorer")
+CONFIG_GROUPS = ("data", "patches", "splits", "common", "models", "evaluate", "sweep", "regime", "detect", "scorer")
 
 
 def fold_predictions(path: str | os.PathLike[str], split: str, fold: int) -> dict[str, np.ndarray]:
-    """Every registry model's 0/1 verdicts on the test rows of ``fold`` of ``split``, from the
-    predictions artifact (keys ``<model>/<split>/<fold>/predicted``)."""
+    """Every model's 0/1 verdicts on the test rows of ``fold`` of ``split``, in Table 1's order,
+    from the predictions artifact (keys ``<model>/<split>/<fold>/predicted``; its ``timings``
+    list the models)."""
     with np.load(path, allow_pickle=False) as pred:
-        missing = [m for m in REGISTRY if f"{m}/{split}/{fold}/predicted" not in pred.files]
+        models = list(json.loads(str(pred["timings"])))
+        missing = [m for m in models if f"{m}/{split}/{fold}/predicted" not in pred.files]
         if missing:
             raise ValueError(f"{path}: no {split} fold {fold} predictions of {missing}")
-        return {m: pred[f"{m}/{split}/{fold}/predicted"] for m in REGISTRY}
+        return {m: pred[f"{m}/{split}/{fold}/predicted"] for m in models}
 
 
 def verdict_panels(patches: PatchSet, test: np.ndarray, rgb_files: Mapping[int, os.PathLike[str]],

@@ -3,14 +3,17 @@
 Figures are drawn on a bare :class:`~matplotlib.figure.Figure` with an Agg canvas (no pyplot,
 no global figure state, no display needed); :data:`STYLE` (font sizes, SVG text kept as text,
 reproducible SVG ids) is applied per figure with ``rc_context``. A model's colour, label and
-paper accuracy come from :data:`mmdelm.models.registry.REGISTRY`.
+paper accuracy come from the legend in force (:func:`using_legend`, the config's ``legend``
+node, :mod:`mmdelm.legend`), in the manner of ``rc_context``: the report stage draws inside it.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
 import textwrap
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,9 +24,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from mmdelm.io import atomic_path
-from mmdelm.models.registry import REGISTRY
+from mmdelm.legend import Legend
 
-#: Colours of models the registry does not know (Okabe-Ito's others, then neutral ones).
+#: Colours of models the legend does not know (Okabe-Ito's others, then neutral ones).
 EXTRA_COLOURS = ("#E69F00", "#56B4E9", "#7F7F7F", "#8C564B", "#F0E442")
 SPLIT_LABELS = {"image": "image-wise", "object": "object-wise"}
 PNG_DPI = 150
@@ -43,22 +46,39 @@ STYLE = {
 }
 
 
+#: The legend figures and tables use now (model name -> :class:`Legend`).
+_LEGEND: contextvars.ContextVar[Mapping[str, Legend]] = contextvars.ContextVar("legend", default={})
+
+
+@contextlib.contextmanager
+def using_legend(legend: Mapping[str, Legend]) -> Iterator[None]:
+    """Draw and write with ``legend`` (model name -> :class:`Legend`) inside the block."""
+    token = _LEGEND.set(dict(legend))
+    try:
+        yield
+    finally:
+        _LEGEND.reset(token)
+
+
 def model_colour(model: str) -> str:
-    """The registry colour of ``model``; an unknown name gets an extra colour derived from its
+    """The legend's colour of ``model``; an unknown name gets an extra colour derived from its
     characters, so it is the same in every figure and every run."""
-    if model in REGISTRY:
-        return REGISTRY[model].colour
+    legend = _LEGEND.get()
+    if model in legend:
+        return legend[model].colour
     return EXTRA_COLOURS[sum(map(ord, model)) % len(EXTRA_COLOURS)]
 
 
 def model_label(model: str) -> str:
-    """The registry label of ``model`` (its name when the registry does not know it)."""
-    return REGISTRY[model].label if model in REGISTRY else model
+    """The legend's label of ``model`` (its name when the legend does not know it)."""
+    legend = _LEGEND.get()
+    return legend[model].label if model in legend else model
 
 
 def paper_accuracy(model: str) -> float | None:
     """The paper's Table 1 accuracy (%) of ``model``, None when it reports none."""
-    return REGISTRY[model].paper_accuracy if model in REGISTRY else None
+    legend = _LEGEND.get()
+    return legend[model].paper_accuracy if model in legend else None
 
 
 def split_label(split: str) -> str:

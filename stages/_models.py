@@ -1,0 +1,44 @@
+"""What the stages that build models share: the configured models as specs, refused in one line.
+
+A model is one class and one config file (:mod:`mmdelm.models.spec`); its node ``models.<name>``
+is checked here, before any work: a bad ``_target_``, ``inputs`` or parameter, or a model name
+(``sweep.model``, ``scorer.*``, ``regime.model``, ``train.model``) that is not a key of
+``models``, prints one line naming the key and exits with status 2, as the config check does.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping
+from typing import Any, NoReturn
+
+from omegaconf import DictConfig
+
+from mmdelm.config import EXIT_CONFIG
+from mmdelm.models.spec import ModelSpec, model_spec, model_specs
+from stages._app import to_dict
+
+
+def _refuse(message: str) -> NoReturn:
+    print(f"config: {message}", file=sys.stderr)
+    raise SystemExit(EXIT_CONFIG)
+
+
+def all_models(models: DictConfig) -> dict[str, ModelSpec]:
+    """Every model of the ``models`` node, in Table 1's order."""
+    try:
+        return model_specs(to_dict(models))
+    except ValueError as exc:
+        _refuse(str(exc))
+
+
+def one_model(models: DictConfig, name: Any, key: str) -> ModelSpec:
+    """The model ``name`` of the ``models`` node, which the config key ``key`` names."""
+    node: Mapping[str, Any] = to_dict(models)
+    if not isinstance(name, str) or name not in node:
+        _refuse(f"{key} = {name}: expected a model of `models` ({', '.join(node)}; "
+                "add one with conf/models/<name>.yaml and -S +models=<name>)")
+    try:
+        return model_spec(name, node[name])
+    except ValueError as exc:
+        _refuse(str(exc))
