@@ -47,11 +47,12 @@ def small_patches(n: int = 160, seed: int = 0) -> PatchSet:
 
 
 #: A tiny model config: the tests fit in well under a second.
-TINY = ["model.n_hidden=24", "model.lam=10", "model.k1=1", "model.k2=1", "model.n_layers=2", "scorer.prune_n_hidden=16"]
+TINY = ["common.n_hidden=24", "common.lam=10", "models.mm_delm.k1=1", "models.mm_delm.k2=1", "common.n_layers=2",
+        "scorer.prune_n_hidden=16"]
 
 
 def tiny_model(patches: PatchSet) -> DeepELM:
-    return DeepELM(layer_sizes=(16,), random_state=0).fit(patches.x_depth, patches.label)
+    return DeepELM(n_hidden=16, n_layers=1, random_state=0).fit(patches.x_depth, patches.label)
 
 
 def rewrite_meta(source: Path, target: Path, **changes) -> None:
