@@ -8,6 +8,7 @@ import dataclasses
 import importlib
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -16,17 +17,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mmdelm.models.registry import REGISTRY
 from mmdelm.report.index import CONFIG_GROUPS
 from stages import dvcyaml
 from tests.helpers import PATH_VAR, ROOT
 
 STAGES = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
 CONFIG = yaml.safe_load((ROOT / "params.yaml").read_text())
-#: The ``model`` keys a stage sets itself instead of taking them from the group: the sweep's grid
-#: (sweep.n_hidden x sweep.lam), the regime's n_h and lambdas, and detection's pruner n_h
-#: (scorer.prune_n_hidden; its final model is cv's fold model, loaded).
-MODEL_KEYS_SET_BY = {"sweep": {"n_hidden", "lam"}, "regime": {"n_hidden", "lam"}, "detection": {"n_hidden"}}
+#: A dvc.yaml param templated on another key: ``models.${sweep.model}``.
+TEMPLATE = re.compile(r"\$\{([\w.]+)\}")
 #: ``paths`` a stage reads that are not results: where downloads are cached between runs.
 NOT_ARTIFACTS = {"download_cache"}
 
@@ -115,28 +113,46 @@ def test_the_static_closure_covers_what_running_each_stage_imports():
         assert ran and ran <= set(dvcyaml.import_closure(module)), (module, ran - set(dvcyaml.import_closure(module)))
 
 
-def leaves(key: str) -> set[str]:
-    """The leaf keys of params.yaml under dotted ``key`` (a list is one leaf)."""
+def value(key: str):
+    """The params.yaml value at dotted ``key``."""
     node = CONFIG
     for part in key.split("."):
         node = node[part]
+    return node
+
+
+def leaves(key: str) -> set[str]:
+    """The leaf keys of params.yaml under dotted ``key`` (a list is one leaf; ``${x}`` in it is
+    the value of ``x``, as DVC's templating reads it)."""
+    key = TEMPLATE.sub(lambda m: str(value(m.group(1))), key)
+    node = value(key)
     if not isinstance(node, dict):
         return {key}
     return {leaf for k in node for leaf in leaves(f"{key}.{k}")}
 
 
+def one_model_keys(module: str) -> set[str]:
+    """The config keys that name the models a stage module builds with ``one_model`` (its third
+    argument, a literal)."""
+    tree = ast.parse(dvcyaml.module_file(module).read_text())
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and dvcyaml._called_name(n) == "one_model"]
+    assert all(len(c.args) == 3 and isinstance(c.args[2], ast.Constant) for c in calls), module
+    return {c.args[2].value for c in calls}
+
+
 def read_keys(stage: str) -> set[str]:
     """The leaf params a stage's module reads (paths aside): what a node it hands on is read for
-    (the registry's keys of ``model``, the fields of a ``from_config`` dataclass, index.md's groups)."""
+    (``models`` whole by ``all_models``, one model's node by ``one_model``, the fields of a
+    ``from_config`` dataclass, index.md's groups)."""
     module = dvcyaml.stage_module(STAGES[stage]["cmd"])
     keys: set[str] = set()
     for read in dvcyaml.config_reads(dvcyaml.module_file(module)):
         if read.key == "":
             assert read.reader == "index_markdown", f"{module} hands the whole config to {read.reader}"
             keys |= {leaf for group in CONFIG_GROUPS for leaf in leaves(group)}
-        elif read.key == "model":  # the registry builds every model from its `keys`
-            used = {k for spec in REGISTRY.values() for k in spec.keys} - MODEL_KEYS_SET_BY.get(stage, set())
-            keys |= {f"model.{k}" for k in used}
+        elif read.key == "models" and read.reader == "one_model":  # one_model(cfg.models, <name>, "<key>")
+            for key in one_model_keys(module):
+                keys |= leaves(f"models.{value(key)}")
         elif read.reader and read.reader.endswith(".from_config"):
             settings = getattr(importlib.import_module(module), read.reader.split(".")[0])
             keys |= {leaf for f in dataclasses.fields(settings) for leaf in leaves(f"{read.key}.{f.name}")}
@@ -184,3 +200,17 @@ def test_config_reads_resolve_aliases_methods_and_readers(tmp_path):
     assert reads == {dvcyaml.ConfigRead("a.x"), dvcyaml.ConfigRead("b", "Settings.from_config"),
                      dvcyaml.ConfigRead("c.items"), dvcyaml.ConfigRead("d"), dvcyaml.ConfigRead("e.y", "print"),
                      dvcyaml.ConfigRead("b.z", "print")}
+
+
+def test_stages_that_build_models_from_the_config_depend_on_the_whole_models_folder():
+    # a model a user adds to src/mmdelm/models/ (a new file, nothing else edited) is then a code dep
+    for name, stage in STAGES.items():
+        deps = stage["deps"]
+        closure = dvcyaml.import_closure(dvcyaml.stage_module(stage["cmd"]))
+        builds = dvcyaml.ROOT / "src" / "mmdelm" / "models" / "spec.py" in closure
+        assert ("src/mmdelm/models" in deps) == builds, name
+        if builds:
+            assert not [d for d in deps if d.startswith("src/mmdelm/models/")], name
+    assert {"cv", "sweep", "regime", "detection", "ship"} <= {
+        n for n, s in STAGES.items() if "src/mmdelm/models" in s["deps"]}
+    assert "src/mmdelm/models" not in STAGES["download"]["deps"]

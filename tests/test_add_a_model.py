@@ -1,0 +1,182 @@
+"""Adding a model the way a user does: one new module and one new config file, nothing else edited.
+
+In a tiny copy of this repository the test writes a model class with a hyper-parameter no other
+model has (``gain``) into ``src/mmdelm/models/`` and its ``conf/models/gain_elm.yaml``, runs it
+through DVC (``dvc exp run -S +models=gain_elm table1``) and checks the new row of Table 1, that
+``models.gain_elm.gain`` is a param of exactly the stages that read it, and that editing the new
+module makes ``dvc status`` report cv stale. (Slow: one tiny pipeline run and one experiment.)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests.helpers import ROOT
+
+pytestmark = pytest.mark.slow
+
+#: Appended to conf/config.yaml of the copy: a few images, tiny models.
+TINY = """
+# tiny run (tests/test_add_a_model.py)
+data:
+  synthetic:
+    n_objects: 6
+    images_per_object: 2.0
+common:
+  n_hidden: 12
+splits:
+  n_folds: 3
+"""
+
+#: The user's model: an ELM on inputs scaled by `gain`, fitted alone (no joint protocol).
+MODULE = '''
+"""An ELM classifier on its input multiplied by ``gain`` (a user's model)."""
+
+import numpy as np
+
+from mmdelm.models import BaseModel, ELMClassifier
+
+
+class GainELM(BaseModel):
+    def __init__(self, n_hidden: int = 20, gain: float = 1.0, random_state: int = 0):
+        self.n_hidden = n_hidden
+        self.gain = gain
+        self.random_state = random_state
+
+    def _elm(self) -> ELMClassifier:
+        return ELMClassifier(n_hidden=self.n_hidden, random_state=self.random_state)
+
+    def fit(self, X, y):
+        self.elm_ = self._elm().fit(np.asarray(X) * self.gain, y)
+        self.classes_ = self.elm_.classes_
+        self.n_features_in_ = self.elm_.n_features_in_
+        return self
+
+    def predict(self, X):
+        return self.elm_.predict(np.asarray(X) * self.gain)
+
+    def decision_function(self, X):
+        return self.elm_.decision_function(np.asarray(X) * self.gain)
+'''
+
+CONFIG = """# @package _global_
+# A user's model: an ELM on the depth features scaled by `gain`.
+models:
+  gain_elm:
+    _target_: mmdelm.models.gain_elm.GainELM
+    inputs: [depth]
+    n_hidden: 16
+    gain: 2.0
+    random_state: 0
+legend:
+  gain_elm: {label: Gain ELM (ours), colour: "#E69F00", paper_accuracy: null}
+"""
+
+ADDED = {"src/mmdelm/models/gain_elm.py", "conf/models/gain_elm.yaml"}
+
+
+def env() -> dict[str, str]:
+    # dvc.yaml's commands call `python`: the interpreter running the tests must come first.
+    bin_dir = str(Path(sys.executable).parent)
+    return dict(os.environ, PATH=bin_dir + os.pathsep + os.environ.get("PATH", ""), DVC_NO_ANALYTICS="1")
+
+
+def sh(repo: Path, *args: str, timeout: float = 300) -> str:
+    done = subprocess.run(args, cwd=repo, env=env(), capture_output=True, text=True, timeout=timeout)
+    out = done.stdout + done.stderr
+    assert done.returncode == 0, f"{' '.join(args)} failed:\n{out[-4000:]}"
+    return out
+
+
+def dvc(repo: Path, *args: str) -> str:
+    return sh(repo, str(Path(sys.executable).parent / "dvc"), *args)
+
+
+def copy_checkout(dest: Path) -> None:
+    """The working tree's tracked and not-ignored files (uncommitted work is tested too)."""
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=ROOT,
+                           capture_output=True, check=True).stdout.decode().split("\0")
+    for name in filter(None, files):
+        if (ROOT / name).is_file():
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            (dest / name).write_bytes((ROOT / name).read_bytes())
+
+
+def params_of(stage: dict, params: dict) -> set[str]:
+    """The leaf keys a dvc.yaml stage declares as params (templates resolved from ``params``)."""
+
+    def value(key: str):
+        node = params
+        for part in key.split("."):
+            node = node[part]
+        return node
+
+    def leaves(key: str, node) -> set[str]:
+        if not isinstance(node, dict):
+            return {key}
+        return {leaf for k, v in node.items() for leaf in leaves(f"{key}.{k}", v)}
+
+    out: set[str] = set()
+    for entry in stage.get("params", []):
+        key = re.sub(r"\$\{([\w.]+)\}", lambda m: str(value(m.group(1))), entry)
+        out |= leaves(key, value(key))
+    return out
+
+
+def test_a_new_model_is_one_module_and_one_config_file(tmp_path):
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    copy_checkout(repo)
+    with open(repo / "conf" / "config.yaml", "a") as fh:
+        fh.write(TINY)
+    sh(repo, sys.executable, "-m", "stages.params")
+    sh(repo, "git", "init", "-q", "-b", "main")
+    sh(repo, "git", "config", "user.email", "test@example.com")
+    sh(repo, "git", "config", "user.name", "test")
+    sh(repo, "git", "add", "-A")
+    sh(repo, "git", "commit", "-q", "-m", "tiny project")
+    dvc(repo, "repro", "table1")
+    sh(repo, "git", "add", "-A")
+    sh(repo, "git", "commit", "-q", "-m", "baseline")
+
+    # the user's two files, and nothing else
+    (repo / "src/mmdelm/models/gain_elm.py").write_text(MODULE)
+    (repo / "conf/models/gain_elm.yaml").write_text(CONFIG)
+    status = sh(repo, "git", "status", "--porcelain", "--untracked-files=all").splitlines()
+    assert {line[3:] for line in status} == ADDED and all(line.startswith("??") for line in status)
+
+    out = dvc(repo, "exp", "run", "-S", "+models=gain_elm", "table1")
+    assert "Running stage 'cv'" in out and "Running stage 'table1'" in out
+
+    table1 = (repo / "reports" / "table1.md").read_text()
+    assert re.search(r"^\| Gain ELM \(ours\) \| \d+\.\d\d \+- \d+\.\d\d \|", table1, re.M), table1
+    metrics = json.loads((repo / "metrics" / "table1.json").read_text())
+    assert list(metrics["image"]) == ["rgb", "depth", "shallow_fusion", "mm_delm", "gain_elm"]
+
+    # the new key is a param of exactly the stages that read the whole `models` node
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    assert params["models"]["gain_elm"]["gain"] == 2.0
+    stages = yaml.safe_load((repo / "dvc.yaml").read_text())["stages"]
+    reading = {name for name, stage in stages.items() if "models.gain_elm.gain" in params_of(stage, params)}
+    assert reading == {"cv", "detection", "ship", "report"}
+    lock = yaml.safe_load((repo / "dvc.lock").read_text())["stages"]
+    assert lock["cv"]["params"]["params.yaml"]["models"]["gain_elm"]["gain"] == 2.0
+    assert "models" not in lock["table1"]["params"]["params.yaml"]
+    assert "up to date" in dvc(repo, "status", "cv", "table1")
+
+    # editing the new module makes cv stale (DVC tracks src/mmdelm/models/ whole for it)
+    with open(repo / "src/mmdelm/models/gain_elm.py", "a") as fh:
+        fh.write(textwrap.dedent("""
+            # a user's edit
+        """))
+    status = dvc(repo, "status", "cv")
+    assert re.search(r"cv:\s+changed deps:\s+modified:\s+src/mmdelm/models", status), status
