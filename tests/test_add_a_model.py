@@ -144,9 +144,6 @@ def test_a_new_model_is_one_module_and_one_config_file(tmp_path):
     sh(repo, "git", "config", "user.name", "test")
     sh(repo, "git", "add", "-A")
     sh(repo, "git", "commit", "-q", "-m", "tiny project")
-    dvc(repo, "repro", "table1")
-    sh(repo, "git", "add", "-A")
-    sh(repo, "git", "commit", "-q", "-m", "baseline")
 
     # the user's two files, and nothing else
     (repo / "src/mmdelm/models/gain_elm.py").write_text(MODULE)
