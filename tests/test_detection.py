@@ -30,7 +30,8 @@ from mmdelm.detection.candidates import CandidatePatches
 from mmdelm.evaluation.detection import angle_difference_deg, grasp_match
 from mmdelm.features.patches import PatchSettings, crop_affine, extract_patch, rgb_to_yuv
 from mmdelm.geometry import closing_angle_deg, rectangle_corners, rectangle_geometry, rectangle_problem
-from mmdelm.models.registry import build_model, get_spec
+from mmdelm.models.spec import model_specs
+from tests.helpers import compose_conf
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -243,7 +244,13 @@ def test_cut_patches_computes_only_the_modalities_asked(real):
 # scoring
 
 
-TINY = dict(n_hidden=16, lam=1.0, lam_ae=1.0, k1=1, k2=1, n_layers=1, dtype="float32", random_state=0)
+#: The configured models, tiny: n_h = 16, lambda = lambda_AE = 1, one ELM-AE layer (k1 = k2 = 1).
+TINY = ["common.n_hidden=16", "common.lam=1.0", "common.n_layers=1", "models.mm_delm.k1=1", "models.mm_delm.k2=1"]
+
+
+@pytest.fixture(scope="module")
+def tiny_specs():
+    return model_specs(compose_conf(TINY)["models"])
 
 
 def _model_input(spec, x_rgb, x_depth):
@@ -252,8 +259,8 @@ def _model_input(spec, x_rgb, x_depth):
 
 
 @pytest.fixture(scope="module")
-def tiny_models(real):
-    """Tiny registry models fitted on pcd0100: jittered labelled rectangles are graspable,
+def tiny_models(real, tiny_specs):
+    """Tiny configured models fitted on pcd0100: jittered labelled rectangles are graspable,
     random rectangles elsewhere on the table are not."""
     rgb, depth, positives, _ = real
     yuv = rgb_to_yuv(rgb)
@@ -268,8 +275,8 @@ def tiny_models(real):
     x_rgb, x_depth = np.stack([r[0] for r in rows]), np.stack([r[1] for r in rows])
     models = {}
     for name in ("rgb", "depth", "mm_delm"):
-        spec = get_spec(name)
-        model = build_model(name, TINY).fit(_model_input(spec, x_rgb, x_depth), np.array(labels))
+        spec = tiny_specs[name]
+        model = spec.build().fit(_model_input(spec, x_rgb, x_depth), np.array(labels))
         models[name] = ScoringModel(model, spec)
     return models
 
@@ -287,13 +294,13 @@ def test_score_candidates_is_column_one_of_the_decision_function(tiny_models):
         score_candidates(tiny_models["mm_delm"].model, tiny_models["mm_delm"].spec, rgb_only)
 
 
-def test_score_candidates_refuses_a_model_of_other_labels():
+def test_score_candidates_refuses_a_model_of_other_labels(tiny_specs):
     rng = np.random.default_rng(2)
     x = rng.random((20, 1728), dtype=np.float32)
-    model = build_model("rgb", TINY).fit(x, np.repeat([1, 2], 10))
+    model = tiny_specs["rgb"].build().fit(x, np.repeat([1, 2], 10))
     features = CandidatePatches(rows=np.arange(20), x_rgb=x, x_depth=None)
     with pytest.raises(ValueError, match=r"fitted on labels \[0, 1\]"):
-        score_candidates(model, get_spec("rgb"), features)
+        score_candidates(model, tiny_specs["rgb"], features)
 
 
 def test_non_maximum_suppression_hand_made():

@@ -1,5 +1,6 @@
-"""The pipeline's cross-validation (every registered model at once, shared pieces computed once)
-equals each model fitted alone, bit for bit; the cv and table1 stages record it faithfully."""
+"""Joint fitting (mmdelm.models.joint): the configured models fitted together on a fold (shared
+pieces computed once) equal each model fitted alone, bit for bit; a model outside the protocol
+is fitted alone; the cv and table1 stages record it faithfully."""
 
 from __future__ import annotations
 
@@ -9,34 +10,48 @@ import numpy as np
 import pandas as pd
 import pytest
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
+from mmdelm.evaluation.crossval import cross_validate_fold, model_inputs
 from mmdelm.evaluation.splits import fold_indices, make_splits, save_splits
-from mmdelm.evaluation.staged import cross_validate_fold, model_inputs, plan_units
 from mmdelm.features.dataset import PatchSet
-from mmdelm.models.registry import REGISTRY, build_model
-from tests.helpers import ROOT, small_patches
+from mmdelm.legend import legends
+from mmdelm.models import MMDELM, DeepELM, ELMClassifier, ShallowFusionELM, clone
+from mmdelm.models.joint import Member, fit_predict, is_joint, model_codes, plan_units
+from mmdelm.models.spec import model_specs
+from tests.helpers import ROOT, compose_conf, small_patches
 
-PARAMS = {"name": "mm_delm", "n_hidden": 24, "lam": 10.0, "lam_ae": 10.0, "k1": 2, "k2": 2, "n_layers": 4,
-          "dtype": "float32", "random_state": 3}
+#: The configured models at n_h = 24, lambda = lambda_AE = 10, seed 3 (k1 = k2 = 2, 4 layers).
+SMALL = ["common.n_hidden=24", "common.lam=10", "common.random_state=3"]
 
 
 def test_shared_units_are_the_branches_and_nothing_else():
-    units = {name: {u.key for u in plan_units(build_model(name, PARAMS).plan(), spec.inputs)}
-             for name, spec in REGISTRY.items()}
+    specs = model_specs(compose_conf(SMALL)["models"])
+    units = {name: {u.key for u in plan_units(spec.build().plan(), spec.inputs)} for name, spec in specs.items()}
+    mm = specs["mm_delm"].params
     # MM-DELM's k1 = 2 branch layers per modality are the single-modality networks' first layers.
-    assert len(units["rgb"] & units["mm_delm"]) == 2 and len(units["depth"] & units["mm_delm"]) == 2
+    assert len(units["rgb"] & units["mm_delm"]) == mm["k1"] == 2
+    assert len(units["depth"] & units["mm_delm"]) == mm["k1"]
     assert not units["rgb"] & units["depth"] and not units["shallow_fusion"] & units["mm_delm"]
-    assert [len(u) for u in units.values()] == [4, 4, 4, 2 + 2 + 2]
+    # one unit per ELM-AE layer: n_layers for the one-stack models, k1 per branch + k2 for MM-DELM
+    expected = {name: spec.params["n_layers"] for name, spec in specs.items() if name != "mm_delm"}
+    expected["mm_delm"] = len(specs["mm_delm"].inputs) * mm["k1"] + mm["k2"]
+    assert {name: len(u) for name, u in units.items()} == expected
 
 
-@pytest.mark.parametrize("params", [PARAMS, dict(PARAMS, k1=1, k2=0, n_layers=2, lam=1e3)])
-def test_joint_cross_validation_equals_each_model_fitted_alone(params):
+@pytest.mark.parametrize("overrides", [
+    SMALL,
+    SMALL + ["models.mm_delm.k1=1", "models.mm_delm.k2=0", "common.n_layers=2", "common.lam=1e3", "common.lam_ae=10"],
+])
+def test_joint_cross_validation_equals_each_model_fitted_alone(overrides):
+    specs = model_specs(compose_conf(overrides)["models"])
     patches = small_patches()
     folds = make_splits(patches.image_id, patches.object_id, patches.label, 3, 0)["image"]
     train, test = fold_indices(folds, 1)
-    joint = cross_validate_fold(list(REGISTRY), params, patches, train, test, keep=("rgb", "mm_delm"))
-    for name, spec in REGISTRY.items():
-        model = build_model(name, params).fit(model_inputs(spec, patches, train), patches.label[train])
+    joint = cross_validate_fold(list(specs.values()), patches, train, test, keep=("rgb", "mm_delm"))
+    assert list(joint) == list(specs)
+    for name, spec in specs.items():
+        model = spec.build().fit(model_inputs(spec, patches, train), patches.label[train])
         X_test = model_inputs(spec, patches, test)
         np.testing.assert_array_equal(joint[name].predicted, model.predict(X_test))
         np.testing.assert_array_equal(joint[name].scores, model.decision_function(X_test))
@@ -48,12 +63,54 @@ def test_joint_cross_validation_equals_each_model_fitted_alone(params):
                 len(p.stack.layers_) for p in model.pieces_ if p.stack]
 
 
-@pytest.fixture
-def cfg(tmp_path):
+def _arrays(n: int = 120, seed: int = 0) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    rng = np.random.default_rng(seed)
+    data = {"a": rng.normal(size=(n, 12)).astype(np.float32), "b": rng.normal(size=(n, 5)).astype(np.float32)}
+    y = ((data["a"][:, 0] + data["b"][:, 0]) > 0).astype(int)
+    return data, y
+
+
+def test_a_model_outside_the_protocol_is_fitted_alone_among_joint_members():
+    data, y = _arrays()
+    train, test = np.arange(0, 120, 3), np.setdiff1d(np.arange(120), np.arange(0, 120, 3))
+    deep = dict(n_hidden=16, lam=10.0, random_state=1)
+    members = [
+        Member("deep_a", DeepELM(name="a", n_layers=2, **deep), ("a",)),
+        Member("classic", ELMClassifier(n_hidden=30, lam=10.0, random_state=2), ("b",)),
+        Member("fusion", ShallowFusionELM(n_layers=1, **deep), ("b", "a")),
+        Member("mm", MMDELM(k1=1, k2=1, modality_names=("a", "b"), **deep), ("a", "b")),
+    ]
+    assert [is_joint(m.model) for m in members] == [True, False, True, True]
+    out = fit_predict(members, data, y, train, test, keep=("mm",))
+    assert list(out) == [m.name for m in members]
+    alone = ELMClassifier(n_hidden=30, lam=10.0, random_state=2).fit(data["b"][train], y[train])
+    np.testing.assert_array_equal(out["classic"].predicted, alone.predict(data["b"][test]))
+    np.testing.assert_array_equal(out["classic"].scores, alone.decision_function(data["b"][test]))
+    assert isinstance(out["classic"].model, ELMClassifier) and out["classic"].fit_seconds > 0
+    # the joint members beside it are still each the model fitted alone
+    for member in (members[0], members[2], members[3]):
+        X = [data[k] for k in member.inputs]
+        model = clone(member.model).fit(X[0][train] if len(X) == 1 else [x[train] for x in X], y[train])
+        X_test = X[0][test] if len(X) == 1 else [x[test] for x in X]
+        np.testing.assert_array_equal(out[member.name].scores, model.decision_function(X_test))
+    np.testing.assert_array_equal(out["mm"].model.decision_function([data["a"][test], data["b"][test]]),
+                                  out["mm"].scores)
+
+
+def test_model_codes_refuses_a_member_outside_the_protocol_by_name():
+    data, y = _arrays()
+    members = [Member("deep_a", DeepELM(n_hidden=8, n_layers=1, random_state=0), ("a",)),
+               Member("classic_elm", ELMClassifier(n_hidden=8, random_state=0), ("b",))]
+    with pytest.raises(ValueError, match="classic_elm") as info:
+        list(model_codes(members, data, np.arange(60), np.arange(60, 120)))
+    assert "deep_a" not in str(info.value) and "plan, make_readout, adopt" in str(info.value)
+
+
+def _cfg(tmp_path, overrides=()):
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("config", overrides=[
             f"paths.data={tmp_path}/data", f"paths.metrics={tmp_path}/metrics", f"paths.reports={tmp_path}/reports",
-            "model.n_hidden=40", "model.lam=10", "splits.n_folds=3", "evaluate.splits=[image,object]",
+            "common.n_hidden=40", "common.lam=10", "splits.n_folds=3", "evaluate.splits=[image,object]", *overrides,
         ])
     patches = small_patches()
     patches.save(cfg.paths.patches)
@@ -63,6 +120,11 @@ def cfg(tmp_path):
     return cfg
 
 
+@pytest.fixture
+def cfg(tmp_path):
+    return _cfg(tmp_path)
+
+
 def test_cv_and_table1_stages_record_the_alone_fitted_models(cfg, tmp_path):
     from stages import cv, table1
 
@@ -70,23 +132,26 @@ def test_cv_and_table1_stages_record_the_alone_fitted_models(cfg, tmp_path):
     table1.run(cfg)
     patches = PatchSet.load(cfg.paths.patches)
     splits = np.load(cfg.paths.splits)
-    params = dict(cfg.model)
+    specs = model_specs(OmegaConf.to_container(cfg.models, resolve=True))
     folds = pd.read_csv(tmp_path / "metrics" / "table1_folds.csv")
     metrics = json.loads((tmp_path / "metrics" / "table1.json").read_text())
     for split in ("image", "object"):
-        for name, spec in REGISTRY.items():
+        for name, spec in specs.items():
             accuracies = []
             for f in range(3):
                 train, test = fold_indices(splits[split], f)
-                model = build_model(name, params).fit(model_inputs(spec, patches, train), patches.label[train])
+                model = spec.build().fit(model_inputs(spec, patches, train), patches.label[train])
                 accuracies.append(100 * np.mean(model.predict(model_inputs(spec, patches, test)) == patches.label[test]))
             rows = folds[(folds["model"] == name) & (folds["split"] == split)].sort_values("fold")
             np.testing.assert_allclose(100 * rows["accuracy"], accuracies, rtol=0, atol=1e-12)
             assert (rows["n_hidden"] == 40).all() and (rows["lambda"] == 10).all()
             assert metrics[split][name] == round(float(np.mean(accuracies)), 2)
             assert metrics[f"{split}_std"][name] == round(float(np.std(accuracies)), 2)
+    with np.load(cfg.paths.predictions) as pred:  # the models the predictions were made with
+        assert json.loads(str(pred["model_params"][()])) == {name: spec.config() for name, spec in specs.items()}
     text = (tmp_path / "reports" / "table1.md").read_text()
-    assert "lambda = 10, n_h = 40" in text and all(spec.label in text for spec in REGISTRY.values())
+    labels = legends(OmegaConf.to_container(cfg.legend, resolve=True))
+    assert "lambda = 10, n_h = 40" in text and all(labels[name].label in text for name in specs)
 
 
 def test_hydra_single_model_app_matches_table1(cfg, tmp_path):
@@ -97,34 +162,52 @@ def test_hydra_single_model_app_matches_table1(cfg, tmp_path):
     table1.run(cfg)
     folds = pd.read_csv(tmp_path / "metrics" / "table1_folds.csv")
     for name in ("depth", "mm_delm"):
-        cfg.model.name = name
+        cfg.train.model = name
         rows = cross_validate(cfg)
         for split in ("image", "object"):
             expected = folds[(folds["model"] == name) & (folds["split"] == split)].sort_values("fold")
             assert [r["accuracy"] for r in rows if r["split"] == split] == expected["accuracy"].tolist()
 
 
-def test_a_fifth_registry_entry_reaches_cv_and_table1(cfg, tmp_path, monkeypatch):
-    """Adding a model is one registry entry (plus conf/model/<name>.yaml for stages.train):
+#: conf/models/<name>.yaml of a fifth model, as a user writes it: MM-DELM with one layer per branch
+#: and one shared layer (its branches are then the first layer of the RGB and depth networks).
+FIFTH = """\
+# @package _global_
+models:
+  mm_delm_shallow:
+    _target_: mmdelm.models.MMDELM
+    inputs: [rgb, depth]
+    n_hidden: ${common.n_hidden}
+    k1: 1
+    k2: 1
+    lam: ${common.lam}
+    lam_ae: ${common.lam_ae}
+    dtype: ${common.dtype}
+    random_state: ${common.random_state}
+legend:
+  mm_delm_shallow: {label: "MM-DELM, k1 = k2 = 1", colour: "#56B4E9", paper_accuracy: null}
+"""
+
+
+def test_a_fifth_model_file_reaches_cv_and_table1(tmp_path):
+    """Adding a model is one config file (conf/models/<name>.yaml, selected by +models=<name>):
     the cv and table1 stages pick it up and fit it exactly as alone."""
-    from mmdelm.models import MMDELM
-    from mmdelm.models.registry import COMMON_KEYS, ModelSpec
     from stages import cv, table1
 
-    def build(params):
-        return MMDELM(n_hidden=int(params["n_hidden"]), k1=1, k2=1, lam=params["lam"], lam_ae=params["lam_ae"],
-                      random_state=int(params["random_state"]), dtype=params["dtype"])
-
-    spec = ModelSpec("mm_delm_shallow", "MM-DELM, k1 = k2 = 1", "#56B4E9", ("rgb", "depth"), COMMON_KEYS, build)
-    monkeypatch.setitem(REGISTRY, spec.name, spec)
+    (tmp_path / "conf" / "models").mkdir(parents=True)
+    (tmp_path / "conf" / "models" / "mm_delm_shallow.yaml").write_text(FIFTH)
+    cfg = _cfg(tmp_path, [f"hydra.searchpath=[file://{tmp_path}/conf]", "+models=mm_delm_shallow"])
     cv.run(cfg)
     table1.run(cfg)
     metrics = json.loads((tmp_path / "metrics" / "table1.json").read_text())
-    assert spec.name in metrics["image"] and spec.name in metrics["object"]
-    assert spec.label in (tmp_path / "reports" / "table1.md").read_text()
+    assert "mm_delm_shallow" in metrics["image"] and "mm_delm_shallow" in metrics["object"]
+    assert "MM-DELM, k1 = k2 = 1" in (tmp_path / "reports" / "table1.md").read_text()
     patches = PatchSet.load(cfg.paths.patches)
     train, test = fold_indices(np.load(cfg.paths.splits)["image"], 0)
-    alone = build(dict(cfg.model)).fit(model_inputs(spec, patches, train), patches.label[train])
+    alone = MMDELM(n_hidden=40, k1=1, k2=1, lam=10.0, lam_ae=10.0, random_state=0, dtype="float32")
+    alone.fit([patches.x_rgb[train], patches.x_depth[train]], patches.label[train])
     with np.load(cfg.paths.predictions) as pred:
-        np.testing.assert_array_equal(pred[f"{spec.name}/image/0/predicted"],
-                                      alone.predict(model_inputs(spec, patches, test)))
+        np.testing.assert_array_equal(pred["mm_delm_shallow/image/0/predicted"],
+                                      alone.predict([patches.x_rgb[test], patches.x_depth[test]]))
+        np.testing.assert_array_equal(pred["mm_delm_shallow/image/0/scores"],
+                                      alone.decision_function([patches.x_rgb[test], patches.x_depth[test]]))

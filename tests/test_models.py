@@ -39,7 +39,7 @@ def _data(n=160, d1=14, d2=6, n_classes=2, seed=0):
 # (factory, takes a list of modalities?)
 MODELS = {
     "elm": (lambda **kw: ELMClassifier(**{"n_hidden": 40, "lam": 1e3, **kw}), False),
-    "deep": (lambda **kw: DeepELM(**{"layer_sizes": (30, 30), "lam": 1e3, **kw}), False),
+    "deep": (lambda **kw: DeepELM(**{"n_hidden": 30, "n_layers": 2, "lam": 1e3, **kw}), False),
     "shallow": (lambda **kw: ShallowFusionELM(**{"n_hidden": 25, "lam": 1e3, "n_layers": 3, **kw}), True),
     "mmdelm": (lambda **kw: MMDELM(**{"n_hidden": 24, "lam": 1e3, "k1": 2, "k2": 2, **kw}), True),
 }
@@ -97,7 +97,8 @@ def test_get_params_set_params_round_trip(kind):
         ("elm", {"lam": -1.0}),
         ("elm", {"dtype": "int8"}),
         ("elm", {"weights": "bogus"}),
-        ("deep", {"layer_sizes": (10, 0)}),
+        ("deep", {"n_hidden": (10, 0)}),
+        ("deep", {"n_hidden": (10, 10, 10)}),
         ("deep", {"solver": "magic"}),
         ("deep", {"lam_ae": -2.0}),
         ("shallow", {"n_layers": -1}),
@@ -241,11 +242,11 @@ def test_single_class_is_rejected():
 
 def test_plus_minus_one_targets_and_sigmoid_output_keep_predictions_sensible():
     X1, X2, y = _data()
-    a = DeepELM(layer_sizes=(30,), lam=10.0, random_state=0).fit(X1, y)
-    b = DeepELM(layer_sizes=(30,), lam=10.0, random_state=0, output_activation="sigmoid").fit(X1, y)
+    a = DeepELM(n_hidden=30, n_layers=1, lam=10.0, random_state=0).fit(X1, y)
+    b = DeepELM(n_hidden=30, n_layers=1, lam=10.0, random_state=0, output_activation="sigmoid").fit(X1, y)
     np.testing.assert_array_equal(a.predict(X1), b.predict(X1))  # g() is monotone
     assert (b.decision_function(X1) > 0).all() and (b.decision_function(X1) < 1).all()
-    c = DeepELM(layer_sizes=(30,), lam=10.0, random_state=0, targets="plus_minus_one").fit(X1, y)
+    c = DeepELM(n_hidden=30, n_layers=1, lam=10.0, random_state=0, targets="plus_minus_one").fit(X1, y)
     assert c.score(X1, y) > 0.7
     T = c.readout_.encode_targets(y)
     assert set(np.unique(T)) == {-1.0, 1.0}
@@ -290,7 +291,7 @@ def test_bad_input_raises_clear_value_errors(kind):
 
 
 # ---------------------------------------------------------------------------------------------
-# building blocks and composability (the staged DVC pipeline relies on these)
+# building blocks and composability (the joint fitting, mmdelm.models.joint, relies on these)
 
 
 def test_staged_composition_reproduces_mmdelm_exactly():
@@ -343,7 +344,7 @@ def test_stack_prefix_and_continuation_are_the_same_layers():
 def test_deep_elm_named_rgb_equals_mmdelm_branch():
     X1, X2, y = _data()
     mm = MMDELM(n_hidden=18, k1=2, k2=1, random_state=6).fit([X1, X2], y)
-    deep = DeepELM(layer_sizes=(18, 18, 18, 18), name="rgb", random_state=6).fit(X1, y)
+    deep = DeepELM(n_hidden=18, n_layers=4, name="rgb", random_state=6).fit(X1, y)
     for i in range(2):
         np.testing.assert_array_equal(deep.piece("rgb").stack.layers_[i].W_, mm.piece("rgb").stack.layers_[i].W_)
     np.testing.assert_array_equal(
@@ -364,7 +365,7 @@ def test_lam_ae_selects_the_autoencoder_lambda():
 
 def test_readout_is_ridge_on_the_last_code():
     X1, _X2, y = _data()
-    model = DeepELM(layer_sizes=(25, 20), lam=4.0, random_state=1, dtype="float64").fit(X1, y)
+    model = DeepELM(n_hidden=(25, 20), n_layers=2, lam=4.0, random_state=1, dtype="float64").fit(X1, y)
     H = model.transform(X1)
     T = np.eye(2)[y]
     beta = np.linalg.solve(np.eye(20) / 4.0 + H.T @ H, H.T @ T)  # eqs. (7), (15) on H_{k}
