@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 from tqdm import tqdm
 
 from mmdelm.data.cornell import find_samples
-from mmdelm.detection import DetectionSettings, scorer_specs
+from mmdelm.detection import DetectionSettings
 from mmdelm.evaluation.detection_cv import (
     backgrounds,
     detect_fold,
@@ -36,7 +36,7 @@ from mmdelm.synthetic.oracle import SCENE_FOLDER, load_scene
 from mmdelm.synthetic.oracle import judge as judge_grasp
 from stages._app import hydra_app, to_dict
 from stages._compute import compute_record
-from stages._models import all_models
+from stages._models import scorer_models
 
 log = logging.getLogger(__name__)
 
@@ -57,8 +57,7 @@ def run(cfg: DictConfig) -> None:
     settings = DetectionSettings.from_config(to_dict(cfg.detect))
     patch_settings = PatchSettings.from_config(cfg.patches)
     background = backgrounds(raw)
-    final_spec, prune_spec = scorer_specs(all_models(cfg.models), cfg.scorer.model, cfg.scorer.prune,
-                                          cfg.scorer.prune_n_hidden)
+    final_spec, prune_spec = scorer_models(cfg.models, cfg.scorer)
     # Synthetic data keeps each scene's geometry: the generator's own rule judges the top-1 grasps.
     judge = oracle(raw) if (raw / SCENE_FOLDER).is_dir() else None
     results = []

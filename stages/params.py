@@ -5,7 +5,7 @@
 `dvc repro` only reads params.yaml, so run this after editing conf/ (tests/test_config.py fails
 while the two disagree). Overrides are not taken here: `dvc exp run` recomposes params.yaml from
 conf/ and would silently drop them. Run a variation as a DVC experiment instead, for single
-keys and config groups alike: `dvc exp run -S model.n_hidden=2000 -S sweep=paper`.
+keys and config groups alike: `dvc exp run -S common.n_hidden=2000 -S sweep=paper`.
 """
 
 from __future__ import annotations

@@ -16,12 +16,12 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from mmdelm.detection import DetectionSettings, scorer_specs
+from mmdelm.detection import DetectionSettings
 from mmdelm.io import write_json
 from mmdelm.shipping import ship
 from stages._app import hydra_app, to_dict
 from stages._compute import compute_record
-from stages._models import all_models
+from stages._models import scorer_models
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +29,7 @@ log = logging.getLogger(__name__)
 def run(cfg: DictConfig) -> Path:
     """Fit and save the shipped model(s); the chosen model's file."""
     settings = DetectionSettings.from_config(to_dict(cfg.detect))  # a bad setting fails before fitting
-    final, prune = scorer_specs(all_models(cfg.models), cfg.scorer.model, cfg.scorer.prune, cfg.scorer.prune_n_hidden)
+    final, prune = scorer_models(cfg.models, cfg.scorer)
     download_path = Path(cfg.paths.metrics) / "download.json"
     if not download_path.is_file():
         raise FileNotFoundError(f"{download_path}: no such file (run the download stage first)")

@@ -127,7 +127,7 @@ with nothing written for that image: a missing or unreadable file, an image over
 --max-pixels, depth of another size than the RGB, not in metres or with too few valid pixels,
 a model file that is not a valid file of its format version (a missing, extra or mistyped
 array, parameter or state entry, NaN weights), without shipping metadata or with metadata of
-the wrong types, or not the registry model its metadata names, a model that gives non-finite
+the wrong types, or not the model its metadata describes, a model that gives non-finite
 scores, an --out that is not a folder or cannot be created (checked before any image), an
 output file that cannot be written; argparse's usage errors also exit with 2.
 """

@@ -1,6 +1,6 @@
 # Hydra multirun on a SLURM cluster through hydra-submitit-launcher (pip install -e '.[slurm]'):
 #   python -m stages.train -m hydra/launcher=slurm hydra.launcher.partition=<yours> \
-#       model.n_hidden='range(500,5001,500)' model.lam=1,10,100,...
+#       common.n_hidden='range(500,5001,500)' common.lam=1,10,100,...
 # One job per grid point; each writes result.json, `python -m stages.collect <sweep dir>` joins them.
 defaults:
   - submitit_slurm

@@ -3,7 +3,7 @@
 :func:`detect` finds the object region (:mod:`~mmdelm.detection.region`), searches candidate
 rectangles over positions, orientations, openings and plate lengths and cuts their patches,
 one rotation per orientation (:mod:`~mmdelm.detection.candidates`), scores them with a
-registry model, optionally after a pruning model, and keeps the best after non-maximum
+configured model (:class:`~mmdelm.models.spec.ModelSpec`), optionally after a pruning model, and keeps the best after non-maximum
 suppression (:mod:`~mmdelm.detection.scoring`). Every parameter is in
 :class:`DetectionSettings` (config group ``conf/detect``). The metric that judges a detection
 is :mod:`mmdelm.evaluation.detection`.
@@ -25,7 +25,6 @@ from mmdelm.detection.scoring import (
     ScoringModel,
     non_maximum_suppression,
     score_candidates,
-    scorer_specs,
 )
 from mmdelm.detection.settings import DetectionSettings
 
@@ -47,5 +46,4 @@ __all__ = [
     "object_region",
     "rotate_views",
     "score_candidates",
-    "scorer_specs",
 ]

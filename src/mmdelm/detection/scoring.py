@@ -10,7 +10,6 @@ small model ranks every candidate, the chosen one re-ranks the best
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -130,14 +129,3 @@ def grasps_of(candidates: Candidates, rows: np.ndarray, scores: np.ndarray) -> l
         )
         for k, score in zip(rows.tolist(), scores.tolist())
     ]
-
-
-def scorer_specs(models: Mapping[str, ModelSpec], final: str, prune: str | None,
-                 prune_n_hidden: int) -> tuple[ModelSpec, ModelSpec | None]:
-    """The specs of the final scoring model ``final`` and of the cascade's pruning model
-    ``prune`` (None without one) among ``models``: the pruner with ``n_hidden = prune_n_hidden``
-    (config group ``scorer``)."""
-    final_spec = models[final]
-    if prune is None:
-        return final_spec, None
-    return final_spec, models[prune].replace(n_hidden=int(prune_n_hidden))

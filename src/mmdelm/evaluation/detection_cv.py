@@ -70,7 +70,7 @@ def backgrounds(raw: Path) -> Callable[[int], np.ndarray | None]:
 
 
 def pruning_model(spec: ModelSpec | None, patches: PatchSet, train: np.ndarray) -> ScoringModel | None:
-    """The cascade's first stage (``spec``: from :func:`mmdelm.detection.scorer_specs`, None
+    """The cascade's first stage (``spec``: ``scorer.prune`` at ``scorer.prune_n_hidden``, None
     for none) fitted on the rows ``train``."""
     if spec is None:
         return None

@@ -137,7 +137,7 @@ class RidgeSystem:
     ``gram + I/lam`` has ``||.||_2 = norm2 + 1/lam``. The float64 system and its
     eigendecomposition, which only the robust fallback needs, are built on first use and kept.
     :func:`solve_ridge` with ``system=`` solves it for one lambda; along a lambda grid the
-    projection and Gram are then computed once (see :mod:`mmdelm.evaluation.staged`).
+    projection and Gram are then computed once (see :mod:`mmdelm.models.joint`).
     """
 
     H: np.ndarray

@@ -7,7 +7,7 @@
 - :mod:`.fig11_12`: Figs. 11-12, accuracy against n_hidden at a fixed lambda and against lambda
   at a fixed n_hidden;
 
-with :mod:`.style` (style, model colours and labels from the registry, saving) and :mod:`.bars`
+with :mod:`.style` (style, model colours and labels from the config's legend, saving) and :mod:`.bars`
 (the grouped bars of Table 1 and the timings) shared. The sweep analysis behind Figs. 10-12 is
 :mod:`mmdelm.evaluation.sweep_analysis`.
 
