@@ -29,10 +29,10 @@ log = logging.getLogger(__name__)
 
 
 def run(cfg: DictConfig) -> None:
-    patches = PatchSet.load(cfg.paths.patches)
-    splits = load_splits(cfg.paths.splits)
     specs = all_models(cfg.models)
     one_model(cfg.models, cfg.scorer.model, "scorer.model")  # the model whose fold models are kept
+    patches = PatchSet.load(cfg.paths.patches)
+    splits = load_splits(cfg.paths.splits)
     arrays: dict[str, np.ndarray] = {}
     timings: dict[str, dict[str, list[dict[str, float]]]] = {name: {} for name in specs}
     with compute_record("cv") as record, reuse_random_weights():  # every fold draws the same random weights

@@ -50,6 +50,7 @@ def oracle(raw: Path) -> Callable[[int, np.ndarray], bool]:
 
 
 def run(cfg: DictConfig) -> None:
+    final_spec, prune_spec = scorer_models(cfg.models, cfg.scorer)
     patches = PatchSet.load(cfg.paths.patches)
     splits = load_splits(cfg.paths.splits)
     raw = Path(cfg.paths.raw)
@@ -57,7 +58,6 @@ def run(cfg: DictConfig) -> None:
     settings = DetectionSettings.from_config(to_dict(cfg.detect))
     patch_settings = PatchSettings.from_config(cfg.patches)
     background = backgrounds(raw)
-    final_spec, prune_spec = scorer_models(cfg.models, cfg.scorer)
     # Synthetic data keeps each scene's geometry: the generator's own rule judges the top-1 grasps.
     judge = oracle(raw) if (raw / SCENE_FOLDER).is_dir() else None
     results = []

@@ -32,10 +32,10 @@ log = logging.getLogger(__name__)
 
 def run(cfg: DictConfig) -> None:
     s = cfg.sweep
+    spec = one_model(cfg.models, s.model, "sweep.model")
     patches = PatchSet.load(cfg.paths.patches)
     splits = load_splits(cfg.paths.splits)
     folds = splits[s.split]
-    spec = one_model(cfg.models, s.model, "sweep.model")
     # Table 1's cross-validation already fitted sweep.model at its own n_hidden and lam
     known = prediction_rows(cfg.paths.predictions, patches, splits)
     fingerprint = file_fingerprint([cfg.paths.patches, cfg.paths.splits]) + code_fingerprint()

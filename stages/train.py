@@ -31,9 +31,9 @@ log = logging.getLogger(__name__)
 
 def cross_validate(cfg: DictConfig) -> list[dict]:
     """Per-fold result rows of the model ``train.model`` on every split of ``cfg.evaluate.splits``."""
+    spec = one_model(cfg.models, cfg.train.model, "train.model")
     patches = PatchSet.load(cfg.paths.patches)
     splits = load_splits(cfg.paths.splits)
-    spec = one_model(cfg.models, cfg.train.model, "train.model")
     rows = []
     for split in cfg.evaluate.splits:
         folds = splits[split]
