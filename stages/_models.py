@@ -42,3 +42,13 @@ def one_model(models: DictConfig, name: Any, key: str) -> ModelSpec:
         return model_spec(name, node[name])
     except ValueError as exc:
         _refuse(str(exc))
+
+
+def scoring_models(models: DictConfig, final: Any, prune: Any) -> dict[str, ModelSpec]:
+    """Every model of the ``models`` node, once ``scorer.model`` (``final``) and ``scorer.prune``
+    (``prune``; None: no cascade) are known to name models of it (for
+    :func:`mmdelm.detection.scorer_specs`, which looks them up)."""
+    one_model(models, final, "scorer.model")
+    if prune is not None:
+        one_model(models, prune, "scorer.prune")
+    return all_models(models)

@@ -36,7 +36,7 @@ from mmdelm.synthetic.oracle import SCENE_FOLDER, load_scene
 from mmdelm.synthetic.oracle import judge as judge_grasp
 from stages._app import hydra_app, to_dict
 from stages._compute import compute_record
-from stages._models import all_models
+from stages._models import scoring_models
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +50,9 @@ def oracle(raw: Path) -> Callable[[int, np.ndarray], bool]:
 
 
 def run(cfg: DictConfig) -> None:
+    scorer = cfg.scorer  # the models first: a bad name is refused before any data is read
+    final_spec, prune_spec = scorer_specs(scoring_models(cfg.models, scorer.model, scorer.prune), scorer.model,
+                                          scorer.prune, scorer.prune_n_hidden)
     patches = PatchSet.load(cfg.paths.patches)
     splits = load_splits(cfg.paths.splits)
     raw = Path(cfg.paths.raw)
@@ -57,8 +60,6 @@ def run(cfg: DictConfig) -> None:
     settings = DetectionSettings.from_config(to_dict(cfg.detect))
     patch_settings = PatchSettings.from_config(cfg.patches)
     background = backgrounds(raw)
-    final_spec, prune_spec = scorer_specs(all_models(cfg.models), cfg.scorer.model, cfg.scorer.prune,
-                                          cfg.scorer.prune_n_hidden)
     # Synthetic data keeps each scene's geometry: the generator's own rule judges the top-1 grasps.
     judge = oracle(raw) if (raw / SCENE_FOLDER).is_dir() else None
     results = []

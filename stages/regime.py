@@ -30,6 +30,7 @@ log = logging.getLogger(__name__)
 
 def run(cfg: DictConfig) -> None:
     r = cfg.regime
+    spec = one_model(cfg.models, r.model, "regime.model")  # refused before the cache folder is made
     patches = PatchSet.load(cfg.paths.patches)
     small = object_subset(patches, r.fraction, r.seed)
     folds = make_splits(small.image_id, small.object_id, small.label, cfg.splits.n_folds, cfg.splits.seed)["image"]
@@ -40,7 +41,7 @@ def run(cfg: DictConfig) -> None:
     cache.mkdir(parents=True, exist_ok=True)
     with compute_record("regime") as record:
         rows, computed = run_sweep(
-            one_model(cfg.models, r.model, "regime.model"), [r.n_hidden], list(r.lam), "all", small, folds,
+            spec, [r.n_hidden], list(r.lam), "all", small, folds,
             "image", cache, fingerprint, progress=lambda jobs: tqdm(jobs, desc="regime (fold)", unit="fold"),
         )
     frame = rows_frame(rows).assign(rectangles=len(small),

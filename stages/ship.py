@@ -21,7 +21,7 @@ from mmdelm.io import write_json
 from mmdelm.shipping import ship
 from stages._app import hydra_app, to_dict
 from stages._compute import compute_record
-from stages._models import all_models
+from stages._models import scoring_models
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +29,9 @@ log = logging.getLogger(__name__)
 def run(cfg: DictConfig) -> Path:
     """Fit and save the shipped model(s); the chosen model's file."""
     settings = DetectionSettings.from_config(to_dict(cfg.detect))  # a bad setting fails before fitting
-    final, prune = scorer_specs(all_models(cfg.models), cfg.scorer.model, cfg.scorer.prune, cfg.scorer.prune_n_hidden)
+    scorer = cfg.scorer
+    final, prune = scorer_specs(scoring_models(cfg.models, scorer.model, scorer.prune), scorer.model, scorer.prune,
+                                scorer.prune_n_hidden)
     download_path = Path(cfg.paths.metrics) / "download.json"
     if not download_path.is_file():
         raise FileNotFoundError(f"{download_path}: no such file (run the download stage first)")

@@ -36,13 +36,16 @@ def test_dvc_config_enables_hydra_composition():
     assert "[hydra]" in text and "enabled = true" in text
 
 
-def test_every_registered_model_has_its_config_file():
-    from mmdelm.models.registry import REGISTRY, build_model
+def test_every_model_config_file_builds_its_model_and_has_a_legend():
+    from mmdelm.legend import legends
+    from mmdelm.models.spec import model_spec
 
-    for name in REGISTRY:
-        model = compose_conf([f"model={name}"])["model"]
-        assert model["name"] == name
-        build_model(name, model)  # every key the entry reads is in the config
+    names = sorted(p.stem for p in (ROOT / "conf" / "models").glob("*.yaml"))
+    assert set(compose_conf()["models"]) <= set(names)
+    for name in names:
+        cfg = compose_conf([f"models=[{name}]"])
+        assert list(cfg["models"]) == [name] and list(legends(cfg["legend"])) == [name]
+        model_spec(name, cfg["models"][name]).build()  # every key the file sets is a parameter of its class
 
 
 def test_dvc_exp_run_set_param_selects_config_groups(tmp_path):
@@ -50,10 +53,11 @@ def test_dvc_exp_run_set_param_selects_config_groups(tmp_path):
     from dvc.utils.hydra import compose_and_dump
 
     out = tmp_path / "params.yaml"
-    compose_and_dump(out, str(ROOT / "conf"), None, "config", str(ROOT), ["sweep=paper", "model.n_hidden=2000"])
+    compose_and_dump(out, str(ROOT / "conf"), None, "config", str(ROOT), ["sweep=paper", "common.n_hidden=2000"])
     params = yaml.safe_load(out.read_text())
     assert len(params["sweep"]["n_hidden"]) == 10 and len(params["sweep"]["lam"]) == 11
-    assert params["model"]["n_hidden"] == 2000
+    assert params["common"]["n_hidden"] == 2000
+    assert {m["n_hidden"] for m in params["models"].values()} == {2000}  # every model reads common.*
 
 
 def test_params_script_refuses_overrides():
