@@ -31,18 +31,22 @@ from mmdelm.evaluation.sweep_analysis import (  # noqa: E402
 )
 from mmdelm.features.dataset import PatchSet  # noqa: E402
 from mmdelm.io import write_npz  # noqa: E402
-from mmdelm.models.registry import REGISTRY  # noqa: E402
+from mmdelm.legend import legends  # noqa: E402
 from mmdelm.report import index  # noqa: E402
 from mmdelm.report.figures import fig9_verdicts, fig10, fig11_12, style, table1, timings  # noqa: E402
 from mmdelm.report.figures.fig9_verdicts import plot_verdicts  # noqa: E402
 from mmdelm.report.figures.fig10 import plot_fig10  # noqa: E402
 from mmdelm.report.figures.fig11_12 import plot_fig11, plot_fig12, slice_tables  # noqa: E402
-from mmdelm.report.figures.style import model_colour, model_label, pow10_label  # noqa: E402
+from mmdelm.report.figures.style import model_colour, model_label, paper_accuracy, pow10_label, using_legend  # noqa: E402
 from mmdelm.report.figures.table1 import plot_table1  # noqa: E402
 from mmdelm.report.figures.timings import plot_timings  # noqa: E402
 from mmdelm.report.provenance import Provenance, git_revision  # noqa: E402
+from tests.helpers import compose_conf  # noqa: E402
 
-MODELS = list(REGISTRY)
+CONFIG = compose_conf()
+#: Table 1's models (the config's order) and how the figures show them (the report stage's legend).
+MODELS = list(CONFIG["models"])
+LEGEND = legends(CONFIG["legend"])
 
 
 # --------------------------------------------------------------------------------------------
@@ -75,7 +79,7 @@ def make_results(splits=("image", "object"), n_folds=5, seed=0):
     for k, split in enumerate(splits):
         results[split] = {}
         for model in MODELS:
-            folds = REGISTRY[model].paper_accuracy - 1.0 - 3.0 * k + rng.normal(0, 1.0, n_folds)
+            folds = LEGEND[model].paper_accuracy - 1.0 - 3.0 * k + rng.normal(0, 1.0, n_folds)
             results[split][model] = {
                 "accuracy": {"mean": float(folds.mean()), "std": float(folds.std()),
                              "folds": {str(i): float(a) for i, a in enumerate(folds)}},
@@ -179,7 +183,7 @@ def test_sweep_summary_hand_computed():
     assert list(out.columns[:8]) == ["model", "split", "n_hidden", "lambda", "accuracy_mean", "accuracy_std",
                                      "n_folds", "fit_seconds_mean"]
     assert len(out) == 3
-    assert list(out["model"]) == ["rgb", "mm_delm", "mm_delm"]  # Table 1's model order
+    assert list(out["model"]) == ["mm_delm", "mm_delm", "rgb"]  # the models in the order they come
     by_key = out.set_index(["model", "lambda"])
     a = by_key.loc[("mm_delm", 1.0)]
     assert a["accuracy_mean"] == pytest.approx(85.0)
@@ -229,9 +233,10 @@ def test_best_point_ties_prefer_smaller_std_then_smaller_model():
     assert best_point(sweep)["n_hidden"] == 1000
 
 
-def test_model_order_is_the_registry_order_then_others():
-    assert model_order(["svm", "mm_delm", "rgb", "svm", "knn"]) == ["rgb", "mm_delm", "svm", "knn"]
-    assert model_order(reversed(MODELS)) == MODELS
+def test_model_order_is_the_order_the_models_come_in():
+    # the cv stage writes Table 1's models in the config's order: the order is kept, not imposed
+    assert model_order(["svm", "mm_delm", "rgb", "svm", "knn", "rgb"]) == ["svm", "mm_delm", "rgb", "knn"]
+    assert model_order(reversed(MODELS)) == MODELS[::-1]
 
 
 def test_nearest_log_and_linear_distance():
@@ -269,15 +274,16 @@ def test_evaluation_does_not_import_the_report():
 def test_plot_table1(tmp_path):
     results = make_results()
     stem = tmp_path / "table1"
-    paths = plot_table1(results, stem)
+    with using_legend(LEGEND):
+        paths = plot_table1(results, stem)
+        fig = table1.figure_table1(results)
     svg = svg_text(check_written(paths, stem))
     assert "accuracy (%)" in svg and "not 0" in svg  # zoomed axis, and it says so
     for model in MODELS:
-        assert REGISTRY[model].label.split()[0] in svg
-        assert f"{REGISTRY[model].paper_accuracy:.2f}" in svg  # the paper's value labelled on its bar
+        assert LEGEND[model].label.split()[0] in svg
+        assert f"{LEGEND[model].paper_accuracy:.2f}" in svg  # the paper's value labelled on its bar
         assert f"{results['image'][model]['accuracy']['mean']:.2f}" in svg
     assert "image-wise" in svg and "object-wise" in svg and "paper" in svg
-    fig = table1.figure_table1(results)
     assert_legible_and_no_overlap(fig)
     assert fig.axes[0].get_ylim()[0] > 50
 
@@ -305,29 +311,46 @@ def test_plot_timings(tmp_path):
     assert_legible_and_no_overlap(fig)
 
 
-def test_model_colours_and_labels_come_from_the_registry():
-    registry_colours = {spec.colour for spec in REGISTRY.values()}
-    for name, spec in REGISTRY.items():
-        assert model_colour(name) == spec.colour and model_label(name) == spec.label
-    assert len(registry_colours) == len(REGISTRY)
-    # An unknown model keeps its name as label and gets a stable colour no registered model has.
-    assert model_label("something_else") == "something_else"
-    assert model_colour("something_else") == model_colour("something_else") in style.EXTRA_COLOURS
-    assert not set(style.EXTRA_COLOURS) & registry_colours
+def test_model_colours_and_labels_come_from_the_legend():
+    legend_colours = {entry.colour for entry in LEGEND.values()}
+    with using_legend(LEGEND):
+        for name, entry in LEGEND.items():
+            assert model_colour(name) == entry.colour and model_label(name) == entry.label
+            assert paper_accuracy(name) == entry.paper_accuracy
+        # An unknown model keeps its name as label and gets a stable colour no legend model has.
+        assert model_label("something_else") == "something_else" and paper_accuracy("something_else") is None
+        assert model_colour("something_else") == model_colour("something_else") in style.EXTRA_COLOURS
+    assert len(legend_colours) == len(LEGEND)
+    assert not set(style.EXTRA_COLOURS) & legend_colours
 
 
-def test_table1_bars_and_tick_labels_in_registry_colours():
+def test_outside_a_legend_a_model_is_labelled_by_its_name():
     results = make_results(splits=("image",))
-    results["image"]["svm"] = dict(results["image"]["rgb"])  # a model the registry does not know
+    with using_legend(LEGEND):
+        assert model_label("mm_delm") == LEGEND["mm_delm"].label
+    # the legend is in force inside the block only
+    assert [model_label(m) for m in MODELS] == MODELS and {paper_accuracy(m) for m in MODELS} == {None}
+    assert all(model_colour(m) in style.EXTRA_COLOURS for m in MODELS)
     ax = table1.figure_table1(results).axes[0]
-    models = MODELS + ["svm"]
+    assert [t.get_text() for t in ax.get_xticklabels()] == MODELS
+    assert len(ax.patches) == len(MODELS)  # no paper bars: no paper accuracies known
+
+
+def test_table1_bars_and_tick_labels_in_legend_colours():
+    results = make_results(splits=("image",))
+    results["image"]["svm"] = dict(results["image"]["rgb"])  # a model the legend does not know
+    with using_legend(LEGEND):
+        ax = table1.figure_table1(results).axes[0]
+        models = MODELS + ["svm"]
+        colours = [model_colour(m).lower() for m in models]
     ours = ax.patches[:len(models)]  # our bars first (Table 1's order, the unknown model last)
-    assert [mcolors.to_hex(bar.get_facecolor()) for bar in ours] == [model_colour(m).lower() for m in models]
-    assert [mcolors.to_hex(t.get_color()) for t in ax.get_xticklabels()] == [model_colour(m).lower() for m in models]
+    assert [mcolors.to_hex(bar.get_facecolor()) for bar in ours] == colours
+    assert colours[:-1] == [LEGEND[m].colour.lower() for m in MODELS]
+    assert [mcolors.to_hex(t.get_color()) for t in ax.get_xticklabels()] == colours
     labels = [t.get_text().replace("\n", " ") for t in ax.get_xticklabels()]
-    assert labels == [REGISTRY[m].label for m in MODELS] + ["svm"]
-    # The paper's bars: one per registered model with a paper accuracy, none for "svm".
-    assert len(ax.patches) == len(models) + sum(REGISTRY[m].paper_accuracy is not None for m in MODELS)
+    assert labels == [LEGEND[m].label for m in MODELS] + ["svm"]
+    # The paper's bars: one per legend model with a paper accuracy, none for "svm".
+    assert len(ax.patches) == len(models) + sum(LEGEND[m].paper_accuracy is not None for m in MODELS)
 
 
 # --------------------------------------------------------------------------------------------
@@ -382,11 +405,11 @@ def test_fig10_degenerate_grids(tmp_path, shape):
 def test_fig10_picks_mm_delm_and_image_split():
     sweep = pd.concat([make_sweep([1000, 2000], [1.0, 10.0], models=("rgb", "mm_delm")),
                        make_sweep([1000, 2000], [1.0, 10.0], split="object", seed=1)])
-    fig = fig10.figure_fig10_heatmap(sweep)
-    title = fig.axes[0].get_title()
-    assert REGISTRY["mm_delm"].label in title and "image-wise" in title
-    fig = fig10.figure_fig10_heatmap(sweep, model="rgb", split="image")
-    assert "RGB" in fig.axes[0].get_title()
+    with using_legend(LEGEND):
+        title = fig10.figure_fig10_heatmap(sweep).axes[0].get_title()
+        rgb_title = fig10.figure_fig10_heatmap(sweep, model="rgb", split="image").axes[0].get_title()
+    assert LEGEND["mm_delm"].label in title and "image-wise" in title
+    assert LEGEND["rgb"].label in rgb_title
     with pytest.raises(ValueError, match="split"):
         fig10.figure_fig10_heatmap(sweep, split="nope")
 
@@ -438,14 +461,16 @@ def test_plot_fig12(tmp_path, sweep):
 def test_fig11_fig12_full_grid_ticks_and_several_models():
     sweep = make_sweep([500 * k for k in range(1, 11)], [10.0**k for k in range(11)], n_folds=2,
                        models=("rgb", "mm_delm"))
-    for fig in (fig11_12.figure_fig11(sweep, 1.0), fig11_12.figure_fig12(sweep, 4000)):
+    with using_legend(LEGEND):
+        figures = (fig11_12.figure_fig11(sweep, 1.0), fig11_12.figure_fig12(sweep, 4000))
+    for fig in figures:
         assert_legible_and_no_overlap(fig)
         labels = [t.get_text() for t in fig.legends[0].get_texts()]
         assert any("RGB" in s for s in labels) and any("MM-DELM" in s for s in labels)
-    assert len(fig11_12.figure_fig12(sweep, 4000).axes[0].get_xticklabels()) == 11
-    # One line per model, in the model's registry colour.
-    lines = [line for line in fig11_12.figure_fig11(sweep, 1.0).axes[0].get_lines() if line.get_marker() == "o"]
-    expected = [REGISTRY[m].colour.lower() for m in ("rgb", "mm_delm")]
+    assert len(figures[1].axes[0].get_xticklabels()) == 11
+    # One line per model, in the model's legend colour.
+    lines = [line for line in figures[0].axes[0].get_lines() if line.get_marker() == "o"]
+    expected = [LEGEND[m].colour.lower() for m in ("rgb", "mm_delm")]
     assert [mcolors.to_hex(line.get_color()) for line in lines] == expected
 
 
@@ -493,13 +518,14 @@ def test_plot_verdicts(tmp_path):
     rng = np.random.default_rng(0)
     panels = [synthetic_panel(100, rng), synthetic_panel(312, rng)]
     stem = tmp_path / "fig9"
-    svg = svg_text(check_written(plot_verdicts(panels, stem), stem))
+    with using_legend(LEGEND):
+        svg = svg_text(check_written(plot_verdicts(panels, stem), stem))
+        fig = fig9_verdicts.figure_verdicts(panels)
     for model in MODELS:  # column headers (long labels wrap onto two lines)
-        assert REGISTRY[model].label.split(" (")[0] in svg
+        assert LEGEND[model].label.split(" (")[0] in svg
     assert "(MM-DELM)" in svg
     assert "Ground truth" in svg and "2/3 correct" in svg and "1/3 correct" in svg and "3/3 correct" in svg
     assert "image 100" in svg and "image 312" in svg and "wrong verdict" in svg
-    fig = fig9_verdicts.figure_verdicts(panels)
     assert len(fig.axes) == 2 * (1 + len(MODELS))
     assert_legible_and_no_overlap(fig)
     # Wrong verdicts get an X marker at the rectangle's centre (crop coordinates).
@@ -565,31 +591,22 @@ def test_svg_output_is_reproducible(tmp_path, sweep):
 # --------------------------------------------------------------------------------------------
 
 
-def report_config() -> dict:
-    """The resolved default config as plain containers (what the report stage passes)."""
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
-
-    from tests.helpers import ROOT
-
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        return OmegaConf.to_container(compose("config"), resolve=True)
-
-
 PROVENANCE = Provenance(source="synthetic", counts={"images": 12}, rectangles=345, revision="abc1234")
 
 
 def test_index_markdown(sweep):
     results = make_results()
     results["image"]["svm"] = dict(results["image"]["rgb"])
-    config = report_config()
-    text = index.index_markdown(config, results, sweep, PROVENANCE, "figs", regime_text="REGIME PARAGRAPH",
-                                table2_text="# Table 2\nTABLE TWO", predict_pictures=["pcd0100r"])
+    config = compose_conf()  # the resolved config as plain containers (what the report stage passes)
+    with using_legend(legends(config["legend"])):
+        text = index.index_markdown(config, results, sweep, PROVENANCE, "figs", regime_text="REGIME PARAGRAPH",
+                                    table2_text="# Table 2\nTABLE TWO", predict_pictures=["pcd0100r"])
     assert "**synthetic** (345 rectangles; counts {'images': 12})" in text and "`abc1234`" in text
+    assert f"model seed {config['common']['random_state']};" in text
     for model in MODELS:
         row = results["object"][model]["accuracy"]
-        assert (f"| {REGISTRY[model].label} | object | {row['mean']:.2f} +- {row['std']:.2f} | "
-                f"{REGISTRY[model].paper_accuracy:.2f} |") in text
+        assert (f"| {LEGEND[model].label} | object | {row['mean']:.2f} +- {row['std']:.2f} | "
+                f"{LEGEND[model].paper_accuracy:.2f} |") in text
     svm = results["image"]["svm"]["accuracy"]
     assert f"| svm | image | {svm['mean']:.2f} +- {svm['std']:.2f} |  |" in text  # no paper number
     best = best_point(sweep)
@@ -641,12 +658,18 @@ def test_verdict_panels_pick_the_images_with_most_rectangles(tmp_path):
             np.testing.assert_array_equal(verdicts, 1 - patches.label[rows])
 
 
-def test_fold_predictions_reads_every_registered_model(tmp_path):
+def cv_timings(models) -> np.ndarray:
+    """The ``timings`` entry of the cv stage's predictions (it lists the models, in Table 1's order)."""
+    return np.array(json.dumps({m: {"image": [{"fit_seconds": 1.0, "predict_seconds": 0.1}]} for m in models}))
+
+
+def test_fold_predictions_reads_every_model_the_cv_stage_lists(tmp_path):
+    models = MODELS[::-1]  # its order, not the config's
     arrays = {f"{m}/image/0/predicted": np.full(3, i, np.int8) for i, m in enumerate(MODELS)}
     arrays["rgb/image/1/predicted"] = np.zeros(2, np.int8)
-    write_npz(tmp_path / "p.npz", **arrays)
+    write_npz(tmp_path / "p.npz", timings=cv_timings(models), **arrays)
     predicted = index.fold_predictions(tmp_path / "p.npz", "image", 0)
-    assert list(predicted) == MODELS
+    assert list(predicted) == models
     for i, model in enumerate(MODELS):
         np.testing.assert_array_equal(predicted[model], np.full(3, i))
     with pytest.raises(ValueError, match="fold 1 predictions of"):
@@ -697,7 +720,7 @@ def test_report_stage_writes_its_declared_outputs(tmp_path):
         arrays[f"{model}/image/{fold}/predicted"] = patches.label[test]
         rows.append({"model": model, "n_hidden": 40, "lambda": 1.0, "lambda_ae": 1.0, "split": "image", "fold": fold,
                      "accuracy": 0.8 + 0.05 * fold, "fit_seconds": 2.0, "predict_seconds": 0.01})
-    write_npz(cfg.paths.predictions, **arrays)
+    write_npz(cfg.paths.predictions, timings=cv_timings(MODELS), **arrays)
     metrics = tmp_path / "metrics"
     metrics.mkdir()
     pd.DataFrame(rows).to_csv(metrics / "table1_folds.csv", index=False)

@@ -69,7 +69,7 @@ def _provenance_lines(config: Mapping[str, Any], provenance: Provenance) -> list
         f"counts {dict(provenance.counts)})",
         f"- git revision: `{provenance.revision}`",
         f"- splits: {', '.join(config['evaluate']['splits'])}-wise {splits['n_folds']}-fold cross-validation "
-        f"(seed {splits['seed']}); model seed {config['model']['random_state']}; data seed {data_seed}",
+        f"(seed {splits['seed']}); model seed {config['common']['random_state']}; data seed {data_seed}",
     ]
 
 
