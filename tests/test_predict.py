@@ -4,6 +4,7 @@ model; every kind of bad input is one line on stderr naming the file, exit statu
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -17,6 +18,7 @@ from mmdelm.cli import main
 from mmdelm.data.cornell import read_depth_tiff, read_rgb, write_depth_tiff, write_point_cloud
 from mmdelm.models import RidgeReadout
 from mmdelm.models._base import ModelFileError, load_model_with_metadata
+from mmdelm.predict import InputError, load_shipped
 from tests.helpers import REAL_DIR, ROOT, compose_cfg, rewrite_meta, ship_inputs, small_patches, tiny_model
 
 RGB = REAL_DIR / "pcd0100r.png"
@@ -265,12 +267,12 @@ def _no_metadata(tmp: Path, model: Path) -> tuple[list, Path, str]:
     return ["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "plain.npz"], tmp / "plain.npz", "no shipping metadata"
 
 
-def _not_a_registry_model(tmp: Path, model: Path) -> tuple[list, Path, str]:
+def _not_the_described_model(tmp: Path, model: Path) -> tuple[list, Path, str]:
     patches = small_patches()
     readout = RidgeReadout().fit(patches.x_depth, patches.label)
     readout.save(tmp / "readout.npz", metadata=load_model_with_metadata(model)[1])
     return (["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "readout.npz"], tmp / "readout.npz",
-            "not the registry model 'mm_delm'")
+            "holds RidgeReadout(), not the model 'mm_delm' its metadata describes (MMDELM(")
 
 
 def _missing_prune(tmp: Path, model: Path) -> tuple[list, Path, str]:
@@ -305,7 +307,7 @@ BAD_INPUTS = {
                                          tmp / "nope.npz", "no such file"),
     "model of another format version": _other_format,
     "model without shipping metadata": _no_metadata,
-    "model not a registry model": _not_a_registry_model,
+    "model not the one its metadata describes": _not_the_described_model,
     "pruning model missing": _missing_prune,
     "pruning model changed": _changed_prune,
     "missing folder": lambda tmp, model: (["--folder", tmp / "nowhere", "--model", model], tmp / "nowhere",
@@ -393,6 +395,50 @@ def test_a_crafted_model_file_is_refused_by_name(tmp_path, model, capsys, case):
         with pytest.raises(ModelFileError, match=f"^{crafted}: ") as info:
             load_model_with_metadata(crafted)
         assert problem in str(info.value) and "\n" not in str(info.value)
+    status, err = predict(capsys, "--rgb", RGB, "--depth", DEPTH, "--model", crafted, "--out", tmp_path / "out")
+    assert status == 2
+    assert len(err) == 1 and err[0].startswith(f"mmdelm predict: error: {crafted}: ") and problem in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+def _model_config(key: str, value):
+    """An edit of the shipped ``model_config`` (the ``models.<name>`` node it was built from)."""
+    return lambda doc, a: _set(doc["metadata"]["model_config"], key, value)
+
+
+#: The metadata of mmdelm.ship/1: model_config was the shared `model` config group.
+SHIP1_MODEL_CONFIG = {"name": "mm_delm", "n_hidden": 24, "lam": 10, "lam_ae": 10, "n_layers": 2, "k1": 1, "k2": 1,
+                      "dtype": "float32", "random_state": 0}
+CANNOT_BUILD = "model_config cannot build 'mm_delm' (models.mm_delm."
+HOSTILE_METADATA = {  # case -> (edit, the problem the message names)
+    "an old ship/1 file": (lambda doc, a: doc["metadata"].update(schema="mmdelm.ship/1", model_config=SHIP1_MODEL_CONFIG),
+                           "a MMDELM with shipping metadata 'mmdelm.ship/1', not 'mmdelm.ship/2'; "
+                           "ship one with `python -m stages.ship`"),
+    "a _target_ outside the models": (_model_config("_target_", "os.system"),
+                                      f"{CANNOT_BUILD}_target_ = 'os.system': expected the dotted name of a model "
+                                      "class in mmdelm.models"),
+    "a _target_ that is no model": (_model_config("_target_", "mmdelm.models.spec.ModelSpec"),
+                                    f"{CANNOT_BUILD}_target_ = mmdelm.models.spec.ModelSpec: mmdelm.models.spec has "
+                                    "no model class ModelSpec"),
+    "an unknown parameter": (_model_config("colour", "red"),
+                             f"{CANNOT_BUILD}colour: not a parameter of mmdelm.models.deep.MMDELM"),
+    "an unknown modality": (_model_config("inputs", ["rgb", "thermal"]),
+                            f"{CANNOT_BUILD}inputs = ['rgb', 'thermal']: expected distinct modalities of rgb, depth"),
+    "the parameters of another model": (_model_config("n_hidden", 48),
+                                        "not the model 'mm_delm' its metadata describes (MMDELM(n_hidden=48,"),
+}
+
+
+@pytest.mark.parametrize("case", HOSTILE_METADATA)
+def test_hostile_shipping_metadata_is_refused_as_a_model_file(tmp_path, model, capsys, monkeypatch, case):
+    edit, problem = HOSTILE_METADATA[case]
+    shutil.copytree(model.parent, tmp_path / "ship")  # with its pruning model
+    crafted = tmp_path / "ship" / model.name
+    craft(model, crafted, edit)
+    monkeypatch.setattr(os, "system", lambda *args: pytest.fail("a model file ran os.system"))
+    with pytest.raises(InputError) as info:
+        load_shipped(crafted)
+    assert info.value.reason == "model file"  # what a folder's summary counts it under
     status, err = predict(capsys, "--rgb", RGB, "--depth", DEPTH, "--model", crafted, "--out", tmp_path / "out")
     assert status == 2
     assert len(err) == 1 and err[0].startswith(f"mmdelm predict: error: {crafted}: ") and problem in err[0], err

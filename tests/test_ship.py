@@ -12,11 +12,12 @@ import pytest
 import mmdelm
 from mmdelm.shipping import SHIP_SCHEMA
 from mmdelm.detection import DetectionSettings
-from mmdelm.evaluation.staged import model_inputs
+from mmdelm.evaluation.crossval import model_inputs
 from mmdelm.io import sha256_file
 from mmdelm.models import DeepELM, load_model
 from mmdelm.models._base import FORMAT, load_model_with_metadata
-from mmdelm.models.registry import build_model, get_spec
+from mmdelm.models.spec import model_spec
+from stages._app import to_dict
 from tests.helpers import compose_cfg, rewrite_meta, ship_inputs, small_patches, tiny_model
 
 # ---------------------------------------------------------------------------------------------
@@ -79,13 +80,13 @@ def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
     assert path == Path(cfg.paths.model) / f"{cfg.scorer.model}.npz"
     model, metadata = load_model_with_metadata(path)
     rows = np.arange(len(patches))
-    params = {**dict(cfg.model), "name": cfg.scorer.model}
-    spec = get_spec(cfg.scorer.model)
-    alone = build_model(spec.name, params).fit(model_inputs(spec, patches, rows), patches.label)
+    node = to_dict(cfg.models[cfg.scorer.model])  # models.mm_delm: _target_, inputs and its parameters
+    spec = model_spec(cfg.scorer.model, node)
+    alone = spec.build().fit(model_inputs(spec, patches, rows), patches.label)
     np.testing.assert_array_equal(model.decision_function(model_inputs(spec, patches, rows)),
                                   alone.decision_function(model_inputs(spec, patches, rows)))
-    assert metadata["schema"] == SHIP_SCHEMA and metadata["model"] == "mm_delm"
-    assert metadata["model_config"] == params
+    assert metadata["schema"] == SHIP_SCHEMA == "mmdelm.ship/2" and metadata["model"] == "mm_delm"
+    assert metadata["model_config"] == spec.config() == node
     assert metadata["patches"] == dict(cfg.patches)
     assert DetectionSettings.from_config(metadata["detect"]) == DetectionSettings.from_config(dict(cfg.detect))
     assert metadata["data"] == {
@@ -97,11 +98,11 @@ def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
     prune_path = path.parent / metadata["prune"]["file"]
     assert metadata["prune"] == {"file": "mm_delm.prune.npz", "model": cfg.scorer.prune, "sha256": sha256_file(prune_path)}
     prune, prune_metadata = load_model_with_metadata(prune_path)
-    assert prune_metadata["model_config"] == {**params, "name": cfg.scorer.prune, "n_hidden": 16}
+    assert prune_metadata["model"] == cfg.scorer.prune
+    assert prune_metadata["model_config"] == {**to_dict(cfg.models[cfg.scorer.prune]), "n_hidden": 16}
     assert prune_metadata["prune"] is None
-    prune_spec = get_spec(cfg.scorer.prune)
-    expected = build_model(prune_spec.name, prune_metadata["model_config"]).fit(
-        model_inputs(prune_spec, patches, rows), patches.label)
+    prune_spec = model_spec(cfg.scorer.prune, prune_metadata["model_config"])
+    expected = prune_spec.build().fit(model_inputs(prune_spec, patches, rows), patches.label)
     np.testing.assert_array_equal(prune.decision_function(model_inputs(prune_spec, patches, rows)),
                                   expected.decision_function(model_inputs(prune_spec, patches, rows)))
 
