@@ -32,8 +32,10 @@ def data_dir(tmp_path_factory):
 def run_multirun(launcher: str, data_dir, sweep_dir, extra: list[str] = (), env: dict[str, str] | None = None) -> pd.DataFrame:
     cmd = [sys.executable, "-m", "stages.train", "-m", f"hydra/launcher={launcher}", *extra,
            f"hydra.sweep.dir={sweep_dir}", f"paths.data={data_dir}", "evaluate.splits=[image]",
-           "model.n_hidden=20", "model.lam=1,1e4"]
-    env = dict(os.environ, **(env or {}), PYTHONPATH=str(ROOT))
+           "common.n_hidden=20", "common.lam=1,1e4"]
+    # this checkout's library first: a job unpickles mmdelm before `stages` can put src/ first, and an
+    # editable install may point at another checkout
+    env = dict(os.environ, **(env or {}), PYTHONPATH=os.pathsep.join([str(ROOT / "src"), str(ROOT)]))
     done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     out = sweep_dir / "results.csv"

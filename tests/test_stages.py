@@ -19,7 +19,7 @@ def test_every_stage_runs_and_writes_its_declared_outputs(tmp_path, monkeypatch)
         cfg = compose("config", overrides=[
             f"paths.data={tmp_path}/data", f"paths.metrics={tmp_path}/metrics", f"paths.reports={tmp_path}/reports",
             f"paths.cornell_real={ROOT}/tests/data/cornell-real",
-            "data.synthetic.n_objects=6", "data.synthetic.images_per_object=2", "model.n_hidden=16",
+            "data.synthetic.n_objects=6", "data.synthetic.images_per_object=2", "common.n_hidden=16",
             "splits.n_folds=3", "sweep.n_hidden=[8,16]", "sweep.lam=[1,100]", "sweep.fixed_n_hidden=16",
             "regime.fraction=0.5",
         ])
