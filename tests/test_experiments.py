@@ -30,7 +30,7 @@ data:
   synthetic:
     n_objects: 6
     images_per_object: 2.0
-model:
+common:
   n_hidden: 20
 splits:
   n_folds: 3
@@ -141,18 +141,21 @@ def experiments(repo: Path) -> dict[str, dict]:
 
 
 def test_a_model_key_reruns_exactly_the_stages_that_read_it(repo):
-    out = dvc(repo, "exp", "run", "-S", "model.n_hidden=30")
-    # Data stages and the regime curve do not read model.n_hidden; the sweep sets n_h itself
-    # and only adds Table 1's new point from the predictions, computing nothing.
-    assert set(STAGE_RAN.findall(out)) == {"cv", "table1", "sweep", "detection", "ship", "predict_real", "report"}
-    assert re.search(r"\(0 computed now", out), out
+    out = dvc(repo, "exp", "run", "-S", "common.n_hidden=30")
+    # Every model reads common.n_hidden; the data stages read no model. The sweep and the regime
+    # curve read their model's node but set n_h themselves: the sweep only adds Table 1's new
+    # point from the predictions and the regime's rows are all cached, computing nothing.
+    assert set(STAGE_RAN.findall(out)) == {"cv", "table1", "sweep", "detection", "ship", "predict_real", "regime",
+                                           "report"}
+    assert re.search(r" rows \(0 computed now, \d+ cached\)", out), out  # the sweep
+    assert re.search(r" rows \(0 computed now\) -> ", out), out  # the regime curve
     restore_baseline(repo)
 
 
 def test_queued_experiments_reuse_the_baseline_and_run_their_own_library_code(repo):
     # one queue run (a worker and a copy of the repository per experiment are the slow part):
     # two parameter experiments, and one whose library code differs from the workspace's
-    dvc(repo, "exp", "run", "--queue", "-S", "model.lam=1,10")
+    dvc(repo, "exp", "run", "--queue", "-S", "common.lam=1,10")
     library = repo / "src" / "mmdelm" / "evaluation" / "table1.py"
     original = library.read_text()
     marker = "<!-- library of the queued experiment -->"
@@ -165,12 +168,12 @@ def test_queued_experiments_reuse_the_baseline_and_run_their_own_library_code(re
     exps = experiments(repo)
     assert sh(repo, "git", "show", f"{exps['own-code']['rev']}:reports/table1.md").startswith(marker)
     assert marker not in library.read_text()
-    by_lam = {float(exps[name]["params"]["model"]["lam"]): name for name in logs if name != "own-code"}
+    by_lam = {float(exps[name]["params"]["common"]["lam"]): name for name in logs if name != "own-code"}
     assert sorted(by_lam) == [1.0, 10.0]
     # lambda = 1 is the baseline: nothing to run
     assert STAGE_RAN.findall(logs[by_lam[1.0]]) == []
     # with lam_scope=all the sweep grid sets every lambda: all its rows are the baseline's
-    assert re.search(r"\(0 computed now", logs[by_lam[10.0]]), logs[by_lam[10.0]]
+    assert re.search(r" rows \(0 computed now, \d+ cached\)", logs[by_lam[10.0]]), logs[by_lam[10.0]]
     # `dvc exp show` lists Table 1's accuracies per experiment
     for name in logs:
         table1 = exps[name]["metrics"]["metrics/table1.json"]
