@@ -17,7 +17,8 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.initialize import get_gh_backup, restore_gh_from_backup
 from omegaconf import OmegaConf
 
-from mmdelm.config import EXIT_CONFIG, FLOAT_DTYPES, MODEL_PARAMETERS, RULES, ConfigError, check_config, exit_on_config_error
+from mmdelm.config import (EXIT_CONFIG, FLOAT_DTYPES, MODEL_PARAMETERS, RULES, ConfigError, check_config,
+                           exit_on_config_error)
 from mmdelm.evaluation.splits import make_splits, save_splits
 from mmdelm.models.linalg.common import float_dtype
 from mmdelm.models.spec import model_spec
@@ -46,7 +47,8 @@ def _refusal(overrides: list[str]) -> str:
 
 @pytest.mark.parametrize("overrides", [[], ["sweep=paper"], ["data=cornell"],
                                        ["data=local", "data.path=/some/archive.zip", "common.lam=null"],
-                                       ["common.lam=inf", "common.lam_ae=1e3", "models.mm_delm.k1=0", "scorer.prune=null"],
+                                       ["common.lam=inf", "common.lam_ae=1e3", "models.mm_delm.k1=0",
+                                        "scorer.prune=null"],
                                        ["models.rgb.n_hidden=[24,16]", "models.depth.lam=null",
                                         "legend.rgb.paper_accuracy=null"]])
 def test_the_shipped_configs_pass(overrides):
@@ -85,7 +87,8 @@ def default(_hydra):
         ("models.shallow_fusion.dtype", "float16",
          "config: models.shallow_fusion.dtype = float16: expected one of float32, float64"),
         ("models.depth.random_state", -1, "config: models.depth.random_state = -1: expected an integer >= 0"),
-        ("legend.mm_delm.paper_accuracy", "abc", "config: legend.mm_delm.paper_accuracy = 'abc': expected a number or null"),
+        ("legend.mm_delm.paper_accuracy", "abc",
+         "config: legend.mm_delm.paper_accuracy = 'abc': expected a number or null"),
         ("legend.rgb", {"label": "RGB"}, "config: legend.rgb: expected label, colour and (optionally) paper_accuracy"),
         ("sweep.n_hidden", [500, 2.5], "config: sweep.n_hidden = [500, 2.5]: expected a non-empty list, each an integer >= 1"),
         ("sweep.lam", [], "config: sweep.lam = []: expected a non-empty list, each a number > 0 or inf"),
@@ -185,6 +188,7 @@ def stage_inputs(tmp_path, monkeypatch):
 def _run_in_process(module: str, overrides: list[str], monkeypatch) -> int | str | None:
     """``python -m <module> <overrides>`` run in this process (its Hydra entry point, without a
     new interpreter's seconds of imports); its exit status."""
+    # as HYDRA_QUIET, but leaving this process's logging as pytest set it up
     monkeypatch.setattr(sys, "argv", [module, *overrides, "hydra.run.dir=.", "hydra.output_subdir=null",
                                       "hydra/job_logging=none", "hydra/hydra_logging=none"])
     backup = get_gh_backup()  # the module's Hydra (_hydra): the entry point initialises its own

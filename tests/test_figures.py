@@ -37,7 +37,13 @@ from mmdelm.report.figures import fig9_verdicts, fig10, fig11_12, style, table1,
 from mmdelm.report.figures.fig9_verdicts import plot_verdicts  # noqa: E402
 from mmdelm.report.figures.fig10 import plot_fig10  # noqa: E402
 from mmdelm.report.figures.fig11_12 import plot_fig11, plot_fig12, slice_tables  # noqa: E402
-from mmdelm.report.figures.style import model_colour, model_label, paper_accuracy, pow10_label, using_legend  # noqa: E402
+from mmdelm.report.figures.style import (  # noqa: E402
+    model_colour,
+    model_label,
+    paper_accuracy,
+    pow10_label,
+    using_legend,
+)
 from mmdelm.report.figures.table1 import plot_table1  # noqa: E402
 from mmdelm.report.figures.timings import plot_timings  # noqa: E402
 from mmdelm.report.provenance import Provenance, git_revision  # noqa: E402

@@ -411,7 +411,8 @@ SHIP1_MODEL_CONFIG = {"name": "mm_delm", "n_hidden": 24, "lam": 10, "lam_ae": 10
                       "dtype": "float32", "random_state": 0}
 CANNOT_BUILD = "model_config cannot build 'mm_delm' (models.mm_delm."
 HOSTILE_METADATA = {  # case -> (edit, the problem the message names)
-    "an old ship/1 file": (lambda doc, a: doc["metadata"].update(schema="mmdelm.ship/1", model_config=SHIP1_MODEL_CONFIG),
+    "an old ship/1 file": (lambda doc, a: doc["metadata"].update(schema="mmdelm.ship/1",
+                                                                 model_config=SHIP1_MODEL_CONFIG),
                            "a MMDELM with shipping metadata 'mmdelm.ship/1', not 'mmdelm.ship/2'; "
                            "ship one with `python -m stages.ship`"),
     "a _target_ outside the models": (_model_config("_target_", "os.system"),
