@@ -152,6 +152,7 @@ detect:
   ransac_iterations: 500
   ransac_threshold_m: 0.02
   min_height_m: 0.006
+  low_height_m: 0.001
   despeckle_px: 5
   min_component_px: 100
   max_components: 1
@@ -177,10 +178,12 @@ detect:
   - 40
   - 60
   - 80
+  openings_from_training: true
+  opening_step_px: 20
   plate_lengths_px:
   - 15
   - 30
-  min_on_object: 0.5
+  min_on_object: 0.25
   cascade_keep: 100
   nms_iou: 0.25
 scorer:

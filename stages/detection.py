@@ -22,6 +22,7 @@ from mmdelm.detection import DetectionSettings, scorer_specs
 from mmdelm.evaluation.detection_cv import (
     backgrounds,
     detect_fold,
+    fold_settings,
     pruning_model,
     summarise_detection,
     table2_markdown,
@@ -70,7 +71,8 @@ def run(cfg: DictConfig) -> None:
                 final = load_model(fold_model_path(cfg.paths.fold_models, split, f))
                 prune = pruning_model(prune_spec, patches, train)
                 results += detect_fold(
-                    split, f, final, final_spec, prune, patches, test, samples, patch_settings, settings,
+                    split, f, final, final_spec, prune, patches, test, samples, patch_settings,
+                    fold_settings(settings, patches, train),
                     background, judge,
                     progress=lambda ids: tqdm(ids, desc=f"detect ({split}-wise fold {f})", unit="image"),
                 )
@@ -78,6 +80,9 @@ def run(cfg: DictConfig) -> None:
     metrics = Path(cfg.paths.metrics)
     write_json(metrics / "detection.json", {
         **{split: {"acc": round(s["accuracy"]["mean"], 2), "std": round(s["accuracy"]["std"], 2),
+                   "hit_at_5": round(float(np.mean(list(s["hit_at_5"].values()))), 2),
+                   "candidate_recall": round(float(np.mean(list(s["candidate_recall"].values()))), 2),
+                   "no_grasp": sum(s["no_grasp"].values()),
                    **({"oracle": round(s["oracle_graspable"], 2)} if s["oracle_graspable"] is not None else {})}
            for split, s in summary.items()},
         **record,

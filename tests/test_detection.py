@@ -143,7 +143,7 @@ def test_background_subtraction_narrows_the_region():
     left = truth & (np.arange(SHAPE[1])[None, :] < np.median(cols))
     rgb[left] = (30, 60, 90)  # only the left half of the box differs from the empty scene
     region = object_region(depth, DetectionSettings(), rgb, background)
-    assert iou(region, left) > 0.9
+    assert iou(region, truth) > 0.95  # colour confirms the depth component, removes none of it (issue 18)
     with pytest.raises(ValueError, match="both the image"):
         object_region(depth, DetectionSettings(), rgb=rgb)
     with pytest.raises(ValueError, match="background image must be"):
@@ -380,3 +380,85 @@ def test_detect_input_errors_name_the_problem(real, tiny_models):
         detect(rgb.astype(np.float32), depth, scorer)
     with pytest.raises(ValueError, match="top_k"):
         detect(rgb, depth, scorer, top_k=0)
+
+
+# ---------------------------------------------------------------------------------------------
+# issue 18: every image with an object gets a region; candidates cover the labelled widths
+
+
+def test_region_keeps_an_object_whose_colour_equals_the_background():
+    depth, truth = box_scene()
+    rgb = np.full(SHAPE + (3,), 200, np.uint8)
+    region = object_region(depth, DetectionSettings(), rgb, rgb.copy())
+    assert iou(region, truth) > 0.95
+
+
+def test_colour_confirms_components_and_removes_no_pixel_of_one():
+    depth, truth = box_scene()
+    depth[300:370, 30:150] -= 0.05  # a larger object of the table's colour, left of the box
+    rgb = np.full(SHAPE + (3,), 200, np.uint8)
+    background = rgb.copy()
+    left = truth & (np.arange(SHAPE[1])[None, :] < np.median(np.nonzero(truth)[1]))
+    rgb[left] = (30, 60, 90)  # only the left half of the box differs from the empty scene
+    region = object_region(depth, DetectionSettings(), rgb, background)
+    # The box (confirmed by colour) wins over the larger unconfirmed one, and stays whole.
+    assert iou(region, truth) > 0.95
+    assert iou(object_region(depth), truth) == 0  # by depth alone, the larger one
+
+
+def test_region_finds_an_object_lower_than_min_height_by_its_colour():
+    depth, truth = box_scene(box_height_m=0.002)
+    assert DetectionSettings().min_height_m > 0.002 and not object_region(depth).any()
+    rgb = np.full(SHAPE + (3,), 200, np.uint8)
+    background = rgb.copy()
+    rgb[truth] = (30, 60, 90)
+    rgb[350:400, 100:200] = (30, 60, 90)  # a flat paper on the table: colour alone is no object
+    depth[350:400, 100:200] += 0.002  # (slightly below the table's surface)
+    assert iou(object_region(depth, DetectionSettings(), rgb, background), truth) > 0.8
+
+
+def test_region_finds_a_300_pixel_object_of_which_colour_confirms_a_third():
+    depth, _ = box_scene(box_height_m=0.0, wall=False)
+    truth = np.zeros(SHAPE, bool)
+    truth[200:215, 300:320] = True  # 300 px, 3 cm high
+    depth[truth] -= 0.03
+    rgb = np.full(SHAPE + (3,), 200, np.uint8)
+    background = rgb.copy()
+    rgb[200:205, 300:320] = (30, 60, 90)  # its other pixels look like the empty table
+    assert iou(object_region(depth, DetectionSettings(), rgb, background), truth) > 0.8
+
+
+def test_openings_cover_the_labelled_widths():
+    settings = DetectionSettings()
+    assert settings.with_openings_for(np.array([25.0, 70.0, 133.0])).openings_px == (20, 40, 60, 80, 100, 120, 140)
+    assert settings.with_openings_for(np.array([64.0])).openings_px == (60, 80)
+    fixed = DetectionSettings(openings_from_training=False)
+    assert fixed.with_openings_for(np.array([200.0])) == fixed
+    with pytest.raises(ValueError, match="no labelled positive rectangles"):
+        settings.with_openings_for(np.zeros(0))
+
+
+def test_detect_says_why_there_is_no_grasp(real, depth_scorer):
+    rgb, depth, _, _ = real
+    flat, _ = box_scene(box_height_m=0.0, wall=False)
+    nothing = detect(np.full(SHAPE + (3,), 128, np.uint8), flat, depth_scorer)
+    assert (nothing.grasps, nothing.reason, nothing.candidates) == ([], "no region", None)
+    tight = DetectionSettings(openings_px=(80,), plate_lengths_px=(30,), min_on_object=1.0)
+    none = detect(rgb, depth, depth_scorer, tight)
+    assert none.grasps == [] and none.reason == "no candidate" and len(none.candidates) == 0
+    found = detect(rgb, depth, depth_scorer, dataclasses.replace(DetectionSettings(), angles_deg=(0.0,)))
+    assert found.grasps and found.reason == "" and len(found.candidates) == found.n_candidates > 0
+
+
+
+@pytest.fixture(scope="module")
+def depth_scorer(real) -> Scorer:
+    """A tiny depth-only DeepELM fitted on pcd0100's positives and copies of them moved off the object."""
+    from mmdelm.models.spec import ModelSpec
+
+    rgb, depth, positives, _ = real
+    corners = np.concatenate([positives, positives + np.array([150.0, 0.0])])
+    x = np.stack([extract_patch(rgb_to_yuv(rgb), depth, c, PatchSettings())[1] for c in corners])
+    y = np.r_[np.ones(len(positives), int), np.zeros(len(positives), int)]
+    spec = ModelSpec("depth", "mmdelm.models.DeepELM", ("depth",), {"n_hidden": 16, "n_layers": 1, "random_state": 0})
+    return Scorer(ScoringModel(spec.build().fit(x, y), spec))

@@ -10,13 +10,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mmdelm.detection.candidates import cut_patches, find_candidates, rotate_views
+from mmdelm.detection.candidates import Candidates, cut_patches, find_candidates, rotate_views
 from mmdelm.detection.region import object_region
 from mmdelm.detection.scoring import Grasp, Scorer, grasps_of, non_maximum_suppression, score_candidates
 from mmdelm.detection.settings import DetectionSettings
 from mmdelm.features.patches import rgb_to_yuv
 
 log = logging.getLogger(__name__)
+
+#: :attr:`Detection.reason` when no object region was found ...
+NO_REGION = "no region"
+#: ... and when the region holds no candidate (``""`` when grasps are returned).
+NO_CANDIDATE = "no candidate"
 
 
 @dataclass(frozen=True, eq=False)
@@ -26,6 +31,8 @@ class Detection:
     grasps : at most ``top_k`` grasps, best first (empty when no object region was found)
     region : (H, W) bool object mask
     n_candidates : candidates searched (scored by the first stage)
+    candidates : those candidates (None when there is no region)
+    reason : why there are no grasps (:data:`NO_REGION`, :data:`NO_CANDIDATE`), ``""`` when there are
     timings : seconds per step, in order: ``region``, ``rotate`` (one warp set per orientation),
         ``candidates`` (grid and on-object filter), then per scoring stage ``patches_<stage>``
         and ``score_<stage>`` (stages ``prune``, ``final``), ``nms`` and ``total``
@@ -35,6 +42,8 @@ class Detection:
     region: np.ndarray
     n_candidates: int
     timings: dict[str, float]
+    candidates: Candidates | None
+    reason: str
 
 
 @contextmanager
@@ -88,7 +97,7 @@ def detect(
     if not region.any():
         log.warning("no object region found (nothing %.3g m in front of the table): no grasps", settings.min_height_m)
         timings["total"] = time.perf_counter() - start
-        return Detection([], region, 0, timings)
+        return Detection([], region, 0, timings, None, NO_REGION)
     with _timed(timings, "rotate"):
         views = rotate_views(rgb_to_yuv(rgb), depth, region, settings)
     with _timed(timings, "candidates"):
@@ -96,7 +105,7 @@ def detect(
     if len(candidates) == 0:
         log.warning("no candidate has %g of its pixels on the object region: no grasps", settings.min_on_object)
         timings["total"] = time.perf_counter() - start
-        return Detection([], region, 0, timings)
+        return Detection([], region, 0, timings, candidates, NO_CANDIDATE)
     rows = np.arange(len(candidates))
     scores = np.zeros(0)
     for name, stage in scorer.stages():
@@ -114,4 +123,4 @@ def detect(
     timings["total"] = time.perf_counter() - start
     breakdown = ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in timings.items())
     log.debug("detect: %d candidates; %s", len(candidates), breakdown)
-    return Detection(grasps, region, len(candidates), timings)
+    return Detection(grasps, region, len(candidates), timings, candidates, "")

@@ -15,16 +15,21 @@ Method (all parameters in :class:`~mmdelm.detection.settings.DetectionSettings`)
 2. **Height.** A pixel's height is the fitted table depth minus its depth (m): how far in
    front of the table it is along its line of sight, about its height above the table for a
    camera looking down. Pixels higher than ``min_height_m`` are candidates for the object.
-3. **Background** (optional). Where an image of the empty scene exists (Cornell's
-   ``pcdb_XXXXr.png``), only pixels whose colour also differs from it by more than
-   ``background_threshold`` stay: shadows and depth noise on the table go.
-4. **Components.** A morphological opening (``despeckle_px``) removes speckles; of the
+3. **Components.** A morphological opening (``despeckle_px``) removes speckles; of the
    8-connected components, those touching the image border (with ``drop_border_components``)
-   or smaller than ``min_component_px`` are dropped, and the ``max_components`` largest remain.
+   or smaller than ``min_component_px`` are dropped, and the ``max_components`` best remain:
+   where an image of the empty scene exists (Cornell's ``pcdb_XXXXr.png``), those whose colour
+   differs from it (by more than ``background_threshold`` in at least :data:`CONFIRM_FRACTION`
+   of their pixels) first, then the largest. Colour only confirms: it removes no pixel of a
+   depth component (removing them lost most of the object in 19 of 100 images, issue 18).
+4. **Low parts** (with a background image). Pixels higher than ``low_height_m`` whose colour
+   changed join the component they touch (the flat end of a spatula); where nothing is higher
+   than ``min_height_m`` (the generator makes objects from 1 mm high), their components are the
+   candidates. Not by depth alone: the table's own bumps after the fit are as high (99th
+   percentile of the synthetic tables: 3.6 mm).
 
-What it misses: objects flatter than ``min_height_m`` (a sheet of paper) and objects whose depth
-the sensor lost (transparent, shiny) are not found by depth, and the background image can only
-remove pixels, never add them.
+What it misses: objects whose depth the sensor lost (transparent, shiny), and objects lower than
+``min_height_m`` without a background image or of the table's colour.
 """
 
 from __future__ import annotations
@@ -44,6 +49,9 @@ REFINE_FLOOR_M = 0.003
 RANSAC_DEGREE = 2
 #: Side (px) of the Gaussian blur applied to both images before background subtraction.
 BACKGROUND_BLUR_PX = 5
+#: A component is colour-confirmed when at least this fraction of its pixels differ from the
+#: background image (the object of image 203 of the synthetic set: 12 %, its shadow's speckles: 0).
+CONFIRM_FRACTION = 0.1
 
 
 def _powers(values: np.ndarray, degree: int) -> np.ndarray:
@@ -141,19 +149,32 @@ def background_mask(rgb: np.ndarray, background: np.ndarray, threshold: float) -
     return np.abs(a - b).max(axis=2) > threshold
 
 
-def _components(mask: np.ndarray, settings: DetectionSettings) -> np.ndarray:
-    """The ``max_components`` largest admissible 8-connected components of ``mask``, as a mask."""
+def _components(mask: np.ndarray, settings: DetectionSettings, colour: np.ndarray | None) -> np.ndarray:
+    """The ``max_components`` best admissible 8-connected components of ``mask``, as a mask:
+    colour-confirmed ones (at least :data:`CONFIRM_FRACTION` of their pixels differ from the
+    background image ``colour``, where given) first, then the largest. Colour only orders whole
+    components: it never removes a pixel of one."""
     count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     height, width = mask.shape
+    changed = np.bincount(labels.ravel(), weights=colour.ravel(), minlength=count) if colour is not None else None
     kept = []
     for label in range(1, count):  # 0 is the background
         x, y, w, h, area = stats[label]
         on_border = x == 0 or y == 0 or x + w == width or y + h == height
         if area >= settings.min_component_px and not (settings.drop_border_components and on_border):
-            kept.append((area, label))
+            confirmed = changed is None or changed[label] >= CONFIRM_FRACTION * area
+            kept.append((confirmed, area, label))
     chosen = np.zeros(count, dtype=bool)
-    chosen[[label for _, label in sorted(kept, reverse=True)[: settings.max_components]]] = True
+    chosen[[label for *_, label in sorted(kept, reverse=True)[: settings.max_components]]] = True
     return chosen[labels]
+
+
+def _despeckled(mask: np.ndarray, settings: DetectionSettings) -> np.ndarray:
+    """``mask`` after the morphological opening of side ``despeckle_px`` (none for 0 or 1)."""
+    if settings.despeckle_px <= 1:
+        return mask
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (settings.despeckle_px, settings.despeckle_px))
+    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, kernel).astype(bool)
 
 
 def object_region(
@@ -169,10 +190,16 @@ def object_region(
     """
     if (rgb is None) != (background is None):
         raise ValueError("background subtraction needs both the image (rgb) and the background image")
-    mask = height_above_table(depth, settings) > settings.min_height_m
-    if background is not None:
-        mask &= background_mask(rgb, background, settings.background_threshold)
-    if settings.despeckle_px > 1:
-        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (settings.despeckle_px, settings.despeckle_px))
-        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, kernel).astype(bool)
-    return _components(mask, settings)
+    height = height_above_table(depth, settings)
+    colour = None if background is None else background_mask(rgb, background, settings.background_threshold)
+    region = _components(_despeckled(height > settings.min_height_m, settings), settings, colour)
+    if colour is None or settings.low_height_m >= settings.min_height_m:
+        return region
+    # Low parts: above low_height_m where the colour changed too (below min_height_m, the table's
+    # own bumps after the fit are as high as a flat object: depth alone cannot tell them apart).
+    low = _despeckled((height > settings.low_height_m) & colour, settings)
+    if not region.any():
+        return _components(low, settings, colour)
+    # The object's low parts connected to it join it (a handle, the flat end of a spatula).
+    _, labels = cv2.connectedComponents((low | region).astype(np.uint8), connectivity=8)
+    return np.isin(labels, np.unique(labels[region]))

@@ -8,8 +8,10 @@ builds the settings from it.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
+
+import numpy as np
 
 from mmdelm.geometry import MIN_SIDE_PX
 
@@ -27,6 +29,10 @@ class DetectionSettings:
     ransac_threshold_m : distance (m) from a trial surface within which a pixel supports it; loose,
         because the trial surface is only a quadratic.
     min_height_m : how far (m) in front of the table surface a pixel must be to be on an object.
+    low_height_m : with a background image, pixels this high (m) whose colour changed join the
+        object region they touch, or form it where nothing is ``min_height_m`` high (the
+        generator makes objects from 1 mm high; by depth alone such a threshold would bring in
+        the table's bumps); not below ``min_height_m``: not used.
     despeckle_px : side (px) of the elliptic kernel of the morphological opening that removes
         speckles and thin slivers of the height mask (0 or 1: none).
     min_component_px : smallest connected component (px) that can be an object.
@@ -34,8 +40,10 @@ class DetectionSettings:
     drop_border_components : components touching the image border are not objects (the board
         behind the table, the robot, the table's own edge in real Cornell images).
     background_threshold : colour difference (grey levels, 0-255, largest over R, G, B after a
-        light blur) from the background image above which a pixel is foreground, where a
-        background image is given.
+        light blur) from the background image above which a pixel has changed, where a
+        background image is given; it only orders the components found by depth (confirmed
+        ones first), never removes pixels of one (issue 18: removing them lost most of the
+        object in 19 of 100 images).
     seed : seed of the pixel sample and of RANSAC (same input, same region).
 
     Candidates (:mod:`mmdelm.detection.candidates`, after Lenz et al. 2015):
@@ -43,9 +51,17 @@ class DetectionSettings:
     angles_deg : orientations of the closing edge p0->p1 (degrees, image axes, y down); modulo
         180 a grasp and its jaw-swapped copy are the same, so 0..165 in 15-degree steps.
     stride_px : spacing (px) of the grid of rectangle centres, laid in each orientation's frame.
-    openings_px : opening widths |p0p1| searched (px; Cornell's are mostly 20-80).
+    openings_px : opening widths |p0p1| searched (px) where no training rectangles are given
+        (:func:`mmdelm.detection.detect` called directly, a shipped model).
+    openings_from_training : the detection stage replaces ``openings_px`` per fold by
+        :meth:`DetectionSettings.with_openings_for` of the widths of the fold's labelled
+        positive training rectangles: a constant range missed the widest grasps (issue 18: 35 %
+        of the labelled positives are wider than 80 px, and the top-1 is usually the widest).
+    opening_step_px : spacing (px) of those openings.
     plate_lengths_px : plate lengths |p1p2| searched (px; Cornell's are mostly 15-35).
     min_on_object : smallest fraction of a candidate's pixels that must lie on the object region.
+        0.25: a graspable rectangle's plates lie off the object (issue 18: the 10th percentile
+        of their on-object fraction is 0.52, so 0.5 cut them).
 
     Scoring (:mod:`mmdelm.detection.scoring`):
 
@@ -59,6 +75,7 @@ class DetectionSettings:
     ransac_iterations: int = 500
     ransac_threshold_m: float = 0.02
     min_height_m: float = 0.006
+    low_height_m: float = 0.001
     despeckle_px: int = 5
     min_component_px: int = 100
     max_components: int = 1
@@ -68,19 +85,22 @@ class DetectionSettings:
     angles_deg: tuple[float, ...] = tuple(float(a) for a in range(0, 180, 15))
     stride_px: int = 12
     openings_px: tuple[int, ...] = (20, 40, 60, 80)
+    openings_from_training: bool = True
+    opening_step_px: int = 20
     plate_lengths_px: tuple[int, ...] = (15, 30)
-    min_on_object: float = 0.5
+    min_on_object: float = 0.25
     cascade_keep: int = 100
     nms_iou: float = 0.25
 
     def __post_init__(self) -> None:
         problems = []
-        for name in ("surface_sample_px", "ransac_iterations", "stride_px", "max_components", "cascade_keep"):
+        for name in ("surface_sample_px", "ransac_iterations", "stride_px", "max_components", "cascade_keep",
+                     "opening_step_px"):
             if int(getattr(self, name)) < 1:
                 problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 1 <= self.surface_degree <= 5:
             problems.append(f"surface_degree must be 1..5, got {self.surface_degree}")
-        for name in ("ransac_threshold_m", "min_height_m"):
+        for name in ("ransac_threshold_m", "min_height_m", "low_height_m"):
             if not getattr(self, name) > 0:
                 problems.append(f"{name} must be > 0 metres, got {getattr(self, name)}")
         if not self.angles_deg or any(not 0 <= a < 180 for a in self.angles_deg):
@@ -96,6 +116,21 @@ class DetectionSettings:
             problems.append(f"nms_iou must be in [0, 1], got {self.nms_iou}")
         if problems:
             raise ValueError("invalid detection settings: " + "; ".join(problems))
+
+    def with_openings_for(self, widths: np.ndarray) -> "DetectionSettings":
+        """These settings with ``openings_px`` covering the opening widths ``widths`` (px, (n,)) of
+        labelled positive rectangles: multiples of ``opening_step_px`` from the one at or below
+        the narrowest (at least one step) to the first at or above the widest. Unchanged when
+        ``openings_from_training`` is false; ValueError when ``widths`` is empty."""
+        if not self.openings_from_training:
+            return self
+        widths = np.asarray(widths, dtype=np.float64)
+        if widths.size == 0:
+            raise ValueError("no labelled positive rectangles to derive the openings from")
+        step = self.opening_step_px
+        low = max(step, int(np.floor(widths.min() / step)) * step)
+        high = max(low, int(np.ceil(widths.max() / step)) * step)
+        return replace(self, openings_px=tuple(range(low, high + 1, step)))
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any]) -> "DetectionSettings":

@@ -2,14 +2,17 @@
 
 For every fold of a split, the fold's fitted scoring model (saved by the ``cv`` stage: trained
 on the training folds' rectangles only) and a small pruning model fitted on the same rows
-detect the best grasp in each test image; the image counts as a hit when that top-1 grasp
+detect the best grasps in each test image; the image counts as a hit when that top-1 grasp
 matches one of the image's positive rectangles (:func:`mmdelm.evaluation.detection.grasp_match`:
 IoU > 0.25, closing edge within 30 degrees). Accuracy per fold is the fraction of hits over the
-fold's test images, as in Lenz et al. 2015 (image-wise and object-wise).
+fold's test images, as in Lenz et al. 2015 (image-wise and object-wise). Beside it, per fold:
+hit@5 (one of the 5 best grasps after non-maximum suppression matches), the candidate recall
+(some candidate searched matches: the ceiling of top-1) and the images without a grasp, by reason.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,23 +21,30 @@ from typing import Any
 import numpy as np
 
 from mmdelm.data.cornell import SampleFiles, load_sample, read_background_mapping, read_rgb
-from mmdelm.detection import DetectionSettings, Scorer, ScoringModel, detect
-from mmdelm.evaluation.detection import grasp_match
+from mmdelm.detection import Candidates, DetectionSettings, Scorer, ScoringModel, detect
+from mmdelm.evaluation.detection import MAX_ANGLE_DEG, grasp_match
 from mmdelm.evaluation.crossval import model_inputs
 from mmdelm.features.dataset import PatchSet
 from mmdelm.features.patches import PatchSettings
+from mmdelm.geometry import closing_angle_deg
 from mmdelm.models import BaseModel
 from mmdelm.models.spec import ModelSpec
 
+#: hit@k is reported for this k.
+HIT_AT = 5
 #: Lenz et al. 2015, Table 3 (real Cornell data): detection accuracy (%) of their two-stage
 #: deep network, image-wise and object-wise 5-fold.
 LENZ_2015 = {"image": 73.9, "object": 75.6}
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class ImageResult:
     """The top-1 detection of one test image: its fold, whether it matches a positive, its
-    rectangle (4, 2) (NaN when nothing was detected), score and candidate count, seconds."""
+    rectangle (4, 2) (NaN when nothing was detected), score and candidate count, seconds;
+    whether one of the top :data:`HIT_AT` matches (``hit_at_5``), whether any candidate does
+    (``covered``), and why there is no grasp (``reason``, ``""`` when there is one)."""
 
     split: str
     fold: int
@@ -45,12 +55,15 @@ class ImageResult:
     score: float
     n_candidates: int
     seconds: float
+    hit_at_5: bool
+    covered: bool
+    reason: str
     oracle: bool | None = None  # the generator's own rule on the top-1 rectangle (synthetic data)
 
     def row(self) -> dict[str, Any]:
         """A flat table row (corners as x0, y0, ..., x3, y3)."""
-        out = {k: getattr(self, k) for k in ("split", "fold", "image_id", "object_id", "hit", "score",
-                                             "n_candidates", "seconds", "oracle")}
+        out = {k: getattr(self, k) for k in ("split", "fold", "image_id", "object_id", "hit", "hit_at_5", "covered",
+                                             "reason", "score", "n_candidates", "seconds", "oracle")}
         out.update({f"{a}{i}": float(self.corners[i, j]) for i in range(4) for j, a in enumerate("xy")})
         return out
 
@@ -67,6 +80,32 @@ def backgrounds(raw: Path) -> Callable[[int], np.ndarray | None]:
         return read_rgb(path) if path is not None and path.exists() else None
 
     return lookup
+
+
+def fold_settings(settings: DetectionSettings, patches: PatchSet, train: np.ndarray) -> DetectionSettings:
+    """``settings`` with the openings of the labelled positive rectangles among the rows ``train``
+    (:meth:`~mmdelm.detection.DetectionSettings.with_openings_for`)."""
+    corners = patches.corners[train[patches.label[train] == 1]]
+    return settings.with_openings_for(np.linalg.norm(corners[:, 1] - corners[:, 0], axis=1))
+
+
+def any_match(candidates: Candidates | None, truths: np.ndarray) -> bool:
+    """Whether some candidate matches one of the positive rectangles ``truths`` (R, 4, 2) by
+    :func:`~mmdelm.evaluation.detection.grasp_match`. Only candidates that can match are
+    tested: closing edges within the metric's angle and centres nearer than the two rectangles'
+    half-diagonals (farther, they do not overlap)."""
+    if candidates is None or len(candidates) == 0:
+        return False
+    reach = 0.5 * np.hypot(candidates.size[:, 0], candidates.size[:, 1])
+    for truth in np.asarray(truths, dtype=np.float64):
+        angle = closing_angle_deg(truth)
+        centre = truth.mean(axis=0)
+        d = np.abs(candidates.angle_deg - angle) % 180.0
+        near = np.minimum(d, 180.0 - d) <= MAX_ANGLE_DEG
+        near &= np.linalg.norm(candidates.centre - centre, axis=1) < reach + 0.5 * np.linalg.norm(truth[2] - truth[0])
+        if any(grasp_match(candidates.corners[k], truth[None]) for k in np.flatnonzero(near)):
+            return True
+    return False
 
 
 def pruning_model(spec: ModelSpec | None, patches: PatchSet, train: np.ndarray) -> ScoringModel | None:
@@ -103,7 +142,9 @@ def detect_fold(
         if len(truths) == 0:
             continue  # nothing to match: such an image is not counted (Cornell images all have positives)
         sample = load_sample(samples[image_id], require_depth=True)
-        found = detect(sample.rgb, sample.depth, scorer, settings, top_k=1, background=background(image_id))
+        found = detect(sample.rgb, sample.depth, scorer, settings, top_k=HIT_AT, background=background(image_id))
+        if found.reason:
+            log.warning("image %d (%s-wise fold %d): %s", image_id, split, fold, found.reason)
         corners = found.grasps[0].corners if found.grasps else np.full((4, 2), np.nan)
         hit = bool(found.grasps) and grasp_match(corners, truths)
         oracle = None
@@ -112,23 +153,35 @@ def detect_fold(
         results.append(ImageResult(
             split, fold, int(image_id), int(patches.object_id[rows[0]]), hit, np.asarray(corners, float),
             float(found.grasps[0].score) if found.grasps else float("nan"), int(found.n_candidates),
-            float(found.timings["total"]), oracle,
+            float(found.timings["total"]), any(grasp_match(g.corners, truths) for g in found.grasps),
+            any_match(found.candidates, truths), found.reason, oracle,
         ))
     return results
 
 
+def _per_fold(rows: Sequence[ImageResult], folds: Sequence[int], value: Callable[[ImageResult], bool]) -> np.ndarray:
+    """Percentage of each fold's rows for which ``value`` holds, (n_folds,)."""
+    return np.array([100 * np.mean([value(r) for r in rows if r.fold == f]) for f in folds])
+
+
 def summarise_detection(results: Sequence[ImageResult]) -> dict[str, dict[str, Any]]:
-    """Per split: accuracy (%) mean and population std over folds, each fold's, the oracle's
+    """Per split: accuracy (%) mean and population std over folds and each fold's; per fold hit@5,
+    candidate recall (%) and images without a grasp, with their count by reason; the oracle's
     graspable rate (%) where judged, images, and the median seconds per image."""
     out: dict[str, dict[str, Any]] = {}
     for split in dict.fromkeys(r.split for r in results):
         rows = [r for r in results if r.split == split]
         folds = sorted({r.fold for r in rows})
-        acc = np.array([100 * np.mean([r.hit for r in rows if r.fold == f]) for f in folds])
+        acc = _per_fold(rows, folds, lambda r: r.hit)
         judged = [r.oracle for r in rows if r.oracle is not None]
+        reasons = [r.reason for r in rows if r.reason]
         out[split] = {
             "accuracy": {"mean": float(acc.mean()), "std": float(acc.std()),
                          "folds": {str(f): float(a) for f, a in zip(folds, acc)}},
+            "hit_at_5": {str(f): float(a) for f, a in zip(folds, _per_fold(rows, folds, lambda r: r.hit_at_5))},
+            "candidate_recall": {str(f): float(a) for f, a in zip(folds, _per_fold(rows, folds, lambda r: r.covered))},
+            "no_grasp": {str(f): sum(1 for r in rows if r.fold == f and r.reason) for f in folds},
+            "no_grasp_reasons": {reason: reasons.count(reason) for reason in sorted(set(reasons))},
             "oracle_graspable": float(100 * np.mean(judged)) if judged else None,
             "images": len(rows),
             "median_seconds": float(np.median([r.seconds for r in rows])),
@@ -140,16 +193,26 @@ def table2_markdown(summary: Mapping[str, Mapping[str, Any]], title: str) -> str
     """Table 2: detection accuracy beside Lenz et al. 2015's (which are on the real data)."""
     lines = [f"# {title}", "",
              "| split | ours: top-1 rectangle metric (%), mean +- std | per fold | truly graspable top-1 "
-             "(generator's rule, %) | Lenz et al. 2015 (%, real Cornell) | images | median s/image |",
-             "|---|---:|---|---:|---:|---:|---:|"]
+             f"(generator's rule, %) | hit@{HIT_AT} per fold (%) | candidate recall per fold (%) | "
+             "no grasp per fold (images) | Lenz et al. 2015 (%, real Cornell) | images | median s/image |",
+             "|---|---:|---|---:|---|---|---|---:|---:|---:|"]
     for split, s in summary.items():
         acc = s["accuracy"]
         oracle = "" if s["oracle_graspable"] is None else f"{s['oracle_graspable']:.2f}"
         lenz = LENZ_2015.get(split)
+        per_fold = [", ".join(f"{a:.1f}" for a in s[key].values()) for key in ("hit_at_5", "candidate_recall")]
         lines.append(f"| {split}-wise | {acc['mean']:.2f} +- {acc['std']:.2f} | "
-                     f"{', '.join(f'{a:.1f}' for a in acc['folds'].values())} | {oracle} | "
+                     f"{', '.join(f'{a:.1f}' for a in acc['folds'].values())} | {oracle} | {per_fold[0]} | "
+                     f"{per_fold[1]} | {', '.join(str(n) for n in s['no_grasp'].values())} | "
                      f"{'' if lenz is None else f'{lenz:.1f}'} | {s['images']} | {s['median_seconds']:.3f} |")
     lines += ["", "A test image is a hit when its best-scored grasp has IoU > 0.25 with one of its positive "
               "rectangles and a closing edge within 30 degrees of that rectangle's (Lenz et al. 2015). "
+              f"hit@{HIT_AT}: one of the {HIT_AT} best grasps (after non-maximum suppression) is. Candidate "
+              "recall: some searched candidate is (the ceiling of top-1). "
               "Lenz et al.'s numbers are on the real Cornell data; ours are on the data of this run.", ""]
+    reasons = {split: s["no_grasp_reasons"] for split, s in summary.items() if s["no_grasp_reasons"]}
+    if reasons:
+        lines += ["Images without a grasp, by reason: " + "; ".join(
+            f"{split}-wise " + ", ".join(f"{reason} {n}" for reason, n in counts.items())
+            for split, counts in reasons.items()) + ".", ""]
     return "\n".join(lines)
