@@ -143,3 +143,52 @@ def test_bad_corners_are_refused_with_a_clear_error():
         rectangle_iou(a, a[:3])
     with pytest.raises(ValueError, match=r"\(R, 4, 2\)"):
         grasp_match(a, a)
+
+
+# ---------------------------------------------------------------------------------------------
+# issue 18: candidate recall, hit@5 and the images without a grasp, per fold
+
+
+def _candidates(rectangles: list[tuple[float, float, float, float, float]]):
+    """Candidates (centre x, y, angle degrees, opening, plate) built by hand."""
+    from mmdelm.detection import Candidates
+
+    corners = np.stack([rectangle_corners((x, y), np.radians(a), w, h) for x, y, a, w, h in rectangles])
+    n = len(rectangles)
+    return Candidates(view=np.zeros(n, np.int32), offset=np.zeros((n, 2), np.int32),
+                      size=np.array([[w, h] for *_, w, h in rectangles], np.int32),
+                      angle_deg=np.array([r[2] for r in rectangles]), centre=corners.mean(axis=1),
+                      corners=corners, on_object=np.ones(n))
+
+
+def test_any_match_is_grasp_match_of_some_candidate():
+    from mmdelm.evaluation.detection_cv import any_match
+
+    truth = rectangle_corners((200.0, 150.0), np.radians(10.0), 60.0, 20.0)[None]
+    far = (400.0, 150.0, 10.0, 60, 20)
+    turned = (200.0, 150.0, 60.0, 60, 20)  # on it, but 50 degrees off
+    near = (204.0, 148.0, 0.0, 60, 20)
+    assert any_match(_candidates([far, turned, near]), truth)
+    assert not any_match(_candidates([far, turned]), truth)
+    assert not any_match(None, truth)
+    # 170 degrees is 20 from 10 modulo 180: a match
+    assert any_match(_candidates([(200.0, 150.0, 170.0, 60, 20)]), truth)
+
+
+def test_summary_counts_recall_hit_at_5_and_no_grasp_by_reason():
+    from mmdelm.evaluation.detection_cv import ImageResult, summarise_detection, table2_markdown
+
+    def result(fold, hit, hit5, covered, reason):
+        return ImageResult("image", fold, 0, 0, hit, np.zeros((4, 2)), 0.0, 10, 0.1, hit5, covered, reason)
+
+    results = [result(0, True, True, True, ""), result(0, False, True, True, ""),
+               result(0, False, False, False, "no region"), result(0, False, False, False, "no candidate"),
+               result(1, False, False, True, ""), result(1, False, False, False, "no region")]
+    summary = summarise_detection(results)["image"]
+    assert summary["accuracy"]["folds"] == {"0": 25.0, "1": 0.0}
+    assert summary["hit_at_5"] == {"0": 50.0, "1": 0.0}
+    assert summary["candidate_recall"] == {"0": 50.0, "1": 50.0}
+    assert summary["no_grasp"] == {"0": 2, "1": 1}
+    assert summary["no_grasp_reasons"] == {"no candidate": 1, "no region": 2}
+    table = table2_markdown({"image": summary}, "T")
+    assert "| 50.0, 0.0 | 50.0, 50.0 | 2, 1 |" in table and "no candidate 1, no region 2" in table

@@ -47,6 +47,9 @@ REFINE_SIGMAS = 3.0
 REFINE_FLOOR_M = 0.003
 #: Degree of the RANSAC trial surface: a quadratic needs only 6 pixels per trial.
 RANSAC_DEGREE = 2
+#: Where nothing is found, components of the pixels found before the opening are tried down to
+#: ``min_component_px`` divided by this.
+SMALL_DIVISOR = 4
 #: Side (px) of the Gaussian blur applied to both images before background subtraction.
 BACKGROUND_BLUR_PX = 5
 #: A component is colour-confirmed when at least this fraction of its pixels differ from the
@@ -149,8 +152,11 @@ def background_mask(rgb: np.ndarray, background: np.ndarray, threshold: float) -
     return np.abs(a - b).max(axis=2) > threshold
 
 
-def _components(mask: np.ndarray, settings: DetectionSettings, colour: np.ndarray | None) -> np.ndarray:
-    """The ``max_components`` best admissible 8-connected components of ``mask``, as a mask:
+def _components(
+    mask: np.ndarray, settings: DetectionSettings, colour: np.ndarray | None, min_px: int | None = None
+) -> np.ndarray:
+    """The ``max_components`` best admissible 8-connected components of ``mask`` (at least
+    ``min_px`` pixels, default ``settings.min_component_px``), as a mask:
     colour-confirmed ones (at least :data:`CONFIRM_FRACTION` of their pixels differ from the
     background image ``colour``, where given) first, then the largest. Colour only orders whole
     components: it never removes a pixel of one."""
@@ -161,7 +167,9 @@ def _components(mask: np.ndarray, settings: DetectionSettings, colour: np.ndarra
     for label in range(1, count):  # 0 is the background
         x, y, w, h, area = stats[label]
         on_border = x == 0 or y == 0 or x + w == width or y + h == height
-        if area >= settings.min_component_px and not (settings.drop_border_components and on_border):
+        if area >= (settings.min_component_px if min_px is None else min_px) and not (
+            settings.drop_border_components and on_border
+        ):
             confirmed = changed is None or changed[label] >= CONFIRM_FRACTION * area
             kept.append((confirmed, area, label))
     chosen = np.zeros(count, dtype=bool)
@@ -192,14 +200,19 @@ def object_region(
         raise ValueError("background subtraction needs both the image (rgb) and the background image")
     height = height_above_table(depth, settings)
     colour = None if background is None else background_mask(rgb, background, settings.background_threshold)
+    found = height > settings.min_height_m
+    if colour is not None and settings.low_height_m < settings.min_height_m:
+        # Or low where the colour changed too: below min_height_m, the table's own bumps after
+        # the fit are as high as a flat object, and depth alone cannot tell them apart.
+        found |= (height > settings.low_height_m) & colour
+    opened = _despeckled(found, settings)
     region = _components(_despeckled(height > settings.min_height_m, settings), settings, colour)
-    if colour is None or settings.low_height_m >= settings.min_height_m:
+    if region.any():
+        # The object's low parts connected to it join it (a handle, the flat end of a spatula).
+        _, labels = cv2.connectedComponents((opened | region).astype(np.uint8), connectivity=8)
+        return np.isin(labels, np.unique(labels[region]))
+    region = _components(opened, settings, colour)
+    if region.any():
         return region
-    # Low parts: above low_height_m where the colour changed too (below min_height_m, the table's
-    # own bumps after the fit are as high as a flat object: depth alone cannot tell them apart).
-    low = _despeckled((height > settings.low_height_m) & colour, settings)
-    if not region.any():
-        return _components(low, settings, colour)
-    # The object's low parts connected to it join it (a handle, the flat end of a spatula).
-    _, labels = cv2.connectedComponents((low | region).astype(np.uint8), connectivity=8)
-    return np.isin(labels, np.unique(labels[region]))
+    # Small thin objects (400 px, 15 px across) lose most of their speckled depth to the opening.
+    return _components(found, settings, colour, settings.min_component_px // SMALL_DIVISOR)
