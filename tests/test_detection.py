@@ -428,6 +428,16 @@ def test_region_finds_a_300_pixel_object_of_which_colour_confirms_a_third():
     assert iou(object_region(depth, DetectionSettings(), rgb, background), truth) > 0.8
 
 
+def test_region_finds_a_thin_object_whose_depth_the_opening_removes():
+    depth, _ = box_scene(box_height_m=0.0, wall=False)
+    truth = np.zeros(SHAPE, bool)
+    truth[200:210, 300:340] = True  # 400 px, 10 px across ...
+    speckled = truth & (np.add.outer(np.arange(SHAPE[0]), np.arange(SHAPE[1])) % 2 == 0)
+    depth[speckled] -= 0.03  # ... of which every other pixel has its depth
+    region = object_region(depth)
+    assert not (region & ~truth).any() and region.sum() == speckled.sum()
+
+
 def test_openings_cover_the_labelled_widths():
     settings = DetectionSettings()
     assert settings.with_openings_for(np.array([25.0, 70.0, 133.0])).openings_px == (20, 40, 60, 80, 100, 120, 140)
