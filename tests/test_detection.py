@@ -472,3 +472,14 @@ def depth_scorer(real) -> Scorer:
     y = np.r_[np.ones(len(positives), int), np.zeros(len(positives), int)]
     spec = ModelSpec("depth", "mmdelm.models.DeepELM", ("depth",), {"n_hidden": 16, "n_layers": 1, "random_state": 0})
     return Scorer(ScoringModel(spec.build().fit(x, y), spec))
+
+
+def test_a_region_smaller_than_every_rectangle_still_has_candidates(depth_scorer):
+    depth, _ = box_scene(box_height_m=0.0, wall=False)
+    depth[200:207, 300:307] -= 0.03  # 49 px, a sixth of the smallest 20 x 15 px rectangle
+    rgb = np.full(SHAPE + (3,), 128, np.uint8)
+    settings = DetectionSettings(min_component_px=40)
+    found = detect(rgb, depth, depth_scorer, settings)
+    share = 0.5 * found.region.sum() / 300  # each holds half the region, or more
+    assert found.reason == "" and found.grasps and (found.candidates.on_object >= share - 1e-9).all()
+    assert found.candidates.on_object.max() < settings.min_on_object

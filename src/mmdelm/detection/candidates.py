@@ -35,6 +35,8 @@ from mmdelm.geometry import IMAGE_EDGE_TOLERANCE_PX, RectangleGeometry, rectangl
 
 #: Modalities :func:`cut_patches` can compute, named as in ``ModelSpec.inputs``.
 MODALITIES = ("rgb", "depth")
+#: On a region smaller than the smallest rectangle, candidates holding this share of it count.
+SMALL_REGION_SHARE = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -214,6 +216,17 @@ def _view_candidates(
         corners=corners[inside],
         on_object=on_object[inside],
     )
+
+
+def least_on_object(settings: DetectionSettings, region_px: int) -> float:
+    """The on-object fraction a candidate needs on a region of ``region_px`` pixels:
+    ``settings.min_on_object``, or for a region smaller than the smallest rectangle, less where
+    that rectangle holds :data:`SMALL_REGION_SHARE` of the region (a 50 px region, 17 % of a
+    20 x 15 px rectangle, has candidates too)."""
+    smallest = min(settings.openings_px) * min(settings.plate_lengths_px)
+    if region_px >= smallest:
+        return settings.min_on_object
+    return min(settings.min_on_object, SMALL_REGION_SHARE * region_px / smallest)
 
 
 def find_candidates(

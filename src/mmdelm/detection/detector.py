@@ -6,11 +6,11 @@ import logging
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from mmdelm.detection.candidates import Candidates, cut_patches, find_candidates, rotate_views
+from mmdelm.detection.candidates import Candidates, cut_patches, find_candidates, least_on_object, rotate_views
 from mmdelm.detection.region import object_region
 from mmdelm.detection.scoring import Grasp, Scorer, grasps_of, non_maximum_suppression, score_candidates
 from mmdelm.detection.settings import DetectionSettings
@@ -101,9 +101,10 @@ def detect(
     with _timed(timings, "rotate"):
         views = rotate_views(rgb_to_yuv(rgb), depth, region, settings)
     with _timed(timings, "candidates"):
-        candidates = find_candidates(views, settings, depth.shape)
+        on_object = least_on_object(settings, int(region.sum()))
+        candidates = find_candidates(views, replace(settings, min_on_object=on_object), depth.shape)
     if len(candidates) == 0:
-        log.warning("no candidate has %g of its pixels on the object region: no grasps", settings.min_on_object)
+        log.warning("no candidate has %.3g of its pixels on the object region: no grasps", on_object)
         timings["total"] = time.perf_counter() - start
         return Detection([], region, 0, timings, candidates, NO_CANDIDATE)
     rows = np.arange(len(candidates))
