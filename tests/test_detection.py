@@ -206,7 +206,7 @@ def test_candidates_follow_the_search_grid(real):
     settings = DetectionSettings()
     views = rotate_views(rgb_to_yuv(rgb), depth, region, settings)
     candidates = find_candidates(views, settings, depth.shape)
-    assert 1000 < len(candidates) < 3000  # 1725 with the defaults
+    assert 2500 < len(candidates) < 4500  # 3531 with the defaults (1725 with min_on_object 0.5)
     assert set(candidates.angle_deg.tolist()) == set(settings.angles_deg)
     assert set(candidates.size[:, 0].tolist()) <= set(settings.openings_px)
     assert set(candidates.size[:, 1].tolist()) <= set(settings.plate_lengths_px)
@@ -314,7 +314,7 @@ def test_non_maximum_suppression_hand_made():
 def test_detect_on_real_pcd0100(real, tiny_models):
     rgb, depth, positives, region = real
     result = detect(rgb, depth, Scorer(tiny_models["mm_delm"], prune=tiny_models["rgb"]), top_k=5)
-    assert result.n_candidates == 1725
+    assert result.n_candidates == 3531
     assert np.array_equal(result.region, region)
     assert 1 <= len(result.grasps) <= 5
     scores = [g.score for g in result.grasps]

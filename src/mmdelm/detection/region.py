@@ -53,7 +53,7 @@ SMALL_DIVISOR = 4
 #: Side (px) of the Gaussian blur applied to both images before background subtraction.
 BACKGROUND_BLUR_PX = 5
 #: A component is colour-confirmed when at least this fraction of its pixels differ from the
-#: background image (the object of image 203 of the synthetic set: 12 %, its shadow's speckles: 0).
+#: background image (low: in image 203 of the synthetic set, 12 % of the object's pixels do).
 CONFIRM_FRACTION = 0.1
 
 
@@ -200,13 +200,14 @@ def object_region(
         raise ValueError("background subtraction needs both the image (rgb) and the background image")
     height = height_above_table(depth, settings)
     colour = None if background is None else background_mask(rgb, background, settings.background_threshold)
-    found = height > settings.min_height_m
+    high = height > settings.min_height_m
+    found, opened = high, _despeckled(high, settings)
+    region = _components(opened, settings, colour)
     if colour is not None and settings.low_height_m < settings.min_height_m:
         # Or low where the colour changed too: below min_height_m, the table's own bumps after
         # the fit are as high as a flat object, and depth alone cannot tell them apart.
-        found |= (height > settings.low_height_m) & colour
-    opened = _despeckled(found, settings)
-    region = _components(_despeckled(height > settings.min_height_m, settings), settings, colour)
+        found = high | ((height > settings.low_height_m) & colour)
+        opened = _despeckled(found, settings)
     if region.any():
         # The object's low parts connected to it join it (a handle, the flat end of a spatula).
         _, labels = cv2.connectedComponents((opened | region).astype(np.uint8), connectivity=8)

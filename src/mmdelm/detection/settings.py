@@ -32,7 +32,7 @@ class DetectionSettings:
     low_height_m : with a background image, pixels this high (m) whose colour changed join the
         object region they touch, or form it where nothing is ``min_height_m`` high (the
         generator makes objects from 1 mm high; by depth alone such a threshold would bring in
-        the table's bumps); not below ``min_height_m``: not used.
+        the table's bumps); at or above ``min_height_m``: not used.
     despeckle_px : side (px) of the elliptic kernel of the morphological opening that removes
         speckles and thin slivers of the height mask (0 or 1: none).
     min_component_px : smallest connected component (px) that can be an object.
