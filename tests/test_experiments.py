@@ -154,26 +154,28 @@ def test_a_model_key_reruns_exactly_the_stages_that_read_it(repo):
 
 def test_queued_experiments_reuse_the_baseline_and_run_their_own_library_code(repo):
     # one queue run (a worker and a copy of the repository per experiment are the slow part):
-    # two parameter experiments, and one whose library code differs from the workspace's
-    dvc(repo, "exp", "run", "--queue", "-S", "common.lam=1,10")
-    library = repo / "src" / "mmdelm" / "evaluation" / "table1.py"
+    # one experiment equal to the baseline, and one at another lambda whose library code differs
+    # from the workspace's
+    dvc(repo, "exp", "run", "--queue", "-n", "baseline-again", "-S", "common.lam=1")
+    # (a report module: the sweep's row cache is keyed by the library code the sweep loads)
+    library = repo / "src" / "mmdelm" / "report" / "index.py"
     original = library.read_text()
     marker = "<!-- library of the queued experiment -->"
-    library.write_text(original.replace('    lines = [f"# {title}"', f'    lines = ["{marker}"] + [f"# {{title}}"', 1))
+    library.write_text(original.replace('    return "\\n".join(lines)\n', f'    return "{marker}\\n" + "\\n".join(lines)\n', 1))
     assert marker in library.read_text()
-    dvc(repo, "exp", "run", "--queue", "-n", "own-code")
+    dvc(repo, "exp", "run", "--queue", "-n", "own-code", "-S", "common.lam=10")
     library.write_text(original)  # the workspace no longer has the change; the experiment does
     logs = run_queue(repo)
-    assert len(logs) == 3
+    assert sorted(logs) == ["baseline-again", "own-code"]
     exps = experiments(repo)
-    assert sh(repo, "git", "show", f"{exps['own-code']['rev']}:reports/table1.md").startswith(marker)
+    assert sh(repo, "git", "show", f"{exps['own-code']['rev']}:reports/index.md").startswith(marker)
     assert marker not in library.read_text()
-    by_lam = {float(exps[name]["params"]["common"]["lam"]): name for name in logs if name != "own-code"}
-    assert sorted(by_lam) == [1.0, 10.0]
+    assert {name: float(exps[name]["params"]["common"]["lam"]) for name in logs} == {
+        "baseline-again": 1.0, "own-code": 10.0}
     # lambda = 1 is the baseline: nothing to run
-    assert STAGE_RAN.findall(logs[by_lam[1.0]]) == []
+    assert STAGE_RAN.findall(logs["baseline-again"]) == []
     # with lam_scope=all the sweep grid sets every lambda: all its rows are the baseline's
-    assert re.search(r" rows \(0 computed now, \d+ cached\)", logs[by_lam[10.0]]), logs[by_lam[10.0]]
+    assert re.search(r" rows \(0 computed now, \d+ cached\)", logs["own-code"]), logs["own-code"]
     # `dvc exp show` lists Table 1's accuracies per experiment
     for name in logs:
         table1 = exps[name]["metrics"]["metrics/table1.json"]
