@@ -355,6 +355,8 @@ stages:
       - src/mmdelm/detection/settings.py
       - src/mmdelm/evaluation/__init__.py
       - src/mmdelm/evaluation/crossval.py
+      - src/mmdelm/evaluation/detection.py
+      - src/mmdelm/evaluation/detection_cv.py
       - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py
@@ -399,6 +401,8 @@ stages:
       - src/mmdelm/detection/settings.py
       - src/mmdelm/evaluation/__init__.py
       - src/mmdelm/evaluation/crossval.py
+      - src/mmdelm/evaluation/detection.py
+      - src/mmdelm/evaluation/detection_cv.py
       - src/mmdelm/exactmath.py
       - src/mmdelm/features/__init__.py
       - src/mmdelm/features/dataset.py

@@ -3,6 +3,7 @@ rectangle and saves them with what ``mmdelm predict`` needs."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -88,7 +89,9 @@ def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
     assert metadata["schema"] == SHIP_SCHEMA == "mmdelm.ship/2" and metadata["model"] == "mm_delm"
     assert metadata["model_config"] == spec.config() == node
     assert metadata["patches"] == dict(cfg.patches)
-    assert DetectionSettings.from_config(metadata["detect"]) == DetectionSettings.from_config(dict(cfg.detect))
+    # (small_patches' rectangles have no width: the openings are one step)
+    assert DetectionSettings.from_config(metadata["detect"]) == DetectionSettings.from_config(
+        {**dict(cfg.detect), "openings_px": [cfg.detect.opening_step_px]})
     assert metadata["data"] == {
         "source": "test", "counts": {"images": 40}, "rectangles": 160, "positives": int(patches.label.sum()),
         "images": 40, "patches_file": cfg.paths.patches, "patches_sha256": sha256_file(cfg.paths.patches),
@@ -105,6 +108,23 @@ def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
     expected = prune_spec.build().fit(model_inputs(prune_spec, patches, rows), patches.label)
     np.testing.assert_array_equal(prune.decision_function(model_inputs(prune_spec, patches, rows)),
                                   expected.decision_function(model_inputs(prune_spec, patches, rows)))
+
+
+def test_ship_records_openings_that_cover_every_labelled_positive(tmp_path):
+    from stages import ship
+
+    cfg = compose_cfg(tmp_path)
+    patches = ship_inputs(cfg, tmp_path)
+    # positives 35 px and 90 px wide (|p0 p1|), every negative 300 px: openings 20..100 px in 20 px steps
+    width = np.where(patches.label == 1, np.where(np.arange(len(patches)) % 2 == 0, 35.0, 90.0), 300.0)
+    corners = np.zeros((len(patches), 4, 2), np.float32)
+    corners[:, 1, 0] = width
+    dataclasses.replace(patches, corners=corners).save(cfg.paths.patches)
+    _, metadata = load_model_with_metadata(ship.run(cfg))
+    assert cfg.detect.openings_from_training and cfg.detect.opening_step_px == 20
+    assert metadata["detect"]["openings_px"] == [20, 40, 60, 80, 100]
+    assert DetectionSettings.from_config(metadata["detect"]) == DetectionSettings.from_config(
+        {**dict(cfg.detect), "openings_px": [20, 40, 60, 80, 100]})
 
 
 def test_ship_without_cascade_replaces_the_whole_folder(tmp_path):

@@ -16,8 +16,8 @@ seed: 0                    # seed of the table fit's sampling
 # Candidates (Lenz et al. 2015): grid x orientations x openings x plate lengths, mostly on the object.
 angles_deg: [0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 90.0, 105.0, 120.0, 135.0, 150.0, 165.0]
 stride_px: 12              # grid step of the rectangle centres (px)
-openings_px: [20, 40, 60, 80]   # |p0p1| (px) where no training rectangles are given (detect(), a shipped model)
-openings_from_training: true    # the detection stage: each fold's openings cover its labelled positives' widths
+openings_px: [20, 40, 60, 80]   # |p0p1| (px) where no training rectangles are given (detect() called directly)
+openings_from_training: true    # detection: each fold's openings cover its labelled positives' widths; ship: all of them
 opening_step_px: 20             # spacing (px) of those openings
 plate_lengths_px: [15, 30]      # |p1p2| (px)
 min_on_object: 0.25        # least fraction of a candidate's pixels on the object region (plates lie off it)

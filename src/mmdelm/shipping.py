@@ -13,7 +13,9 @@ A shipped model is a model file of :mod:`mmdelm.models` (one npz) whose metadata
 - ``patches``: the ``patches`` config group, so candidates are cut as the training patches
   were (:class:`~mmdelm.features.patches.PatchSettings` reads ``size``,
   ``depth_outlier_sigma``, ``depth_std_floor``);
-- ``detect``: the :class:`~mmdelm.detection.DetectionSettings` to detect with;
+- ``detect``: the :class:`~mmdelm.detection.DetectionSettings` to detect with (with
+  ``openings_from_training``, ``openings_px`` covers the widths of every labelled positive
+  rectangle it was fitted on, :func:`mmdelm.evaluation.detection_cv.fold_settings`);
 - ``data``: what it was fitted on: ``source`` and ``counts`` of metrics/download.json,
   ``rectangles``, ``positives``, ``images``, ``patches_file`` and ``patches_sha256``;
 - ``mmdelm_version``;
@@ -35,6 +37,7 @@ import numpy as np
 from mmdelm import __version__
 from mmdelm.detection import DetectionSettings
 from mmdelm.evaluation.crossval import model_inputs
+from mmdelm.evaluation.detection_cv import fold_settings
 from mmdelm.features.dataset import PatchSet
 from mmdelm.io import atomic_dir, sha256_file
 from mmdelm.models import BaseModel
@@ -98,6 +101,9 @@ def ship(
     patches = PatchSet.load(patches_path)
     check_patch_size(patches_path, patches, int(patches_config["size"]))
     data = fitted_on(patches_path, patches, download)
+    # The openings of every labelled positive rectangle, as the detection stage derives each
+    # fold's from its training rows: predict has no training rectangles to derive them from.
+    settings = fold_settings(settings, patches, np.arange(len(patches)))
 
     def metadata(spec: ModelSpec, pruner: dict[str, Any] | None) -> dict[str, Any]:
         return {"schema": SHIP_SCHEMA, "model": spec.name, "model_config": spec.config(),

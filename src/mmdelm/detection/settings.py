@@ -52,10 +52,11 @@ class DetectionSettings:
         180 a grasp and its jaw-swapped copy are the same, so 0..165 in 15-degree steps.
     stride_px : spacing (px) of the grid of rectangle centres, laid in each orientation's frame.
     openings_px : opening widths |p0p1| searched (px) where no training rectangles are given
-        (:func:`mmdelm.detection.detect` called directly, a shipped model).
+        (:func:`mmdelm.detection.detect` called directly).
     openings_from_training : the detection stage replaces ``openings_px`` per fold by
         :meth:`DetectionSettings.with_openings_for` of the widths of the fold's labelled
-        positive training rectangles: a constant range missed the widest grasps (issue 18: 35 %
+        positive training rectangles, and the ship stage by that of all of them (what a shipped
+        model detects with): a constant range missed the widest grasps (issue 18: 35 %
         of the labelled positives are wider than 80 px, and the top-1 is usually the widest).
     opening_step_px : spacing (px) of those openings.
     plate_lengths_px : plate lengths |p1p2| searched (px; Cornell's are mostly 15-35).
