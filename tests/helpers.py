@@ -4,7 +4,11 @@ fixtures live in conftest.py. A test module imports from here, never from anothe
 from __future__ import annotations
 
 import json
+import os
 import re
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -81,3 +85,61 @@ def ship_inputs(cfg, tmp_path: Path) -> PatchSet:
     (tmp_path / "metrics").mkdir(exist_ok=True)
     (tmp_path / "metrics" / "download.json").write_text(json.dumps({"source": "test", "counts": {"images": 40}}))
     return patches
+
+
+def env() -> dict[str, str]:
+    """The environment of a command run in a copy of the project: dvc.yaml's commands call
+    `python`, so the interpreter running the tests comes first on PATH."""
+    bin_dir = str(Path(sys.executable).parent)
+    return dict(os.environ, PATH=bin_dir + os.pathsep + os.environ.get("PATH", ""), DVC_NO_ANALYTICS="1")
+
+
+def sh(repo: Path, *args: str, timeout: float = 300) -> str:
+    """Run a command in ``repo``; its stdout and stderr (fails the test on a non-zero exit)."""
+    done = subprocess.run(args, cwd=repo, env=env(), capture_output=True, text=True, timeout=timeout)
+    out = done.stdout + done.stderr
+    assert done.returncode == 0, f"{' '.join(args)} failed:\n{out[-4000:]}"
+    return out
+
+
+def dvc(repo: Path, *args: str, timeout: float = 300) -> str:
+    """``dvc <args>`` in ``repo`` (see :func:`sh`)."""
+    return sh(repo, str(Path(sys.executable).parent / "dvc"), *args, timeout=timeout)
+
+
+def copy_checkout(dest: Path) -> None:
+    """The working tree's tracked and not-ignored files (so uncommitted work is tested too)."""
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=ROOT,
+                           capture_output=True, check=True).stdout.decode().split("\0")
+    for name in filter(None, files):
+        if (ROOT / name).is_file():
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, dest / name)
+
+
+#: Appended to conf/config.yaml of a copy of the project: a few images and 3 folds (a test adds
+#: its own model and stage settings).
+TINY_PROJECT = """
+# tiny run (tests/helpers.py TINY_PROJECT)
+data:
+  synthetic:
+    n_objects: 6
+    images_per_object: 2.0
+splits:
+  n_folds: 3
+"""
+
+
+def tiny_project(repo: Path, config: str) -> None:
+    """A git repository of this project at ``repo``: the checkout (:func:`copy_checkout`) with
+    ``config`` appended to conf/config.yaml and params.yaml composed from it, committed."""
+    repo.mkdir()
+    copy_checkout(repo)
+    with open(repo / "conf" / "config.yaml", "a") as fh:
+        fh.write(config)
+    sh(repo, sys.executable, "-m", "stages.params")
+    sh(repo, "git", "init", "-q", "-b", "main")
+    sh(repo, "git", "config", "user.email", "test@example.com")
+    sh(repo, "git", "config", "user.name", "test")
+    sh(repo, "git", "add", "-A")
+    sh(repo, "git", "commit", "-q", "-m", "tiny project")

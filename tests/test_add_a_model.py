@@ -10,31 +10,19 @@ module makes ``dvc status`` report cv stale. (Slow: one tiny pipeline run and on
 from __future__ import annotations
 
 import json
-import os
 import re
-import subprocess
-import sys
 import textwrap
-from pathlib import Path
 
 import pytest
 import yaml
 
-from tests.helpers import ROOT
+from tests.helpers import TINY_PROJECT, dvc, sh, tiny_project
 
 pytestmark = pytest.mark.slow
 
 #: Appended to conf/config.yaml of the copy: a few images, tiny models.
-TINY = """
-# tiny run (tests/test_add_a_model.py)
-data:
-  synthetic:
-    n_objects: 6
-    images_per_object: 2.0
-common:
+TINY = TINY_PROJECT + """common:
   n_hidden: 12
-splits:
-  n_folds: 3
 """
 
 #: The user's model: an ELM on inputs scaled by `gain`, fitted alone (no joint protocol).
@@ -84,33 +72,6 @@ legend:
 ADDED = {"src/mmdelm/models/gain_elm.py", "conf/models/gain_elm.yaml"}
 
 
-def env() -> dict[str, str]:
-    # dvc.yaml's commands call `python`: the interpreter running the tests must come first.
-    bin_dir = str(Path(sys.executable).parent)
-    return dict(os.environ, PATH=bin_dir + os.pathsep + os.environ.get("PATH", ""), DVC_NO_ANALYTICS="1")
-
-
-def sh(repo: Path, *args: str, timeout: float = 300) -> str:
-    done = subprocess.run(args, cwd=repo, env=env(), capture_output=True, text=True, timeout=timeout)
-    out = done.stdout + done.stderr
-    assert done.returncode == 0, f"{' '.join(args)} failed:\n{out[-4000:]}"
-    return out
-
-
-def dvc(repo: Path, *args: str) -> str:
-    return sh(repo, str(Path(sys.executable).parent / "dvc"), *args)
-
-
-def copy_checkout(dest: Path) -> None:
-    """The working tree's tracked and not-ignored files (uncommitted work is tested too)."""
-    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=ROOT,
-                           capture_output=True, check=True).stdout.decode().split("\0")
-    for name in filter(None, files):
-        if (ROOT / name).is_file():
-            (dest / name).parent.mkdir(parents=True, exist_ok=True)
-            (dest / name).write_bytes((ROOT / name).read_bytes())
-
-
 def params_of(stage: dict, params: dict) -> set[str]:
     """The leaf keys a dvc.yaml stage declares as params (templates resolved from ``params``)."""
 
@@ -134,16 +95,7 @@ def params_of(stage: dict, params: dict) -> set[str]:
 
 def test_a_new_model_is_one_module_and_one_config_file(tmp_path):
     repo = tmp_path / "repo"
-    repo.mkdir()
-    copy_checkout(repo)
-    with open(repo / "conf" / "config.yaml", "a") as fh:
-        fh.write(TINY)
-    sh(repo, sys.executable, "-m", "stages.params")
-    sh(repo, "git", "init", "-q", "-b", "main")
-    sh(repo, "git", "config", "user.email", "test@example.com")
-    sh(repo, "git", "config", "user.name", "test")
-    sh(repo, "git", "add", "-A")
-    sh(repo, "git", "commit", "-q", "-m", "tiny project")
+    tiny_project(repo, TINY)
 
     # the user's two files, and nothing else
     (repo / "src/mmdelm/models/gain_elm.py").write_text(MODULE)

@@ -9,9 +9,7 @@ round-trips the cache. (Slow: a few pipeline runs of a few seconds each.)
 from __future__ import annotations
 
 import json
-import os
 import re
-import shutil
 import subprocess
 import sys
 import time
@@ -19,21 +17,13 @@ from pathlib import Path
 
 import pytest
 
-from tests.helpers import ROOT
+from tests.helpers import TINY_PROJECT, dvc, env, sh, tiny_project
 
 pytestmark = pytest.mark.slow
 
 #: Appended to conf/config.yaml of the copy: a few images, tiny models, a 2 x 2 sweep.
-TINY = """
-# tiny run (tests/test_experiments.py)
-data:
-  synthetic:
-    n_objects: 6
-    images_per_object: 2.0
-common:
+TINY = TINY_PROJECT + """common:
   n_hidden: 20
-splits:
-  n_folds: 3
 sweep:
   n_hidden: [10, 20]
   lam: [1.0, 100.0]
@@ -47,52 +37,16 @@ detect:
 STAGE_RAN = re.compile(r"Running stage '([^']+)'")
 
 
-def env() -> dict[str, str]:
-    # dvc.yaml's commands call `python`: the interpreter running the tests must come first.
-    bin_dir = str(Path(sys.executable).parent)
-    return dict(os.environ, PATH=bin_dir + os.pathsep + os.environ.get("PATH", ""), DVC_NO_ANALYTICS="1")
-
-
-def sh(repo: Path, *args: str, timeout: float = 300) -> str:
-    """Run a command in ``repo``; its stdout and stderr (fails the test on a non-zero exit)."""
-    done = subprocess.run(args, cwd=repo, env=env(), capture_output=True, text=True, timeout=timeout)
-    out = done.stdout + done.stderr
-    assert done.returncode == 0, f"{' '.join(args)} failed:\n{out[-4000:]}"
-    return out
-
-
-def dvc(repo: Path, *args: str, timeout: float = 300) -> str:
-    return sh(repo, str(Path(sys.executable).parent / "dvc"), *args, timeout=timeout)
-
-
 def commit(repo: Path, message: str) -> None:
     sh(repo, "git", "add", "-A")
     sh(repo, "git", "commit", "-q", "-m", message)
-
-
-def copy_checkout(dest: Path) -> None:
-    """The working tree's tracked and not-ignored files (so uncommitted work is tested too)."""
-    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=ROOT,
-                           capture_output=True, check=True).stdout.decode().split("\0")
-    for name in filter(None, files):
-        if (ROOT / name).is_file():
-            (dest / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(ROOT / name, dest / name)
 
 
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory) -> Path:
     """A git repository of this project at the tiny config, `dvc repro`-ed and committed."""
     repo = tmp_path_factory.mktemp("exp") / "repo"
-    repo.mkdir()
-    copy_checkout(repo)
-    with open(repo / "conf" / "config.yaml", "a") as fh:
-        fh.write(TINY)
-    sh(repo, sys.executable, "-m", "stages.params")
-    sh(repo, "git", "init", "-q", "-b", "main")
-    sh(repo, "git", "config", "user.email", "test@example.com")
-    sh(repo, "git", "config", "user.name", "test")
-    commit(repo, "tiny project")
+    tiny_project(repo, TINY)
     ran = STAGE_RAN.findall(dvc(repo, "repro"))
     assert "report" in ran
     commit(repo, "baseline results")
