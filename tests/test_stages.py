@@ -32,4 +32,7 @@ def test_every_stage_runs_and_writes_its_declared_outputs(tmp_path, monkeypatch)
     for name in ("cv", "sweep", "detection", "ship", "regime"):
         record = json.loads((tmp_path / "metrics" / f"{name}.json").read_text())
         assert record[f"{name}_s"] > 0 and record["gflop"] > 0, (name, record)
-        assert record["gflop_per_s"] == pytest.approx(record["gflop"] / record[f"{name}_s"], rel=0.05, abs=0.1)
+        # the ratio of the unrounded values; the seconds are recorded to 0.01 s (tiny stages here)
+        seconds = record[f"{name}_s"]
+        low, high = record["gflop"] / (seconds + 0.005), record["gflop"] / max(seconds - 0.005, 1e-9)
+        assert low - 0.05 <= record["gflop_per_s"] <= high + 0.05, (name, record)
