@@ -110,6 +110,14 @@ def test_a_refused_value_is_one_line_naming_key_value_and_what_is_allowed(defaul
     assert str(info.value).startswith(message) and "\n" not in str(info.value)
 
 
+def test_a_config_without_models_is_refused(default):
+    cfg = default.copy()
+    OmegaConf.update(cfg, "models", {}, merge=False)
+    with pytest.raises(ConfigError) as info:
+        check_config(cfg)
+    assert str(info.value) == "config: models: expected at least one model (conf/models/<name>.yaml)"
+
+
 def test_data_local_without_a_path_is_refused():
     assert _refusal(["data=local"]).startswith("config: data.path is not set: data=local")
 
