@@ -275,6 +275,7 @@ stages:
       # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
       - stages/__init__.py
       - stages/_app.py
+      - stages/_checked.py
       - stages/_compute.py
       - stages/_models.py
       - stages/detection.py
@@ -286,6 +287,7 @@ stages:
       - src/mmdelm/detection/__init__.py
       - src/mmdelm/detection/candidates.py
       - src/mmdelm/detection/detector.py
+      - src/mmdelm/detection/ranker.py
       - src/mmdelm/detection/region.py
       - src/mmdelm/detection/scoring.py
       - src/mmdelm/detection/settings.py
@@ -339,6 +341,7 @@ stages:
       # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
       - stages/__init__.py
       - stages/_app.py
+      - stages/_checked.py
       - stages/_compute.py
       - stages/_models.py
       - stages/ship.py
@@ -350,6 +353,7 @@ stages:
       - src/mmdelm/detection/__init__.py
       - src/mmdelm/detection/candidates.py
       - src/mmdelm/detection/detector.py
+      - src/mmdelm/detection/ranker.py
       - src/mmdelm/detection/region.py
       - src/mmdelm/detection/scoring.py
       - src/mmdelm/detection/settings.py
@@ -367,6 +371,7 @@ stages:
       - src/mmdelm/models
       - src/mmdelm/profiling.py
       - src/mmdelm/shipping.py
+      - ${paths.raw}   # the ranker is mined from the images
       - ${paths.patches}
       - ${paths.metrics}/download.json
     params:
@@ -396,6 +401,7 @@ stages:
       - src/mmdelm/detection/__init__.py
       - src/mmdelm/detection/candidates.py
       - src/mmdelm/detection/detector.py
+      - src/mmdelm/detection/ranker.py
       - src/mmdelm/detection/region.py
       - src/mmdelm/detection/scoring.py
       - src/mmdelm/detection/settings.py
@@ -476,12 +482,19 @@ stages:
       # code: the import closure of its cmd (python -m stages.dvcyaml writes these)
       - stages/__init__.py
       - stages/_app.py
+      - stages/_checked.py
       - stages/report.py
       - src/mmdelm/__init__.py
       - src/mmdelm/checks.py
       - src/mmdelm/config.py
       - src/mmdelm/data/__init__.py
       - src/mmdelm/data/cornell.py
+      - src/mmdelm/detection/__init__.py
+      - src/mmdelm/detection/candidates.py
+      - src/mmdelm/detection/detector.py
+      - src/mmdelm/detection/region.py
+      - src/mmdelm/detection/scoring.py
+      - src/mmdelm/detection/settings.py
       - src/mmdelm/evaluation/__init__.py
       - src/mmdelm/evaluation/regime.py
       - src/mmdelm/evaluation/results.py
@@ -495,10 +508,13 @@ stages:
       - src/mmdelm/geometry.py
       - src/mmdelm/io.py
       - src/mmdelm/legend.py
+      - src/mmdelm/models
+      - src/mmdelm/profiling.py
       - src/mmdelm/report/__init__.py
       - src/mmdelm/report/figures/__init__.py
       - src/mmdelm/report/figures/bars.py
       - src/mmdelm/report/figures/detections.py
+      - src/mmdelm/report/figures/failures.py
       - src/mmdelm/report/figures/fig10.py
       - src/mmdelm/report/figures/fig11_12.py
       - src/mmdelm/report/figures/fig9_verdicts.py
@@ -512,6 +528,8 @@ stages:
       - ${paths.metrics}/download.json
       - ${paths.metrics}/sweep.csv
       - ${paths.metrics}/regime.csv
+      - ${paths.metrics}/detection.json
+      - ${paths.ggcnn_results}
       - ${paths.metrics}/detection_images.csv
       - ${paths.reports}/table2.md
       - ${paths.reports}/predict
@@ -523,6 +541,7 @@ stages:
     params:
       - report.n_verdict_images
       - report.n_detection_images
+      - report.n_failure_images
       - data
       - patches
       - splits
@@ -574,6 +593,10 @@ stages:
       - ${paths.figures}/detections.png:
           cache: false
       - ${paths.figures}/detections.svg:
+          cache: false
+      - ${paths.figures}/failures.png:
+          cache: false
+      - ${paths.figures}/failures.svg:
           cache: false
 
 # `dvc plots show` draws the sweep curves (written by the report stage; mean over folds, %).

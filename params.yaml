@@ -13,6 +13,7 @@ paths:
   figures: reports/figures
   metrics: metrics
   cornell_real: tests/data/cornell-real
+  ggcnn_results: benchmarks/results_ggcnn.json
 data:
   limits:
     max_bytes: 68719476736
@@ -190,9 +191,19 @@ scorer:
   model: mm_delm
   prune: rgb
   prune_n_hidden: 250
+  ranker:
+    n_hidden: 2000
+    images: 300
+    positive_iou: 0.35
+    negative_iou: 0.25
+    max_angle_deg: 30.0
+    labelled: false
+    seed: 0
+    weight: 0.5
 report:
   n_verdict_images: 4
   n_detection_images: 8
+  n_failure_images: 4
   predict_real_ids:
   - 100
   - 101

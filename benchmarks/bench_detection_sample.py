@@ -10,10 +10,10 @@ graspable by the rule, hit@5, candidate recall, images without a grasp (by reaso
 median seconds per image.
 
     python benchmarks/bench_detection_sample.py [--split image] [--fold 0] [--images 100] [--seed 0]
-        [--detect KEY=VALUE ...]
+        [--detect KEY=VALUE ...] [--scorer KEY=VALUE ...]
 
-It also runs on the code before issue 18's first step (no ``reason``, ``hit_at_5``, ``covered``
-nor per-fold openings there): those columns are then computed here from the same pieces.
+The pruning model and the ranker (``scorer.ranker``, unless null) are fitted on the fold's
+training rows as the stage fits them.
 """
 
 from __future__ import annotations
@@ -33,16 +33,17 @@ import mmdelm  # noqa: E402,F401  (before numpy: see mmdelm.OPENBLAS_THREAD_TIME
 import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
-from mmdelm.data.cornell import find_samples, load_sample  # noqa: E402
-from mmdelm.detection import DetectionSettings, find_candidates, object_region, rotate_views, scorer_specs  # noqa: E402
+from mmdelm.data.cornell import find_samples  # noqa: E402
+from mmdelm.detection import DetectionSettings, ScoringModel  # noqa: E402
+from mmdelm.detection.ranker import ranker_settings  # noqa: E402
 from mmdelm.evaluation import detection_cv  # noqa: E402
 from mmdelm.evaluation.crossval import cross_validate_fold  # noqa: E402
-from mmdelm.evaluation.detection import grasp_match  # noqa: E402
 from mmdelm.evaluation.splits import fold_indices, load_splits  # noqa: E402
 from mmdelm.features.dataset import PatchSet  # noqa: E402
-from mmdelm.features.patches import PatchSettings, rgb_to_yuv  # noqa: E402
+from mmdelm.features.patches import PatchSettings  # noqa: E402
 from mmdelm.models import load_model  # noqa: E402
 from mmdelm.models.spec import model_specs  # noqa: E402
+from stages._models import scorer_models  # noqa: E402
 from stages.detection import oracle  # noqa: E402
 
 
@@ -56,28 +57,6 @@ def fold_model(cfg, patches: PatchSet, train: np.ndarray, test: np.ndarray, path
     return load_model(path)
 
 
-def covered_before(raw_samples, results, patches, test, settings, background) -> list[bool]:
-    """Candidate recall on the code before issue 18 (which does not report it): whether some
-    candidate of the image matches a labelled positive, brute force over the candidates."""
-    out = []
-    for r in results:
-        rows = test[patches.image_id[test] == r.image_id]
-        truths = patches.corners[rows[patches.label[rows] == 1]]
-        sample = load_sample(raw_samples[r.image_id], require_depth=True)
-        bg = background(r.image_id)
-        region = object_region(sample.depth, settings, None if bg is None else sample.rgb, bg)
-        if not region.any():
-            out.append(False)
-            continue
-        views = rotate_views(rgb_to_yuv(sample.rgb), sample.depth, region, settings)
-        cands = find_candidates(views, settings, sample.depth.shape)
-        # Farther apart than the two half-diagonals, two rectangles do not overlap.
-        reach = 0.5 * (np.hypot(*cands.size.T)[:, None] + np.linalg.norm(truths[:, 2] - truths[:, 0], axis=1)[None])
-        near = (np.linalg.norm(cands.centre[:, None] - truths.mean(axis=1)[None], axis=2) < reach).any(axis=1)
-        out.append(any(grasp_match(cands.corners[k], truths) for k in np.flatnonzero(near)))
-    return out
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--split", default="image")
@@ -87,51 +66,50 @@ def main() -> None:
     parser.add_argument("--model", type=Path, default=ROOT / "data" / "bench" / "mm_delm-image-0.npz")
     parser.add_argument("--detect", nargs="*", default=[], metavar="KEY=VALUE",
                         help="detect settings over params.yaml's (YAML values), e.g. min_on_object=0.5")
+    parser.add_argument("--scorer", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="scorer settings over params.yaml's, e.g. ranker=null or ranker.weight=0.25")
     args = parser.parse_args()
 
     cfg = OmegaConf.load(ROOT / "params.yaml")
+    cfg.scorer = OmegaConf.merge(cfg.scorer, OmegaConf.from_dotlist(args.scorer))
+    cfg.detect = OmegaConf.merge(cfg.detect, OmegaConf.from_dotlist(args.detect))
     patches = PatchSet.load(ROOT / cfg.paths.patches)
     train, test = fold_indices(load_splits(ROOT / cfg.paths.splits)[args.split], args.fold)
     raw = ROOT / cfg.paths.raw
     samples = {s.image_id: s for s in find_samples(raw)}
-    final = fold_model(cfg, patches, train, test, args.model)
-    final_spec, prune_spec = scorer_specs(model_specs(OmegaConf.to_container(cfg.models, resolve=True)),
-                                          cfg.scorer.model, cfg.scorer.prune, cfg.scorer.prune_n_hidden)
-    prune = detection_cv.pruning_model(prune_spec, patches, train)
-    overrides = OmegaConf.from_dotlist(args.detect)
-    settings = DetectionSettings.from_config(OmegaConf.to_container(OmegaConf.merge(cfg.detect, overrides), resolve=True))
-    new = hasattr(detection_cv, "fold_settings")
-    if new:
-        settings = detection_cv.fold_settings(settings, patches, train)
+    final_spec, prune_spec = scorer_models(cfg.models, cfg.scorer)
+    final = ScoringModel(fold_model(cfg, patches, train, test, args.model), final_spec)
+    ranker = ranker_settings(OmegaConf.to_container(cfg.scorer, resolve=True))
+    settings = detection_cv.fold_settings(
+        DetectionSettings.from_config(OmegaConf.to_container(cfg.detect, resolve=True)), patches, train)
+    patch_settings = PatchSettings.from_config(cfg.patches)
+    background = detection_cv.backgrounds(raw)
+    start = time.perf_counter()
+    scorer = detection_cv.fold_scorer(final, prune_spec, ranker, patches, train, samples, patch_settings, settings,
+                                      background)
+    fit_seconds = time.perf_counter() - start
     with_positives = np.unique(patches.image_id[test][patches.label[test] == 1])
     chosen = np.random.default_rng(args.seed).choice(with_positives, size=args.images, replace=False)
     sample_rows = test[np.isin(patches.image_id[test], chosen)]
-    background = detection_cv.backgrounds(raw)
     start = time.perf_counter()
-    results = detection_cv.detect_fold(args.split, args.fold, final, final_spec, prune, patches, sample_rows,
-                                       samples, PatchSettings.from_config(cfg.patches), settings, background,
-                                       oracle(raw))
+    results = detection_cv.detect_fold(args.split, args.fold, scorer, patches, sample_rows, samples, settings,
+                                       background, oracle(raw))
     wall = time.perf_counter() - start
-    if new:
-        covered = [r.covered for r in results]
-        hit5 = f"{100 * np.mean([r.hit_at_5 for r in results]):.1f}"
-        reasons = collections.Counter(r.reason for r in results if r.reason)
-    else:
-        covered = covered_before(samples, results, patches, sample_rows, settings, background)
-        hit5 = "(not reported)"
-        reasons = collections.Counter("no grasp" for r in results if not np.isfinite(r.score))
+    reasons = collections.Counter(r.reason for r in results if r.reason)
     n = len(results)
-    print(f"{args.split}-wise fold {args.fold}, {n} test images (seed {args.seed}), {cfg.scorer.model} scoring, "
+    changed = [f"--{k} {v}" for k, v in (("scorer", args.scorer), ("detect", args.detect)) if v]
+    print(f"{args.split}-wise fold {args.fold}, {n} test images (seed {args.seed}), {cfg.scorer.model} scoring"
+          f"{'' if ranker is None else f' with its ranker (n_h {ranker.n_hidden}, {ranker.images} images)'}, "
           f"{cfg.scorer.prune} pruning; openings {list(settings.openings_px)} px, min_on_object "
-          f"{settings.min_on_object:g}{f', --detect {args.detect}' if args.detect else ''}; {platform.node()}, "
-          f"detection wall {wall:.0f} s\n")
+          f"{settings.min_on_object:g}{'; ' + ', '.join(changed) if changed else ''}; {platform.node()}; "
+          f"pruning model and ranker fitted in {fit_seconds:.0f} s, detection wall {wall:.0f} s\n")
     print("| top-1 rectangle metric (%) | top-1 graspable by the rule (%) | hit@5 (%) | candidate recall (%) "
           "| no grasp (images, by reason) | median candidates | median s/image |")
     print("|---:|---:|---:|---:|---|---:|---:|")
     no_grasp = sum(reasons.values())
     by_reason = ", ".join(f"{k} {v}" for k, v in sorted(reasons.items()))
     print(f"| {100 * np.mean([r.hit for r in results]):.1f} | {100 * np.mean([r.oracle for r in results]):.1f} "
-          f"| {hit5} | {100 * np.mean(covered):.1f} | {no_grasp}{f' ({by_reason})' if by_reason else ''} "
+          f"| {100 * np.mean([r.hit_at_5 for r in results]):.1f} | {100 * np.mean([r.covered for r in results]):.1f} | {no_grasp}{f' ({by_reason})' if by_reason else ''} "
           f"| {int(np.median([r.n_candidates for r in results]))} | {np.median([r.seconds for r in results]):.3f} |")
 
 

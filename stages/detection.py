@@ -1,8 +1,10 @@
 """Stage: grasp detection on the test images of every fold -> Table 2 (rectangle metric).
 
-Reuses each fold's scorer.model saved by the cv stage (fitted on the training folds only) and
-fits the cascade's small pruning model (scorer.prune at scorer.prune_n_hidden) on the same rows;
-on synthetic data the generator's own rule also judges every top-1 grasp.
+Reuses each fold's scorer.model saved by the cv stage (fitted on the training folds only), fits
+the cascade's small pruning model (scorer.prune at scorer.prune_n_hidden) on the same rows and,
+unless scorer.ranker is null, the ranker on the candidates of the training images
+(:mod:`mmdelm.detection.ranker`); on synthetic data the generator's own rule also judges every
+top-1 grasp.
 """
 
 from __future__ import annotations
@@ -18,12 +20,13 @@ from omegaconf import DictConfig
 from tqdm import tqdm
 
 from mmdelm.data.cornell import find_samples
-from mmdelm.detection import DetectionSettings
+from mmdelm.detection import DetectionSettings, ScoringModel
+from mmdelm.detection.ranker import ranker_settings
 from mmdelm.evaluation.detection_cv import (
     backgrounds,
     detect_fold,
     fold_settings,
-    pruning_model,
+    fold_scorer,
     summarise_detection,
     table2_markdown,
 )
@@ -37,6 +40,7 @@ from mmdelm.synthetic.oracle import SCENE_FOLDER, load_scene
 from mmdelm.synthetic.oracle import judge as judge_grasp
 from stages._app import hydra_app, to_dict
 from stages._compute import compute_record
+from stages._checked import checked
 from stages._models import scorer_models
 
 log = logging.getLogger(__name__)
@@ -52,11 +56,12 @@ def oracle(raw: Path) -> Callable[[int, np.ndarray], bool]:
 
 def run(cfg: DictConfig) -> None:
     final_spec, prune_spec = scorer_models(cfg.models, cfg.scorer)
+    ranker = checked(lambda: ranker_settings(to_dict(cfg.scorer)))
+    settings = checked(lambda: DetectionSettings.from_config(to_dict(cfg.detect)))
     patches = PatchSet.load(cfg.paths.patches)
     splits = load_splits(cfg.paths.splits)
     raw = Path(cfg.paths.raw)
     samples = {s.image_id: s for s in find_samples(raw)}
-    settings = DetectionSettings.from_config(to_dict(cfg.detect))
     patch_settings = PatchSettings.from_config(cfg.patches)
     background = backgrounds(raw)
     # Synthetic data keeps each scene's geometry: the generator's own rule judges the top-1 grasps.
@@ -67,12 +72,13 @@ def run(cfg: DictConfig) -> None:
             folds = splits[split]
             for f in range(int(folds.max()) + 1):
                 train, test = fold_indices(folds, f)
-                final = load_model(fold_model_path(cfg.paths.fold_models, split, f))
-                prune = pruning_model(prune_spec, patches, train)
+                final = ScoringModel(load_model(fold_model_path(cfg.paths.fold_models, split, f)), final_spec)
+                searched = fold_settings(settings, patches, train)
+                scorer = fold_scorer(
+                    final, prune_spec, ranker, patches, train, samples, patch_settings, searched, background,
+                    progress=lambda ids: tqdm(ids, desc=f"mine ({split}-wise fold {f})", unit="image"))
                 results += detect_fold(
-                    split, f, final, final_spec, prune, patches, test, samples, patch_settings,
-                    fold_settings(settings, patches, train),
-                    background, judge,
+                    split, f, scorer, patches, test, samples, searched, background, judge,
                     progress=lambda ids: tqdm(ids, desc=f"detect ({split}-wise fold {f})", unit="image"),
                 )
     summary = summarise_detection(results)
@@ -90,7 +96,8 @@ def run(cfg: DictConfig) -> None:
         pd.DataFrame([r.row() for r in results]).to_csv(tmp, index=False)
     write_text(Path(cfg.paths.reports) / "table2.md", table2_markdown(
         summary, f"Table 2: grasp detection ({cfg.data.source} data, {len(samples)} images, "
-                 f"{cfg.scorer.model} scoring, {cfg.scorer.prune or 'no'} pruning)"))
+                 f"{cfg.scorer.model} scoring{'' if ranker is None else ' with its ranker'}, "
+                 f"{cfg.scorer.prune or 'no'} pruning)"))
     for split, s in summary.items():
         log.info("%s-wise detection: %.2f +- %.2f %% over %d images (median %.3f s/image)", split,
                  s["accuracy"]["mean"], s["accuracy"]["std"], s["images"], s["median_seconds"])

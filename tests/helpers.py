@@ -3,6 +3,7 @@ fixtures live in conftest.py. A test module imports from here, never from anothe
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -15,6 +16,7 @@ import numpy as np
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from mmdelm.data.cornell import read_rectangles
 from mmdelm.features.dataset import PatchSet
 from mmdelm.models import DeepELM
 
@@ -52,7 +54,10 @@ def small_patches(n: int = 160, seed: int = 0) -> PatchSet:
 
 #: A tiny model config: the tests fit in well under a second.
 TINY = ["common.n_hidden=24", "common.lam=10", "models.mm_delm.k1=1", "models.mm_delm.k2=1", "common.n_layers=2",
-        "scorer.prune_n_hidden=16"]
+        "scorer.prune_n_hidden=16", "scorer.ranker.n_hidden=16",
+        "detect.cascade_keep=1000"]  # (the tiny pruning model ranks at random: the ranker needs positives)
+#: ... and without the ranker, for tests of the ship stage that have no images to mine.
+NO_RANKER = "scorer.ranker=null"
 
 
 def tiny_model(patches: PatchSet) -> DeepELM:
@@ -78,9 +83,23 @@ def compose_cfg(tmp_path: Path, overrides: list[str] = ()):
         ])
 
 
-def ship_inputs(cfg, tmp_path: Path) -> PatchSet:
-    """The ship stage's inputs: the patch artifact and metrics/download.json."""
+def ship_inputs(cfg, tmp_path: Path, images: bool = False) -> PatchSet:
+    """The ship stage's inputs: the patch artifact (:func:`small_patches`) and
+    metrics/download.json. With ``images``, also ``paths.raw`` holding the real pcd0100, to
+    which the positive rectangles then belong, with its labelled rectangles' corners (cycled):
+    the images the ranker mines."""
     patches = small_patches()
+    if images:
+        raw = Path(cfg.paths.raw)
+        raw.mkdir(parents=True)
+        for suffix in ("r.png", "d.tiff", "cpos.txt"):
+            shutil.copy(REAL_DIR / f"pcd0100{suffix}", raw)
+        truths = read_rectangles(raw / "pcd0100cpos.txt")
+        positive = np.flatnonzero(patches.label == 1)
+        image_id, corners = patches.image_id.copy(), patches.corners.copy()
+        image_id[positive] = 100
+        corners[positive] = truths[np.arange(positive.size) % len(truths)]
+        patches = dataclasses.replace(patches, image_id=image_id, corners=corners)
     patches.save(cfg.paths.patches)
     (tmp_path / "metrics").mkdir(exist_ok=True)
     (tmp_path / "metrics" / "download.json").write_text(json.dumps({"source": "test", "counts": {"images": 40}}))
@@ -127,6 +146,9 @@ data:
     images_per_object: 2.0
 splits:
   n_folds: 3
+scorer:
+  ranker:
+    n_hidden: 16
 """
 
 

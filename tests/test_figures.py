@@ -1,5 +1,5 @@
-"""Result figures (Table 1, timings, Figs. 9-12), the sweep analysis behind them, and the
-report's index page with its provenance."""
+"""Result figures (Table 1, timings, Figs. 9-12, detection failures), the sweep analysis behind
+them, and the report's index page with its provenance."""
 
 from __future__ import annotations
 
@@ -33,7 +33,8 @@ from mmdelm.features.dataset import PatchSet  # noqa: E402
 from mmdelm.io import write_npz  # noqa: E402
 from mmdelm.legend import legends  # noqa: E402
 from mmdelm.report import index  # noqa: E402
-from mmdelm.report.figures import fig9_verdicts, fig10, fig11_12, style, table1, timings  # noqa: E402
+from mmdelm.detection.detector import NO_CANDIDATE, NO_REGION  # noqa: E402
+from mmdelm.report.figures import failures, fig9_verdicts, fig10, fig11_12, style, table1, timings  # noqa: E402
 from mmdelm.report.figures.fig9_verdicts import plot_verdicts  # noqa: E402
 from mmdelm.report.figures.fig10 import plot_fig10  # noqa: E402
 from mmdelm.report.figures.fig11_12 import plot_fig11, plot_fig12, slice_tables  # noqa: E402
@@ -570,6 +571,122 @@ def test_verdicts_on_real_image(tmp_path, real_dir):
 
 
 # --------------------------------------------------------------------------------------------
+# Detection failures by cause
+# --------------------------------------------------------------------------------------------
+
+
+def detection_rows(cases, split="image", oracle=None) -> pd.DataFrame:
+    """Rows of the detection stage's per-image table: ``cases`` (reason, covered, hit, score) for
+    images 0, 1, ...; the top-1 a rectangle of that image of :func:`tiny_patches` (NaN without a
+    grasp); ``oracle`` per image, or None (no rule: the column left empty)."""
+    patches = tiny_patches((2,) * len(cases))
+    rows = []
+    for i, (reason, covered, hit, score) in enumerate(cases):
+        corners = patches.corners[2 * i] if not reason else np.full((4, 2), np.nan)
+        rows.append({"split": split, "fold": i % 2, "image_id": i, "object_id": i, "hit": hit, "hit_at_5": hit,
+                     "covered": covered, "reason": reason, "score": score if not reason else np.nan,
+                     "n_candidates": 0 if reason else 10, "seconds": 0.1,
+                     "oracle": None if oracle is None else oracle[i],
+                     **{f"{a}{k}": corners[k, j] for k in range(4) for j, a in enumerate("xy")}})
+    return pd.DataFrame(rows)
+
+
+def as_written(rows: pd.DataFrame, tmp_path) -> pd.DataFrame:
+    """``rows`` as the report reads them back from the CSV (empty reason and oracle: NaN)."""
+    rows.to_csv(tmp_path / "detection_images.csv", index=False)
+    return pd.read_csv(tmp_path / "detection_images.csv")
+
+
+#: (reason, covered, hit, score) -> cause: every cause, and the precedence between them.
+CAUSE_CASES = [
+    ((NO_REGION, False, False, 0.0), "no region"),
+    ((NO_REGION, True, False, 0.0), "no region"),  # a reason wins over covered
+    ((NO_CANDIDATE, False, False, 0.0), "no candidate"),
+    (("", False, False, 0.4), "no matching candidate"),
+    (("", False, True, 0.5), "no matching candidate"),  # not covered wins over a hit (inconsistent row)
+    (("", True, False, 0.6), "ranked wrong"),
+    (("", True, True, 0.7), "hit"),
+]
+
+
+def test_failure_causes_every_cause_in_order_of_precedence(tmp_path):
+    images = as_written(detection_rows([case for case, _ in CAUSE_CASES]), tmp_path)
+    assert images["oracle"].isna().all() and images["reason"].isna().sum() == 4  # what the CSV gives back
+    causes = failures.failure_causes(images)
+    assert causes.name == "cause" and causes.index.equals(images.index)
+    assert list(causes) == [cause for _, cause in CAUSE_CASES]
+
+
+def test_failure_causes_carry_the_rule_where_there_is_one(tmp_path):
+    oracle = [False, False, False, True, False, True, False]
+    images = as_written(detection_rows([case for case, _ in CAUSE_CASES], oracle=oracle), tmp_path)
+    assert list(failures.failure_causes(images)) == [
+        "no region", "no region", "no candidate",  # no top-1: nothing to judge
+        "no matching candidate (graspable)", "no matching candidate (not graspable)",
+        "ranked wrong (graspable)", "hit (not graspable)"]
+
+
+def test_cause_counts_per_split_in_order():
+    image = detection_rows([(NO_REGION, False, False, 0.0)] + [("", True, True, 0.5)] * 3
+                           + [("", True, False, 0.5)] * 2)
+    obj = detection_rows([("", True, False, 0.5), ("", False, False, 0.5)], split="object")
+    counts = failures.cause_counts(pd.concat([obj, image], ignore_index=True))
+    assert list(counts.columns) == ["object", "image"]
+    assert list(counts.index) == ["no region", "no matching candidate", "ranked wrong", "hit"]
+    assert counts["image"].tolist() == [1, 0, 2, 3] and counts["object"].tolist() == [0, 1, 1, 0]
+
+
+def test_failure_examples_spread_over_scores_deterministic_and_at_most_n_per_cause():
+    # Images 0-9 ranked wrong with scores 0.0-0.9, 10-11 hits, 12 no region; an object split ignored.
+    cases = ([("", True, False, i / 10) for i in range(10)] + [("", True, True, 0.5)] * 2
+             + [(NO_REGION, False, False, 0)])
+    images = pd.concat([detection_rows(cases), detection_rows([("", False, False, 0.1)], split="object")],
+                       ignore_index=True)
+    chosen = failures.failure_examples(images, n_per_cause=4)
+    assert chosen["cause"].tolist() == ["no region"] + ["ranked wrong"] * 4 + ["hit"] * 2
+    assert chosen["image_id"].tolist() == [12, 1, 3, 6, 8, 10, 11]  # the middles of 4 quarters of the scores
+    assert (chosen["split"] == "image").all()
+    shuffled = images.sample(frac=1.0, random_state=3)
+    assert failures.failure_examples(shuffled, 4)["image_id"].tolist() == chosen["image_id"].tolist()
+    assert failures.failure_examples(images, 1)["image_id"].tolist() == [12, 5, 11]  # the median
+
+
+def test_plot_failures_one_row_per_cause_with_the_counts(tmp_path):
+    images = as_written(detection_rows([case for case, _ in CAUSE_CASES],
+                                       oracle=[False, False, False, True, False, True, False]), tmp_path)
+    patches = tiny_patches((2,) * len(CAUSE_CASES))
+    panels = index.failure_panels(images, patches, write_images(tmp_path, range(len(CAUSE_CASES))), n_per_cause=2)
+    assert [p["cause"] for p in panels] == list(failures.failure_causes(images))
+    assert np.isnan(panels[0]["top1"]).all() and len(panels[0]["truths"]) == 1  # no region: its positives alone
+    # An object-wise split with a cause the image-wise one lacks: not in the image-wise title.
+    obj = detection_rows([("", True, False, 0.5)], split="object", oracle=[False])
+    counts = failures.cause_counts(pd.concat([images, obj], ignore_index=True))["image"]
+    stem = tmp_path / "failures"
+    svg = svg_text(check_written(failures.plot_failures(panels, counts, stem), stem))
+    assert "pcd0003, score 0.40" in svg and "(not graspable)" in svg  # a panel's title: its id, score and cause
+    fig = failures.figure_failures(panels, counts)
+    assert len(fig.axes) == len(panels)
+    title = " ".join(fig.get_suptitle().split())
+    assert ("of the 7 image-wise test images, by cause: no region 2, no candidate 1, no matching candidate "
+            "(graspable) 1, no matching candidate (not graspable) 1, ranked wrong (graspable) 1, "
+            "hit (not graspable) 1.") in title and "ranked wrong (not graspable)" not in title
+    assert_legible_and_no_overlap(fig)
+    with pytest.raises(ValueError, match="no failure panels"):
+        failures.figure_failures([], counts)
+
+
+def test_failures_text_says_each_cause_and_its_count():
+    images = pd.concat([detection_rows([("", True, False, 0.5)] * 2 + [(NO_REGION, False, False, 0)]),
+                        detection_rows([("", True, True, 0.5)], split="object")], ignore_index=True)
+    text = index.failures_text(images)
+    for cause in ("no region", "no candidate", "no matching candidate", "ranked wrong", "hit"):
+        assert f"**{cause}**" in text
+    assert "| cause | image-wise (of 3) | object-wise (of 1) |" in text
+    assert "| no region | 1 | 0 |" in text and "| ranked wrong | 2 | 0 |" in text and "| hit | 0 | 1 |" in text
+    assert "no candidate |" not in text  # a cause without an image gets no row
+
+
+# --------------------------------------------------------------------------------------------
 # Labels and saving
 # --------------------------------------------------------------------------------------------
 
@@ -606,7 +723,8 @@ def test_index_markdown(sweep):
     config = compose_conf()  # the resolved config as plain containers (what the report stage passes)
     with using_legend(legends(config["legend"])):
         text = index.index_markdown(config, results, sweep, PROVENANCE, "figs", regime_text="REGIME PARAGRAPH",
-                                    table2_text="# Table 2\nTABLE TWO", predict_pictures=["pcd0100r"])
+                                    table2_text="# Table 2\nTABLE TWO", failures_text="FAILURES PARAGRAPH",
+                                    predict_pictures=["pcd0100r"])
     assert "**synthetic** (345 rectangles; counts {'images': 12})" in text and "`abc1234`" in text
     assert f"model seed {config['common']['random_state']};" in text
     for model in MODELS:
@@ -619,9 +737,10 @@ def test_index_markdown(sweep):
     assert (f"Best mean accuracy {best['accuracy_mean']:.2f} +- {best['accuracy_std']:.2f} % at "
             f"n_h = {best['n_hidden']}") in text
     for name in ("table1", "timings", "fig10_surface", "fig10_heatmap", "fig11", "fig12", "fig9_verdicts",
-                 "regime", "contact_sheet"):
+                 "regime", "detections", "failures", "contact_sheet"):
         assert f"(figs/{name}.png)" in text
     assert "REGIME PARAGRAPH" in text and "TABLE TWO" in text and "# Table 2" not in text
+    assert text.index("TABLE TWO") < text.index("(figs/failures.png)") < text.index("FAILURES PARAGRAPH")
     assert "(predict/pcd0100r.png)" in text
     assert f"lambda scope `{config['sweep']['lam_scope']}`" in text
     yaml_block = text.split("```yaml\n")[1].split("```")[0]
@@ -736,7 +855,8 @@ def test_report_stage_writes_its_declared_outputs(tmp_path):
                                                                                           index=False)
     (metrics / "download.json").write_text(json.dumps({"source": "synthetic", "counts": {"images": 6}}))
     detections = [{"split": "image", "fold": 0, "image_id": int(i), "object_id": 0, "hit": i % 2 == 0, "score": 0.5,
-                   "n_candidates": 10, "seconds": 0.1, "oracle": None,
+                   "hit_at_5": i % 2 == 0, "covered": i != 1, "reason": "", "n_candidates": 10, "seconds": 0.1,
+                   "oracle": None,
                    **{f"{a}{k}": float(patches.corners[patches.image_id == i][0, k, j])
                       for k in range(4) for j, a in enumerate("xy")}}
                   for i in np.unique(patches.image_id)]
@@ -750,4 +870,23 @@ def test_report_stage_writes_its_declared_outputs(tmp_path):
         assert Path(name).exists(), name
     text = (tmp_path / "reports" / "index.md").read_text()
     assert "| RGB | image | 82.50 +- 2.50 |" in text and f"({len(patches)} rectangles;" in text
+    assert "| no matching candidate | 1 |" in text and "| ranked wrong | 2 |" in text and "| hit | 3 |" in text
     assert not (metrics / "table1.json").exists()
+
+
+def test_the_reference_detector_beside_table2_says_which_finds_more_graspable_grasps():
+    from mmdelm.report.index import reference_detector_text
+
+    ggcnn = {"method": "GG-CNN (Morrison et al. 2018)", "epochs": 5, "torch": "2.13.0",
+             "image": {"folds": {"0": {"top1_metric": 40.0}, "1": {"top1_metric": 44.0}},
+                       "top1_metric": {"mean": 42.0, "std": 2.0}, "top1_graspable": 81.5, "hit_at_5": 70.25}}
+    ours = {"image": {"acc": 48.05, "std": 2.19, "hit_at_5": 86.1, "candidate_recall": 99.1, "no_grasp": 1,
+                      "oracle": 75.92}, "detection_s": 650.0}
+    text = reference_detector_text(ggcnn, ours)
+    assert "| image-wise | GG-CNN (Morrison et al. 2018) | 42.00 +- 2.00 | 40.0, 44.0 | 81.50 | 70.25 |" in text
+    assert "| image-wise | ours | 48.05 +- 2.19 | | 75.92 | 86.10 |" in text
+    assert "image-wise: **GG-CNN (Morrison et al. 2018)** finds a graspable top-1 more often" in text
+    ours["image"]["oracle"] = 90.0
+    assert "image-wise: **ours** finds a graspable top-1 more often by the generator's rule (81.50 against 90.00 %)" \
+        in reference_detector_text(ggcnn, ours)
+    assert reference_detector_text(None, ours).startswith("No reference detector was run")

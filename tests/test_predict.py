@@ -28,12 +28,12 @@ TOP_K = 3
 
 @pytest.fixture(scope="module")
 def model(tmp_path_factory) -> Path:
-    """A tiny mm_delm model and its pruning model, shipped by the ship stage."""
+    """A tiny mm_delm model, its pruning model and its ranker, shipped by the ship stage."""
     from stages import ship
 
     tmp = tmp_path_factory.mktemp("ship")
     cfg = compose_cfg(tmp)
-    ship_inputs(cfg, tmp)
+    ship_inputs(cfg, tmp, images=True)
     return ship.run(cfg)
 
 
@@ -59,6 +59,7 @@ def check_prediction(json_path: Path, model: Path, k: int = TOP_K) -> dict:
         assert 0 <= g["angle_deg"] < 180
     assert document["model"]["file"] == str(model) and document["model"]["model"] == "mm_delm"
     assert document["model"]["prune"]["model"] == "rgb" and document["model"]["data"]["rectangles"] == 160
+    assert document["model"]["ranker"]["file"] == "mm_delm.rank.npz" and document["model"]["ranker"]["weight"] == 0.5
     picture = cv2.imread(str(json_path.with_suffix(".png")))
     assert picture.shape == read_rgb(RGB).shape
     return document
@@ -282,6 +283,13 @@ def _missing_prune(tmp: Path, model: Path) -> tuple[list, Path, str]:
             tmp / "alone" / "mm_delm.prune.npz", "no such file")
 
 
+def _changed_ranker(tmp: Path, model: Path) -> tuple[list, Path, str]:
+    shutil.copytree(model.parent, tmp / "changed")
+    tiny_model(small_patches()).save(tmp / "changed" / "mm_delm.rank.npz")
+    return (["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "changed" / model.name],
+            tmp / "changed" / "mm_delm.rank.npz", "not the ranker")
+
+
 def _changed_prune(tmp: Path, model: Path) -> tuple[list, Path, str]:
     shutil.copytree(model.parent, tmp / "changed")
     tiny_model(small_patches()).save(tmp / "changed" / "mm_delm.prune.npz")
@@ -310,6 +318,7 @@ BAD_INPUTS = {
     "model not the one its metadata describes": _not_the_described_model,
     "pruning model missing": _missing_prune,
     "pruning model changed": _changed_prune,
+    "ranker changed": _changed_ranker,
     "missing folder": lambda tmp, model: (["--folder", tmp / "nowhere", "--model", model], tmp / "nowhere",
                                           "no such folder"),
 }
@@ -380,6 +389,12 @@ MODEL_FILES = {  # case -> (edit, the problem the message names)
                                             "shipping metadata of the wrong type (prune is str)"),
     "pruning model outside the folder": (lambda doc, a: _set(doc["metadata"]["prune"], "file", "../x.npz"),
                                          "the pruning model's file '../x.npz' is not a plain file name"),
+    "ranker outside the folder": (lambda doc, a: _set(doc["metadata"]["ranker"], "file", "/etc/x.npz"),
+                                  "the ranker's file '/etc/x.npz' is not a plain file name"),
+    "ranker weight out of range": (lambda doc, a: _set(doc["metadata"]["ranker"], "weight", 1.5),
+                                   "ranker_weight must be in [0, 1], got 1.5"),
+    "ranker entry without its weight": (lambda doc, a: doc["metadata"]["ranker"].pop("weight"),
+                                        "incomplete shipping metadata (missing weight)"),
     "patch settings of the wrong type": (lambda doc, a: _set(doc["metadata"]["patches"], "size", "24"),
                                          "the metadata's patches have size of the wrong type"),
 }
@@ -391,7 +406,7 @@ def test_a_crafted_model_file_is_refused_by_name(tmp_path, model, capsys, case):
     shutil.copytree(model.parent, tmp_path / "ship")  # with its pruning model
     crafted = tmp_path / "ship" / model.name
     craft(model, crafted, edit)
-    if "metadata" not in problem and "pruning" not in problem and "patches" not in problem:  # the model file itself
+    if not any(word in problem for word in ("metadata", "pruning", "patches", "ranker")):  # the model file itself
         with pytest.raises(ModelFileError, match=f"^{crafted}: ") as info:
             load_model_with_metadata(crafted)
         assert problem in str(info.value) and "\n" not in str(info.value)
@@ -413,8 +428,11 @@ CANNOT_BUILD = "model_config cannot build 'mm_delm' (models.mm_delm."
 HOSTILE_METADATA = {  # case -> (edit, the problem the message names)
     "an old ship/1 file": (lambda doc, a: doc["metadata"].update(schema="mmdelm.ship/1",
                                                                  model_config=SHIP1_MODEL_CONFIG),
-                           "a MMDELM with shipping metadata 'mmdelm.ship/1', not 'mmdelm.ship/2'; "
+                           "a MMDELM with shipping metadata 'mmdelm.ship/1', not 'mmdelm.ship/3'; "
                            "ship one with `python -m stages.ship`"),
+    "a ship/2 file (no ranker entry)": (lambda doc, a: [doc["metadata"].update(schema="mmdelm.ship/2"),
+                                                        doc["metadata"].pop("ranker")],
+                                        "a MMDELM with shipping metadata 'mmdelm.ship/2', not 'mmdelm.ship/3'"),
     "a _target_ outside the models": (_model_config("_target_", "os.system"),
                                       f"{CANNOT_BUILD}_target_ = 'os.system': expected the dotted name of a model "
                                       "class in mmdelm.models"),

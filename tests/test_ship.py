@@ -19,7 +19,7 @@ from mmdelm.models import DeepELM, load_model
 from mmdelm.models._base import FORMAT, load_model_with_metadata
 from mmdelm.models.spec import model_spec
 from stages._app import to_dict
-from tests.helpers import compose_cfg, rewrite_meta, ship_inputs, small_patches, tiny_model
+from tests.helpers import NO_RANKER, compose_cfg, rewrite_meta, ship_inputs, small_patches, tiny_model
 
 # ---------------------------------------------------------------------------------------------
 # metadata in the model file
@@ -75,7 +75,7 @@ def test_errors_name_the_file_in_one_line(tmp_path):
 def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
     from stages import ship
 
-    cfg = compose_cfg(tmp_path)
+    cfg = compose_cfg(tmp_path, [NO_RANKER])
     patches = ship_inputs(cfg, tmp_path)
     path = ship.run(cfg)
     assert path == Path(cfg.paths.model) / f"{cfg.scorer.model}.npz"
@@ -86,7 +86,7 @@ def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
     alone = spec.build().fit(model_inputs(spec, patches, rows), patches.label)
     np.testing.assert_array_equal(model.decision_function(model_inputs(spec, patches, rows)),
                                   alone.decision_function(model_inputs(spec, patches, rows)))
-    assert metadata["schema"] == SHIP_SCHEMA == "mmdelm.ship/2" and metadata["model"] == "mm_delm"
+    assert metadata["schema"] == SHIP_SCHEMA == "mmdelm.ship/3" and metadata["model"] == "mm_delm"
     assert metadata["model_config"] == spec.config() == node
     assert metadata["patches"] == dict(cfg.patches)
     # (small_patches' rectangles have no width: the openings are one step)
@@ -103,7 +103,7 @@ def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
     prune, prune_metadata = load_model_with_metadata(prune_path)
     assert prune_metadata["model"] == cfg.scorer.prune
     assert prune_metadata["model_config"] == {**to_dict(cfg.models[cfg.scorer.prune]), "n_hidden": 16}
-    assert prune_metadata["prune"] is None
+    assert prune_metadata["prune"] is None and prune_metadata["ranker"] is None and metadata["ranker"] is None
     prune_spec = model_spec(cfg.scorer.prune, prune_metadata["model_config"])
     expected = prune_spec.build().fit(model_inputs(prune_spec, patches, rows), patches.label)
     np.testing.assert_array_equal(prune.decision_function(model_inputs(prune_spec, patches, rows)),
@@ -113,7 +113,7 @@ def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
 def test_ship_records_openings_that_cover_every_labelled_positive(tmp_path):
     from stages import ship
 
-    cfg = compose_cfg(tmp_path)
+    cfg = compose_cfg(tmp_path, [NO_RANKER])
     patches = ship_inputs(cfg, tmp_path)
     # positives 35 px and 90 px wide (|p0 p1|), every negative 300 px: openings 20..100 px in 20 px steps
     width = np.where(patches.label == 1, np.where(np.arange(len(patches)) % 2 == 0, 35.0, 90.0), 300.0)
@@ -131,9 +131,9 @@ def test_ship_without_cascade_replaces_the_whole_folder(tmp_path):
     from stages import ship
 
     cfg = compose_cfg(tmp_path)
-    ship_inputs(cfg, tmp_path)
+    ship_inputs(cfg, tmp_path, images=True)
     ship.run(cfg)
-    path = ship.run(compose_cfg(tmp_path, ["scorer.prune=null", "scorer.model=depth"]))
+    path = ship.run(compose_cfg(tmp_path, ["scorer.prune=null", "scorer.model=depth", NO_RANKER]))
     assert sorted(p.name for p in path.parent.iterdir()) == ["depth.npz"]  # nothing of the last run lingers
     assert load_model_with_metadata(path)[1]["prune"] is None
 
@@ -141,8 +141,50 @@ def test_ship_without_cascade_replaces_the_whole_folder(tmp_path):
 def test_ship_refuses_a_patch_artifact_of_another_size(tmp_path):
     from stages import ship
 
-    cfg = compose_cfg(tmp_path, ["patches.size=16"])
+    cfg = compose_cfg(tmp_path, ["patches.size=16", NO_RANKER])
     ship_inputs(cfg, tmp_path)
     with pytest.raises(ValueError, match="576 depth features per rectangle, patches.size = 16 means 256"):
+        ship.run(cfg)
+    assert not Path(cfg.paths.model).exists()
+
+
+def test_ship_mines_the_ranker_from_the_images_and_pins_it(tmp_path):
+    from stages import ship
+
+    cfg = compose_cfg(tmp_path)
+    patches = ship_inputs(cfg, tmp_path, images=True)
+    path = ship.run(cfg)
+    _, metadata = load_model_with_metadata(path)
+    rank_path = path.parent / metadata["ranker"]["file"]
+    assert metadata["ranker"] == {"file": "mm_delm.rank.npz", "model": "mm_delm", "sha256": sha256_file(rank_path),
+                                  "weight": cfg.scorer.ranker.weight}
+    ranker, rank_metadata = load_model_with_metadata(rank_path)
+    assert rank_metadata["model_config"] == {**to_dict(cfg.models.mm_delm), "n_hidden": cfg.scorer.ranker.n_hidden}
+    assert rank_metadata["prune"] is None and rank_metadata["ranker"] is None
+    # The same model as fitted by hand on the candidates of pcd0100, labelled by its rectangles.
+    from mmdelm.data.cornell import load_sample, find_samples
+    from mmdelm.detection import ScoringModel
+    from mmdelm.detection.ranker import RankerSettings, fit_ranker, mine_image
+    from mmdelm.features.patches import PatchSettings
+
+    settings = DetectionSettings.from_config(metadata["detect"])
+    prune, prune_metadata = load_model_with_metadata(path.parent / metadata["prune"]["file"])
+    sample = load_sample(find_samples(cfg.paths.raw)[0], require_depth=True)
+    ranking = RankerSettings.from_config(to_dict(cfg.scorer.ranker))
+    mined = mine_image(sample.rgb, sample.depth, patches.corners[patches.label == 1],
+                       ScoringModel(prune, model_spec("rgb", prune_metadata["model_config"])), settings,
+                       PatchSettings.from_config(cfg.patches), ranking)
+    assert set(mined.labels.tolist()) == {0, 1}
+    expected = fit_ranker(model_spec("mm_delm", to_dict(cfg.models.mm_delm)), [mined], ranking)
+    inputs = [mined.features["rgb"], mined.features["depth"]]
+    np.testing.assert_array_equal(ranker.decision_function(inputs), expected.model.decision_function(inputs))
+
+
+def test_ship_refuses_a_ranker_without_images(tmp_path):
+    from stages import ship
+
+    cfg = compose_cfg(tmp_path)
+    ship_inputs(cfg, tmp_path)  # no paths.raw
+    with pytest.raises(FileNotFoundError, match="raw: no such folder"):
         ship.run(cfg)
     assert not Path(cfg.paths.model).exists()

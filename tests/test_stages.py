@@ -21,7 +21,7 @@ def test_every_stage_runs_and_writes_its_declared_outputs(tmp_path, monkeypatch)
             f"paths.cornell_real={ROOT}/tests/data/cornell-real",
             "data.synthetic.n_objects=6", "data.synthetic.images_per_object=2", "common.n_hidden=16",
             "splits.n_folds=3", "sweep.n_hidden=[8,16]", "sweep.lam=[1,100]", "sweep.fixed_n_hidden=16",
-            "regime.fraction=0.5",
+            "regime.fraction=0.5", "scorer.ranker.n_hidden=16",
         ])
     stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
     for name, stage in stages.items():

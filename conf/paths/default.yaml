@@ -15,3 +15,6 @@ metrics: metrics
 # the few real Cornell files shown by the contact sheet and read by the tests: vendored in the
 # repository (see their SOURCES.md); a missing one is an error
 cornell_real: tests/data/cornell-real
+# GG-CNN trained and judged on the detection stage's folds and images (benchmarks/bench_ggcnn.py,
+# run by hand: `make repro` does not train it); the report shows it beside Table 2
+ggcnn_results: benchmarks/results_ggcnn.json

@@ -4,3 +4,17 @@
 model: mm_delm
 prune: rgb
 prune_n_hidden: 250
+# The ranker (mmdelm.detection.ranker, issue 18): `model` at `ranker.n_hidden` fitted on the
+# candidates detection proposes in training images, a candidate being positive when it overlaps
+# a labelled positive by IoU > positive_iou (closing edges within max_angle_deg) and negative at
+# IoU <= negative_iou; a candidate's final score is (1 - weight) x the recognition model's (cv's
+# fold model) + weight x the ranker's. null: the recognition model alone.
+ranker:
+  n_hidden: 2000
+  images: 300        # training images mined per fold (a sample drawn with seed; null: all)
+  positive_iou: 0.35
+  negative_iou: 0.25
+  max_angle_deg: 30.0
+  labelled: false    # also fit on the labelled rectangles themselves
+  seed: 0
+  weight: 0.5

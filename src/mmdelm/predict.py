@@ -44,7 +44,7 @@ from mmdelm.geometry import draw_rectangle
 from mmdelm.io import atomic_path, fsync_path, sha256_file
 from mmdelm.models import load_model_with_metadata
 from mmdelm.models.spec import model_spec
-from mmdelm.shipping import PRUNE_KEYS, SHIP_KEYS, SHIP_SCHEMA
+from mmdelm.shipping import PRUNE_KEYS, RANKER_KEYS, SHIP_KEYS, SHIP_SCHEMA
 
 #: Where the ship stage writes the model with the default config (relative to the checkout).
 DEFAULT_MODEL = Path("data/model/mm_delm.npz")
@@ -96,7 +96,7 @@ class ShippedModel:
 
     def summary(self) -> dict[str, Any]:
         """What a prediction records about the model that made it."""
-        keys = ("model", "model_config", "prune", "data", "mmdelm_version")
+        keys = ("model", "model_config", "prune", "ranker", "data", "mmdelm_version")
         return {"file": str(self.path), **{k: self.metadata[k] for k in keys}}
 
 
@@ -153,33 +153,41 @@ def _patch_settings(path: Path, patches: dict[str, Any]) -> PatchSettings:
     return settings
 
 
-def _prune_model(path: Path, reference: dict[str, Any], patches: dict[str, Any]) -> ScoringModel:
-    """The pruning model that ``reference`` (the final model's ``prune`` entry) points to."""
-    _require(path, reference, PRUNE_KEYS)
+def _companion_model(path: Path, reference: dict[str, Any], patches: dict[str, Any], role: str,
+                     keys: Mapping[str, type]) -> ScoringModel:
+    """The model (``role``: "pruning model" or "ranker") that ``reference``, an entry of the
+    final model's metadata with the ``keys``, points to: a file beside ``path``, of that sha256,
+    cut with the same patch settings."""
+    _require(path, reference, keys)
     if Path(reference["file"]).name != reference["file"]:  # beside the model, nowhere else
-        raise InputError(f"{path}: the pruning model's file {reference['file']!r} is not a plain file name", "model file")
-    prune_path = path.parent / reference["file"]
-    if not prune_path.is_file():
-        raise InputError(f"{prune_path}: no such file (the pruning model of {path})", "no such file")
-    if sha256_file(prune_path) != reference["sha256"]:
-        raise InputError(f"{prune_path}: not the pruning model {path} was shipped with (sha256 differs)", "model file")
-    prune, metadata = _scoring_model(prune_path)
+        raise InputError(f"{path}: the {role}'s file {reference['file']!r} is not a plain file name", "model file")
+    companion = path.parent / reference["file"]
+    if not companion.is_file():
+        raise InputError(f"{companion}: no such file (the {role} of {path})", "no such file")
+    if sha256_file(companion) != reference["sha256"]:
+        raise InputError(f"{companion}: not the {role} {path} was shipped with (sha256 differs)", "model file")
+    model, metadata = _scoring_model(companion)
     if metadata["patches"] != patches:
-        raise InputError(f"{prune_path}: its patch settings differ from those of {path}", "model file")
-    return prune
+        raise InputError(f"{companion}: its patch settings differ from those of {path}", "model file")
+    return model
 
 
 def load_shipped(path: str | Path) -> ShippedModel:
-    """The shipped model at ``path`` and its pruning model, if it has one; InputError otherwise."""
+    """The shipped model at ``path`` with its pruning model and ranker, where it has them;
+    InputError otherwise."""
     path = Path(path)
     final, metadata = _scoring_model(path)
     patches = _patch_settings(path, metadata["patches"])
-    prune = _prune_model(path, metadata["prune"], metadata["patches"]) if metadata["prune"] else None
+    recorded = metadata["patches"]
+    prune = _companion_model(path, metadata["prune"], recorded, "pruning model", PRUNE_KEYS) if metadata["prune"] else None
     try:
         settings = DetectionSettings.from_config(metadata["detect"])
+        scorer = Scorer(final=final, prune=prune, patches=patches)
+        if metadata["ranker"]:
+            ranker = _companion_model(path, metadata["ranker"], recorded, "ranker", RANKER_KEYS)
+            scorer = Scorer(final, prune, patches, ranker, metadata["ranker"]["weight"])
     except (TypeError, ValueError) as exc:
         raise InputError(f"{path}: {one_line(exc)}", "model file") from None
-    scorer = Scorer(final=final, prune=prune, patches=patches)
     return ShippedModel(path, metadata, scorer, settings)
 
 

@@ -20,7 +20,10 @@ A shipped model is a model file of :mod:`mmdelm.models` (one npz) whose metadata
   ``rectangles``, ``positives``, ``images``, ``patches_file`` and ``patches_sha256``;
 - ``mmdelm_version``;
 - ``prune``: the cascade's pruning model, ``{"file": name beside this file, "model": its
-  name, "sha256": of that file}``, or null (the pruning model's own file has null here).
+  name, "sha256": of that file}``, or null (the pruning model's own file has null here);
+- ``ranker``: the ranker (:mod:`mmdelm.detection.ranker`), ``{"file", "model", "sha256"}`` as
+  ``prune`` and ``"weight"``, its share of a candidate's score, or null (null in its own file
+  and in the pruning model's).
 """
 
 from __future__ import annotations
@@ -35,10 +38,13 @@ from typing import Any
 import numpy as np
 
 from mmdelm import __version__
-from mmdelm.detection import DetectionSettings
+from mmdelm.data.cornell import find_samples
+from mmdelm.detection import DetectionSettings, ScoringModel
+from mmdelm.detection.ranker import RankerSettings
 from mmdelm.evaluation.crossval import model_inputs
-from mmdelm.evaluation.detection_cv import fold_settings
+from mmdelm.evaluation.detection_cv import backgrounds, fold_settings, ranking_model
 from mmdelm.features.dataset import PatchSet
+from mmdelm.features.patches import PatchSettings
 from mmdelm.io import atomic_dir, sha256_file
 from mmdelm.models import BaseModel
 from mmdelm.models.spec import ModelSpec
@@ -46,16 +52,20 @@ from mmdelm.models.spec import ModelSpec
 log = logging.getLogger(__name__)
 
 #: Identifier of the metadata layout of a shipped model (the module docstring).
-SHIP_SCHEMA = "mmdelm.ship/2"  # /1: model_config was the old shared `model` config group
+SHIP_SCHEMA = "mmdelm.ship/3"  # /2 had no ranker; /1: model_config was the old shared `model` config group
 #: Key -> JSON type of a shipped model's metadata (the module docstring), but ``schema``.
 SHIP_KEYS: dict[str, type | tuple[type, ...]] = {
     "model": str, "model_config": dict, "patches": dict, "detect": dict, "data": dict, "mmdelm_version": str,
-    "prune": (dict, type(None)),
+    "prune": (dict, type(None)), "ranker": (dict, type(None)),
 }
-#: Key -> JSON type of its ``prune`` entry.
+#: Key -> JSON type of its ``prune`` entry ...
 PRUNE_KEYS: dict[str, type] = {"file": str, "model": str, "sha256": str}
-#: File name of the pruning model beside the chosen one: ``<model>.prune.npz``.
+#: ... and of its ``ranker`` entry.
+RANKER_KEYS: dict[str, type] = {**PRUNE_KEYS, "weight": float}
+#: File names of the pruning model and the ranker beside the chosen one: ``<model>.prune.npz``,
+#: ``<model>.rank.npz``.
 PRUNE_SUFFIX = ".prune.npz"
+RANKER_SUFFIX = ".rank.npz"
 
 
 def fit_on_all(spec: ModelSpec, patches: PatchSet) -> BaseModel:
@@ -93,30 +103,49 @@ def check_patch_size(patches_path: Path, patches: PatchSet, size: int) -> None:
 def ship(
     out: Path, final: ModelSpec, prune: ModelSpec | None, patches_path: Path,
     patches_config: Mapping[str, Any], settings: DetectionSettings, download: Mapping[str, Any],
+    ranker: RankerSettings | None = None, raw: Path | None = None,
 ) -> Path:
     """Fit the scoring models on every rectangle of the artifact ``patches_path`` and write the
-    folder ``out`` (replaced whole): ``<name>.npz`` and, with ``prune_params``,
-    ``<name>.prune.npz`` (with ``prune``), with :data:`SHIP_SCHEMA` metadata. Returns the chosen
-    model's file."""
+    folder ``out`` (replaced whole): ``<name>.npz``, with ``prune`` ``<name>.prune.npz`` and with
+    ``ranker`` ``<name>.rank.npz`` (fitted on the candidates of the images of the data set at
+    ``raw``, :func:`mmdelm.evaluation.detection_cv.ranking_model`), with :data:`SHIP_SCHEMA`
+    metadata. Returns the chosen model's file."""
+    if ranker is not None and raw is None:
+        raise ValueError("a ranker is mined from the images: ship(..., raw=the data set's folder)")
     patches = PatchSet.load(patches_path)
     check_patch_size(patches_path, patches, int(patches_config["size"]))
     data = fitted_on(patches_path, patches, download)
+    rows = np.arange(len(patches))
     # The openings of every labelled positive rectangle, as the detection stage derives each
     # fold's from its training rows: predict has no training rectangles to derive them from.
-    settings = fold_settings(settings, patches, np.arange(len(patches)))
+    settings = fold_settings(settings, patches, rows)
 
-    def metadata(spec: ModelSpec, pruner: dict[str, Any] | None) -> dict[str, Any]:
+    def metadata(spec: ModelSpec, pruner: dict[str, Any] | None = None,
+                 ranking: dict[str, Any] | None = None) -> dict[str, Any]:
         return {"schema": SHIP_SCHEMA, "model": spec.name, "model_config": spec.config(),
                 "patches": dict(patches_config), "detect": dataclasses.asdict(settings), "data": data,
-                "mmdelm_version": __version__, "prune": pruner}
+                "mmdelm_version": __version__, "prune": pruner, "ranker": ranking}
+
+    def reference(spec: ModelSpec, file: str, saved: Path) -> dict[str, Any]:
+        return {"file": file, "model": spec.name, "sha256": sha256_file(saved)}
 
     name = f"{final.name}.npz"
-    # One folder, replaced whole: no file of an earlier scoring or pruning model lingers.
+    # One folder, replaced whole: no file of an earlier scoring, pruning or ranking model lingers.
     with atomic_dir(out) as tmp:
-        pruner = None
+        pruner, pruning = None, None
         if prune is not None:
-            prune_file = final.name + PRUNE_SUFFIX
-            saved = fit_on_all(prune, patches).save(tmp / prune_file, metadata(prune, None))
-            pruner = {"file": prune_file, "model": prune.name, "sha256": sha256_file(saved)}
-        fit_on_all(final, patches).save(tmp / name, metadata(final, pruner))
+            pruning = ScoringModel(fit_on_all(prune, patches), prune)
+            pruner = reference(prune, final.name + PRUNE_SUFFIX,
+                               pruning.model.save(tmp / (final.name + PRUNE_SUFFIX), metadata(prune)))
+        ranking = None
+        if ranker is not None:
+            assert raw is not None
+            start = time.perf_counter()
+            rank = ranking_model(final, pruning, patches, rows, {s.image_id: s for s in find_samples(raw)},
+                                 PatchSettings.from_config(patches_config), settings, backgrounds(raw), ranker)
+            log.info("ranker fitted in %.1f s", time.perf_counter() - start)
+            ranking = {**reference(rank.spec, final.name + RANKER_SUFFIX,
+                                   rank.model.save(tmp / (final.name + RANKER_SUFFIX), metadata(rank.spec))),
+                       "weight": float(ranker.weight)}
+        fit_on_all(final, patches).save(tmp / name, metadata(final, pruner, ranking))
     return out / name

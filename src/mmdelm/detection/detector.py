@@ -10,11 +10,18 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from mmdelm.detection.candidates import Candidates, cut_patches, find_candidates, least_on_object, rotate_views
+from mmdelm.detection.candidates import (
+    Candidates,
+    RotatedView,
+    cut_patches,
+    find_candidates,
+    least_on_object,
+    rotate_views,
+)
 from mmdelm.detection.region import object_region
-from mmdelm.detection.scoring import Grasp, Scorer, grasps_of, non_maximum_suppression, score_candidates
+from mmdelm.detection.scoring import Grasp, Scorer, ScoringModel, grasps_of, non_maximum_suppression, score_candidates
 from mmdelm.detection.settings import DetectionSettings
-from mmdelm.features.patches import rgb_to_yuv
+from mmdelm.features.patches import PatchSettings, rgb_to_yuv
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +77,72 @@ def _check_images(rgb: np.ndarray, depth: np.ndarray, background: np.ndarray | N
         raise ValueError(f"background image is {background.shape}, the rgb image {rgb.shape}")
 
 
+@dataclass(frozen=True, eq=False)
+class Proposal:
+    """The candidates of one image before any scoring (:func:`propose`).
+
+    region : (H, W) bool object mask; views : one :class:`RotatedView` per orientation (empty
+    when there is no region); candidates : None when there is no region; reason : as
+    :attr:`Detection.reason` when there is nothing to score, else ``""``
+    """
+
+    region: np.ndarray
+    views: list[RotatedView]
+    candidates: Candidates | None
+    reason: str
+
+
+def propose(
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    settings: DetectionSettings,
+    background: np.ndarray | None = None,
+    timings: dict[str, float] | None = None,
+) -> Proposal:
+    """The object region of one image and the candidates on it: the steps of :func:`detect`
+    before scoring (its arguments; ``timings`` gains ``region``, ``rotate``, ``candidates``)."""
+    timings = {} if timings is None else timings
+    depth = np.asarray(depth, dtype=np.float32)
+    _check_images(rgb, depth, background)
+    with _timed(timings, "region"):
+        region = object_region(depth, settings, None if background is None else rgb, background)
+    if not region.any():
+        log.warning("no object region found (nothing %.3g m in front of the table): no grasps", settings.min_height_m)
+        return Proposal(region, [], None, NO_REGION)
+    with _timed(timings, "rotate"):
+        views = rotate_views(rgb_to_yuv(rgb), depth, region, settings)
+    with _timed(timings, "candidates"):
+        on_object = least_on_object(settings, int(region.sum()))
+        candidates = find_candidates(views, replace(settings, min_on_object=on_object), depth.shape)
+    if len(candidates) == 0:
+        log.warning("no candidate has %.3g of its pixels on the object region: no grasps", on_object)
+        return Proposal(region, views, candidates, NO_CANDIDATE)
+    return Proposal(region, views, candidates, "")
+
+
+def final_rows(
+    proposal: Proposal,
+    prune: ScoringModel | None,
+    patch_settings: PatchSettings,
+    keep: int,
+    timings: dict[str, float] | None = None,
+) -> np.ndarray:
+    """The candidates of ``proposal`` that the final model scores, in candidate order: all of
+    them without a pruning model, else the ``keep`` best by ``prune`` (``timings`` gains
+    ``patches_prune`` and ``score_prune``). Candidate order makes the final model's ties break
+    as without the cascade."""
+    assert proposal.candidates is not None, "no candidates to choose from"
+    rows = np.arange(len(proposal.candidates))
+    if prune is None:
+        return rows
+    timings = {} if timings is None else timings
+    with _timed(timings, "patches_prune"):
+        features = cut_patches(proposal.views, proposal.candidates, patch_settings, prune.spec.inputs)
+    with _timed(timings, "score_prune"):
+        scores = score_candidates(prune.model, prune.spec, features)
+    return np.sort(np.argsort(-scores, kind="stable")[:keep])
+
+
 def detect(
     rgb: np.ndarray,
     depth: np.ndarray,
@@ -84,44 +157,27 @@ def detect(
     ``background``: optional (H, W, 3) uint8 image of the empty scene (see
     :mod:`mmdelm.detection.region`). Each scoring stage cuts the patches of the candidates it
     scores, of the modalities its model takes: every candidate for the first stage, the best
-    ``settings.cascade_keep`` for the final model after a pruning one.
+    ``settings.cascade_keep`` for the final model after a pruning one (:func:`final_rows`).
     """
     if top_k < 1:
         raise ValueError(f"top_k must be >= 1, got {top_k}")
-    depth = np.asarray(depth, dtype=np.float32)
-    _check_images(rgb, depth, background)
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    with _timed(timings, "region"):
-        region = object_region(depth, settings, None if background is None else rgb, background)
-    if not region.any():
-        log.warning("no object region found (nothing %.3g m in front of the table): no grasps", settings.min_height_m)
+    proposal = propose(rgb, depth, settings, background, timings)
+    candidates = proposal.candidates
+    if proposal.reason:
         timings["total"] = time.perf_counter() - start
-        return Detection([], region, 0, timings, None, NO_REGION)
-    with _timed(timings, "rotate"):
-        views = rotate_views(rgb_to_yuv(rgb), depth, region, settings)
-    with _timed(timings, "candidates"):
-        on_object = least_on_object(settings, int(region.sum()))
-        candidates = find_candidates(views, replace(settings, min_on_object=on_object), depth.shape)
-    if len(candidates) == 0:
-        log.warning("no candidate has %.3g of its pixels on the object region: no grasps", on_object)
-        timings["total"] = time.perf_counter() - start
-        return Detection([], region, 0, timings, candidates, NO_CANDIDATE)
-    rows = np.arange(len(candidates))
-    scores = np.zeros(0)
-    for name, stage in scorer.stages():
-        if name == "final" and scorer.prune is not None:
-            best = np.argsort(-scores, kind="stable")[: settings.cascade_keep]
-            # (in candidate order, so that the final model's ties break as without the cascade)
-            rows = rows[np.sort(best)]
-        with _timed(timings, f"patches_{name}"):
-            features = cut_patches(views, candidates, scorer.patches, stage.spec.inputs, rows)
-        with _timed(timings, f"score_{name}"):
-            scores = score_candidates(stage.model, stage.spec, features)
+        return Detection([], proposal.region, 0, timings, candidates, proposal.reason)
+    assert candidates is not None
+    rows = final_rows(proposal, scorer.prune, scorer.patches, settings.cascade_keep, timings)
+    with _timed(timings, "patches_final"):
+        features = cut_patches(proposal.views, candidates, scorer.patches, scorer.final_inputs(), rows)
+    with _timed(timings, "score_final"):
+        scores = scorer.rank(features)
     with _timed(timings, "nms"):
         kept = non_maximum_suppression(candidates.corners[rows], scores, settings.nms_iou, top_k)
         grasps = grasps_of(candidates, rows[kept], scores[kept])
     timings["total"] = time.perf_counter() - start
     breakdown = ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in timings.items())
     log.debug("detect: %d candidates; %s", len(candidates), breakdown)
-    return Detection(grasps, region, len(candidates), timings, candidates, "")
+    return Detection(grasps, proposal.region, len(candidates), timings, candidates, "")

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from mmdelm.detection.candidates import CandidatePatches, Candidates
+from mmdelm.detection.candidates import MODALITIES, CandidatePatches, Candidates
 from mmdelm.features.patches import PatchSettings
 from mmdelm.geometry import rectangle_iou
 from mmdelm.models import BaseModel
@@ -41,16 +41,37 @@ class Scorer:
     final : the model whose scores rank the output
     prune : optional small model that ranks every candidate first; only its best
         ``DetectionSettings.cascade_keep`` reach ``final``
-    patches : the patch settings both models were trained with (size, depth normalisation)
+    patches : the patch settings the models were trained with (size, depth normalisation)
+    ranker : optional model fitted on detection's candidates (:mod:`mmdelm.detection.ranker`);
+        with it, a candidate's score is ``(1 - ranker_weight)`` times the final model's plus
+        ``ranker_weight`` times the ranker's
     """
 
     final: ScoringModel
     prune: ScoringModel | None = None
     patches: PatchSettings = PatchSettings()
+    ranker: ScoringModel | None = None
+    ranker_weight: float = 0.5
 
-    def stages(self) -> list[tuple[str, ScoringModel]]:
-        """(name, model) in the order they run: ``prune`` (if any), then ``final``."""
-        return ([("prune", self.prune)] if self.prune is not None else []) + [("final", self.final)]
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.ranker_weight <= 1.0:
+            raise ValueError(f"ranker_weight must be in [0, 1], got {self.ranker_weight}")
+
+    def ranking_models(self) -> list[tuple[ScoringModel, float]]:
+        """(model, weight) of the models whose weighted scores rank the final candidates."""
+        if self.ranker is None:
+            return [(self.final, 1.0)]
+        return [(self.final, 1.0 - self.ranker_weight), (self.ranker, self.ranker_weight)]
+
+    def final_inputs(self) -> tuple[str, ...]:
+        """The modalities the ranking models take, in :data:`MODALITIES` order."""
+        needed = {name for model, _ in self.ranking_models() for name in model.spec.inputs}
+        return tuple(name for name in MODALITIES if name in needed)
+
+    def rank(self, features: CandidatePatches) -> np.ndarray:
+        """(M,) float64 scores of the candidates ``features`` by :meth:`ranking_models`."""
+        return sum(weight * score_candidates(model.model, model.spec, features)
+                   for model, weight in self.ranking_models())
 
 
 def score_candidates(model: BaseModel, spec: ModelSpec, features: CandidatePatches) -> np.ndarray:

@@ -1,9 +1,10 @@
 """Detection accuracy on the cross-validation folds (Table 2), with the rectangle metric.
 
 For every fold of a split, the fold's fitted scoring model (saved by the ``cv`` stage: trained
-on the training folds' rectangles only) and a small pruning model fitted on the same rows
-detect the best grasps in each test image; the image counts as a hit when that top-1 grasp
-matches one of the image's positive rectangles (:func:`mmdelm.evaluation.detection.grasp_match`:
+on the training folds' rectangles only), a small pruning model fitted on the same rows and the
+ranker fitted on the candidates of the training images (:mod:`mmdelm.detection.ranker`,
+labelled by the training rectangles) detect the best grasps in each test image; the image counts
+as a hit when that top-1 grasp matches one of the image's positive rectangles (:func:`mmdelm.evaluation.detection.grasp_match`:
 IoU > 0.25, closing edge within 30 degrees). Accuracy per fold is the fraction of hits over the
 fold's test images, as in Lenz et al. 2015 (image-wise and object-wise). Beside it, per fold:
 hit@5 (one of the 5 best grasps after non-maximum suppression matches), the candidate recall
@@ -22,12 +23,11 @@ import numpy as np
 
 from mmdelm.data.cornell import SampleFiles, load_sample, read_background_mapping, read_rgb
 from mmdelm.detection import Candidates, DetectionSettings, Scorer, ScoringModel, detect
+from mmdelm.detection.ranker import RankerSettings, fit_ranker, mine, near_truth
 from mmdelm.evaluation.detection import MAX_ANGLE_DEG, grasp_match
-from mmdelm.evaluation.crossval import model_inputs
+from mmdelm.evaluation.crossval import model_inputs, patch_data
 from mmdelm.features.dataset import PatchSet
 from mmdelm.features.patches import PatchSettings
-from mmdelm.geometry import closing_angle_deg
-from mmdelm.models import BaseModel
 from mmdelm.models.spec import ModelSpec
 
 #: hit@k is reported for this k.
@@ -92,17 +92,11 @@ def fold_settings(settings: DetectionSettings, patches: PatchSet, train: np.ndar
 def any_match(candidates: Candidates | None, truths: np.ndarray) -> bool:
     """Whether some candidate matches one of the positive rectangles ``truths`` (R, 4, 2) by
     :func:`~mmdelm.evaluation.detection.grasp_match`. Only candidates that can match are
-    tested: closing edges within the metric's angle and centres nearer than the two rectangles'
-    half-diagonals (farther, they do not overlap)."""
+    tested (:func:`~mmdelm.detection.ranker.near_truth`), and the first match ends the search."""
     if candidates is None or len(candidates) == 0:
         return False
-    reach = 0.5 * np.hypot(candidates.size[:, 0], candidates.size[:, 1])
     for truth in np.asarray(truths, dtype=np.float64):
-        angle = closing_angle_deg(truth)
-        centre = truth.mean(axis=0)
-        d = np.abs(candidates.angle_deg - angle) % 180.0
-        near = np.minimum(d, 180.0 - d) <= MAX_ANGLE_DEG
-        near &= np.linalg.norm(candidates.centre - centre, axis=1) < reach + 0.5 * np.linalg.norm(truth[2] - truth[0])
+        near = near_truth(candidates.corners, candidates.angle_deg, truth, MAX_ANGLE_DEG)
         if any(grasp_match(candidates.corners[k], truth[None]) for k in np.flatnonzero(near)):
             return True
     return False
@@ -116,16 +110,65 @@ def pruning_model(spec: ModelSpec | None, patches: PatchSet, train: np.ndarray) 
     return ScoringModel(spec.build().fit(model_inputs(spec, patches, train), patches.label[train]), spec)
 
 
+def ranking_model(
+    spec: ModelSpec,
+    prune: ScoringModel | None,
+    patches: PatchSet,
+    train: np.ndarray,
+    samples: Mapping[int, SampleFiles],
+    patch_settings: PatchSettings,
+    settings: DetectionSettings,
+    background: Callable[[int], np.ndarray | None],
+    ranker: RankerSettings,
+    progress: Callable[[Iterable], Iterable] = lambda it: it,
+) -> ScoringModel:
+    """The ranker (:mod:`mmdelm.detection.ranker`) of ``spec`` fitted on the candidates of the
+    images of the rows ``train`` that have a labelled positive, labelled by those rows alone."""
+    positive = train[patches.label[train] == 1]
+
+    def load(image_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        sample = load_sample(samples[image_id], require_depth=True)
+        return sample.rgb, sample.depth, background(image_id)
+
+    def positives(image_id: int) -> np.ndarray:
+        return patches.corners[positive[patches.image_id[positive] == image_id]]
+
+    mined = mine(np.unique(patches.image_id[positive]).tolist(), load, positives, prune, settings, patch_settings,
+                 ranker, progress)
+    labelled = ({name: data[train] for name, data in patch_data(patches).items()}, patches.label[train])
+    return fit_ranker(spec, mined, ranker, labelled)
+
+
+def fold_scorer(
+    final: ScoringModel,
+    prune_spec: ModelSpec | None,
+    ranker: RankerSettings | None,
+    patches: PatchSet,
+    train: np.ndarray,
+    samples: Mapping[int, SampleFiles],
+    patch_settings: PatchSettings,
+    settings: DetectionSettings,
+    background: Callable[[int], np.ndarray | None],
+    progress: Callable[[Iterable], Iterable] = lambda it: it,
+) -> Scorer:
+    """A fold's :class:`~mmdelm.detection.Scorer`: its recognition model ``final`` (fitted on the
+    rows ``train``), the pruning model of ``prune_spec`` and, unless ``ranker`` is None, the
+    ranker (:func:`ranking_model`; ``progress`` wraps its images), all fitted on ``train``."""
+    prune = pruning_model(prune_spec, patches, train)
+    if ranker is None:
+        return Scorer(final, prune, patch_settings)
+    rank = ranking_model(final.spec, prune, patches, train, samples, patch_settings, settings, background, ranker,
+                         progress)
+    return Scorer(final, prune, patch_settings, rank, ranker.weight)
+
+
 def detect_fold(
     split: str,
     fold: int,
-    final: BaseModel,
-    final_spec: ModelSpec,
-    prune: ScoringModel | None,
+    scorer: Scorer,
     patches: PatchSet,
     test: np.ndarray,
     samples: Mapping[int, SampleFiles],
-    patch_settings: PatchSettings,
     settings: DetectionSettings,
     background: Callable[[int], np.ndarray | None],
     judge: Callable[[int, np.ndarray], bool] | None = None,
@@ -134,7 +177,6 @@ def detect_fold(
     """Top-1 detection of every test image of one fold that has a positive rectangle. ``test``:
     the fold's test rows of ``patches`` (their images are the test images, their positive
     rectangles the truths); ``judge(image_id, corners)``: the synthetic generator's rule, if any."""
-    scorer = Scorer(ScoringModel(final, final_spec), prune, patch_settings)
     results = []
     for image_id in progress(np.unique(patches.image_id[test]).tolist()):
         rows = test[patches.image_id[test] == image_id]
