@@ -115,7 +115,10 @@ def test_queued_experiments_reuse_the_baseline_and_run_their_own_library_code(re
     library = repo / "src" / "mmdelm" / "report" / "index.py"
     original = library.read_text()
     marker = "<!-- library of the queued experiment -->"
-    library.write_text(original.replace('    return "\\n".join(lines)\n', f'    return "{marker}\\n" + "\\n".join(lines)\n', 1))
+    # (index_markdown's return, the module's last one: the page then starts with the marker)
+    head, found, tail = original.rpartition('    return "\\n".join(lines)\n')
+    assert found
+    library.write_text(head + f'    return "{marker}\\n" + "\\n".join(lines)\n' + tail)
     assert marker in library.read_text()
     dvc(repo, "exp", "run", "--queue", "-n", "own-code", "-S", "common.lam=10")
     library.write_text(original)  # the workspace no longer has the change; the experiment does

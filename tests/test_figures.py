@@ -833,7 +833,7 @@ def test_report_stage_writes_its_declared_outputs(tmp_path):
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("config", overrides=[f"paths.data={tmp_path}/data", f"paths.metrics={tmp_path}/metrics",
                                            f"paths.reports={tmp_path}/reports", "splits.n_folds=2",
-                                           "report.n_verdict_images=2"])
+                                           "report.n_verdict_images=2", f"paths.ggcnn_results={tmp_path}/ggcnn.json"])
     patches = tiny_patches((3, 4, 2, 5, 3, 2))
     patches.save(cfg.paths.patches)
     write_images(tmp_path / "data" / "raw", np.unique(patches.image_id))
@@ -854,6 +854,11 @@ def test_report_stage_writes_its_declared_outputs(tmp_path):
     regime.assign(model=regime["model"].iloc[0], rectangles=8, train_rectangles=4).to_csv(metrics / "regime.csv",
                                                                                           index=False)
     (metrics / "download.json").write_text(json.dumps({"source": "synthetic", "counts": {"images": 6}}))
+    (tmp_path / "ggcnn.json").write_text(json.dumps({"method": "GG-CNN", "epochs": 1, "image": {
+        "folds": {"0": {"top1_metric": 40.0}}, "top1_metric": {"mean": 40.0, "std": 0.0}, "top1_graspable": 45.0,
+        "hit_at_5": 55.0}}))
+    (metrics / "detection.json").write_text(json.dumps(
+        {"image": {"acc": 50.0, "std": 0.0, "hit_at_5": 60.0, "candidate_recall": 80.0, "no_grasp": 0}}))
     detections = [{"split": "image", "fold": 0, "image_id": int(i), "object_id": 0, "hit": i % 2 == 0, "score": 0.5,
                    "hit_at_5": i % 2 == 0, "covered": i != 1, "reason": "", "n_candidates": 10, "seconds": 0.1,
                    "oracle": None,
@@ -871,6 +876,9 @@ def test_report_stage_writes_its_declared_outputs(tmp_path):
     text = (tmp_path / "reports" / "index.md").read_text()
     assert "| RGB | image | 82.50 +- 2.50 |" in text and f"({len(patches)} rectangles;" in text
     assert "| no matching candidate | 1 |" in text and "| ranked wrong | 2 |" in text and "| hit | 3 |" in text
+    # the reference detector beside ours; no rule on this data, so no graspable column of ours
+    assert "| image-wise | GG-CNN | 40.00 +- 0.00 | 40.0 | 45.00 | 55.00 |" in text
+    assert "| image-wise | ours | 50.00 +- 0.00 | |  | 60.00 |" in text
     assert not (metrics / "table1.json").exists()
 
 

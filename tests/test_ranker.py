@@ -92,7 +92,8 @@ def test_mined_images_are_a_seeded_sample_in_id_order():
     ids = list(range(50, 0, -1))
     chosen = mined_images(ids, RankerSettings(images=10, seed=1))
     assert chosen == sorted(chosen) and len(set(chosen)) == 10 and set(chosen) <= set(ids)
-    assert chosen == mined_images(ids, RankerSettings(images=10, seed=1)) != mined_images(ids, RankerSettings(images=10))
+    again, other_seed = (mined_images(ids, RankerSettings(images=10, seed=seed)) for seed in (1, 0))
+    assert chosen == again != other_seed
     assert mined_images(ids, RankerSettings(images=None)) == sorted(ids) == mined_images(ids, RankerSettings(images=99))
 
 
@@ -133,7 +134,8 @@ def test_fit_ranker_needs_both_classes_and_the_labelled_rectangles_it_asks_for()
     assert fitted.spec.params["n_hidden"] == 8 and fitted.model.n_hidden == 8
     alone = spec.replace(n_hidden=8).build().fit(np.concatenate([patches.x_depth] * 2),
                                                  np.r_[np.zeros(len(patches), int), patches.label])
-    np.testing.assert_array_equal(fitted.model.decision_function(patches.x_depth), alone.decision_function(patches.x_depth))
+    np.testing.assert_array_equal(fitted.model.decision_function(patches.x_depth),
+                                  alone.decision_function(patches.x_depth))
 
 
 def test_the_ranker_weighs_in_beside_the_recognition_model(pcd0100):

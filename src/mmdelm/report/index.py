@@ -173,8 +173,9 @@ def reference_detector_text(reference: Mapping[str, Any] | None, ours: Mapping[s
         lines.append(f"| {split}-wise | {method} | {theirs['top1_metric']['mean']:.2f} +- "
                      f"{theirs['top1_metric']['std']:.2f} | {folds} | {theirs['top1_graspable']:.2f} | "
                      f"{theirs['hit_at_5']:.2f} |")
-        lines.append(f"| {split}-wise | ours | {mine['acc']:.2f} +- {mine['std']:.2f} | | "
-                     f"{mine.get('oracle', float('nan')):.2f} | {mine['hit_at_5']:.2f} |")
+        graspable = f"{mine['oracle']:.2f}" if "oracle" in mine else ""  # (no rule on real data)
+        lines.append(f"| {split}-wise | ours | {mine['acc']:.2f} +- {mine['std']:.2f} | | {graspable} | "
+                     f"{mine['hit_at_5']:.2f} |")
         if "oracle" in mine:
             better = method if theirs["top1_graspable"] > mine["oracle"] else "ours"
             verdicts.append(f"{split}-wise: **{better}** finds a graspable top-1 more often by the generator's rule "
