@@ -1,6 +1,7 @@
 """DVC experiments on a tiny copy of this repository, as a user runs them.
 
-`dvc exp run -S` reruns exactly the stages that read the changed key; queued experiments run in
+`dvc repro` runs every stage of dvc.yaml and each writes the outputs declared for it; `dvc exp run
+-S` reruns exactly the stages that read the changed key; queued experiments run in
 their own copy of the repository with their own library code, reuse the sweep rows they share
 with the baseline, and an experiment equal to the baseline reruns nothing; a local-folder remote
 round-trips the cache. (Slow: a few pipeline runs of a few seconds each.)
@@ -16,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from tests.helpers import TINY_PROJECT, dvc, env, sh, tiny_project
 
@@ -48,15 +50,20 @@ def repo(tmp_path_factory) -> Path:
     repo = tmp_path_factory.mktemp("exp") / "repo"
     tiny_project(repo, TINY)
     ran = STAGE_RAN.findall(dvc(repo, "repro"))
-    assert "report" in ran
+    # every stage ran (and wrote every output dvc.yaml declares for it: DVC fails on a missing one)
+    assert sorted(ran) == sorted(yaml.safe_load((repo / "dvc.yaml").read_text())["stages"])
     commit(repo, "baseline results")
     return repo
 
 
-def restore_baseline(repo: Path) -> None:
-    sh(repo, "git", "checkout", "-q", "--", ".")
-    dvc(repo, "checkout", "-q")
-    assert "up to date" in dvc(repo, "status")
+def test_stages_that_run_model_kernels_record_their_seconds_and_flops(repo):
+    for name in ("cv", "sweep", "detection", "ship", "regime"):
+        record = json.loads((repo / "metrics" / f"{name}.json").read_text())
+        assert record[f"{name}_s"] > 0 and record["gflop"] > 0, (name, record)
+        # the ratio of the unrounded values; the seconds are recorded to 0.01 s (tiny stages here)
+        seconds = record[f"{name}_s"]
+        low, high = record["gflop"] / (seconds + 0.005), record["gflop"] / max(seconds - 0.005, 1e-9)
+        assert low - 0.05 <= record["gflop_per_s"] <= high + 0.05, (name, record)
 
 
 def run_queue(repo: Path, timeout: float = 600) -> dict[str, str]:
@@ -94,23 +101,11 @@ def experiments(repo: Path) -> dict[str, dict]:
     return out
 
 
-def test_a_model_key_reruns_exactly_the_stages_that_read_it(repo):
-    out = dvc(repo, "exp", "run", "-S", "common.n_hidden=30")
-    # Every model reads common.n_hidden; the data stages read no model. The sweep and the regime
-    # curve read their model's node but set n_h themselves: the sweep only adds Table 1's new
-    # point from the predictions and the regime's rows are all cached, computing nothing.
-    assert set(STAGE_RAN.findall(out)) == {"cv", "table1", "sweep", "detection", "ship", "predict_real", "regime",
-                                           "report"}
-    assert re.search(r" rows \(0 computed now, \d+ cached\)", out), out  # the sweep
-    assert re.search(r" rows \(0 computed now\) -> ", out), out  # the regime curve
-    restore_baseline(repo)
-
-
-def test_queued_experiments_reuse_the_baseline_and_run_their_own_library_code(repo):
+def test_queued_experiments_rerun_exactly_the_stages_that_read_the_key_with_their_own_library_code(repo):
     # one queue run (a worker and a copy of the repository per experiment are the slow part):
-    # one experiment equal to the baseline, and one at another lambda whose library code differs
+    # one experiment equal to the baseline, and one at another n_h whose library code differs
     # from the workspace's
-    dvc(repo, "exp", "run", "--queue", "-n", "baseline-again", "-S", "common.lam=1")
+    dvc(repo, "exp", "run", "--queue", "-n", "baseline-again", "-S", "common.n_hidden=20")
     # (a report module: the sweep's row cache is keyed by the library code the sweep loads)
     library = repo / "src" / "mmdelm" / "report" / "index.py"
     original = library.read_text()
@@ -120,19 +115,25 @@ def test_queued_experiments_reuse_the_baseline_and_run_their_own_library_code(re
     assert found
     library.write_text(head + f'    return "{marker}\\n" + "\\n".join(lines)\n' + tail)
     assert marker in library.read_text()
-    dvc(repo, "exp", "run", "--queue", "-n", "own-code", "-S", "common.lam=10")
+    dvc(repo, "exp", "run", "--queue", "-n", "own-code", "-S", "common.n_hidden=30")
     library.write_text(original)  # the workspace no longer has the change; the experiment does
     logs = run_queue(repo)
     assert sorted(logs) == ["baseline-again", "own-code"]
     exps = experiments(repo)
     assert sh(repo, "git", "show", f"{exps['own-code']['rev']}:reports/index.md").startswith(marker)
     assert marker not in library.read_text()
-    assert {name: float(exps[name]["params"]["common"]["lam"]) for name in logs} == {
-        "baseline-again": 1.0, "own-code": 10.0}
-    # lambda = 1 is the baseline: nothing to run
+    assert {name: exps[name]["params"]["common"]["n_hidden"] for name in logs} == {
+        "baseline-again": 20, "own-code": 30}
+    # n_h = 20 is the baseline: nothing to run
     assert STAGE_RAN.findall(logs["baseline-again"]) == []
-    # with lam_scope=all the sweep grid sets every lambda: all its rows are the baseline's
-    assert re.search(r" rows \(0 computed now, \d+ cached\)", logs["own-code"]), logs["own-code"]
+    # Every model reads common.n_hidden; the data stages read no model. The sweep and the regime
+    # curve read their model's node but set n_h themselves: the sweep only adds Table 1's new
+    # point from the predictions and the regime's rows are all cached, computing nothing.
+    own = logs["own-code"]
+    assert set(STAGE_RAN.findall(own)) == {"cv", "table1", "sweep", "detection", "ship", "predict_real", "regime",
+                                           "report"}, own
+    assert re.search(r" rows \(0 computed now, \d+ cached\)", own), own  # the sweep
+    assert re.search(r" rows \(0 computed now\) -> ", own), own  # the regime curve
     # `dvc exp show` lists Table 1's accuracies per experiment
     for name in logs:
         table1 = exps[name]["metrics"]["metrics/table1.json"]
