@@ -33,7 +33,6 @@ import mmdelm  # noqa: E402,F401  (before numpy: see mmdelm.OPENBLAS_THREAD_TIME
 import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
-from mmdelm.data.cornell import find_samples  # noqa: E402
 from mmdelm.detection import DetectionSettings, ScoringModel  # noqa: E402
 from mmdelm.detection.ranker import ranker_settings  # noqa: E402
 from mmdelm.evaluation import detection_cv  # noqa: E402
@@ -76,24 +75,20 @@ def main() -> None:
     patches = PatchSet.load(ROOT / cfg.paths.patches)
     train, test = fold_indices(load_splits(ROOT / cfg.paths.splits)[args.split], args.fold)
     raw = ROOT / cfg.paths.raw
-    samples = {s.image_id: s for s in find_samples(raw)}
+    images = detection_cv.LabelledImages.from_folder(patches, raw, PatchSettings.from_config(cfg.patches))
     final_spec, prune_spec = scorer_models(cfg.models, cfg.scorer)
     final = ScoringModel(fold_model(cfg, patches, train, test, args.model), final_spec)
     ranker = ranker_settings(OmegaConf.to_container(cfg.scorer, resolve=True))
     settings = detection_cv.fold_settings(
         DetectionSettings.from_config(OmegaConf.to_container(cfg.detect, resolve=True)), patches, train)
-    patch_settings = PatchSettings.from_config(cfg.patches)
-    background = detection_cv.backgrounds(raw)
     start = time.perf_counter()
-    scorer = detection_cv.fold_scorer(final, prune_spec, ranker, patches, train, samples, patch_settings, settings,
-                                      background)
+    scorer = detection_cv.fold_scorer(final, prune_spec, ranker, images, train, settings)
     fit_seconds = time.perf_counter() - start
     with_positives = np.unique(patches.image_id[test][patches.label[test] == 1])
     chosen = np.random.default_rng(args.seed).choice(with_positives, size=args.images, replace=False)
     sample_rows = test[np.isin(patches.image_id[test], chosen)]
     start = time.perf_counter()
-    results = detection_cv.detect_fold(args.split, args.fold, scorer, patches, sample_rows, samples, settings,
-                                       background, oracle(raw))
+    results = detection_cv.detect_fold(args.split, args.fold, scorer, images, sample_rows, settings, oracle(raw))
     wall = time.perf_counter() - start
     reasons = collections.Counter(r.reason for r in results if r.reason)
     n = len(results)

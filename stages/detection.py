@@ -19,11 +19,10 @@ import pandas as pd
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from mmdelm.data.cornell import find_samples
 from mmdelm.detection import DetectionSettings, ScoringModel
 from mmdelm.detection.ranker import ranker_settings
 from mmdelm.evaluation.detection_cv import (
-    backgrounds,
+    LabelledImages,
     detect_fold,
     fold_settings,
     fold_scorer,
@@ -61,9 +60,7 @@ def run(cfg: DictConfig) -> None:
     patches = PatchSet.load(cfg.paths.patches)
     splits = load_splits(cfg.paths.splits)
     raw = Path(cfg.paths.raw)
-    samples = {s.image_id: s for s in find_samples(raw)}
-    patch_settings = PatchSettings.from_config(cfg.patches)
-    background = backgrounds(raw)
+    images = LabelledImages.from_folder(patches, raw, PatchSettings.from_config(cfg.patches))
     # Synthetic data keeps each scene's geometry: the generator's own rule judges the top-1 grasps.
     judge = oracle(raw) if (raw / SCENE_FOLDER).is_dir() else None
     results = []
@@ -75,10 +72,10 @@ def run(cfg: DictConfig) -> None:
                 final = ScoringModel(load_model(fold_model_path(cfg.paths.fold_models, split, f)), final_spec)
                 searched = fold_settings(settings, patches, train)
                 scorer = fold_scorer(
-                    final, prune_spec, ranker, patches, train, samples, patch_settings, searched, background,
+                    final, prune_spec, ranker, images, train, searched,
                     progress=lambda ids: tqdm(ids, desc=f"mine ({split}-wise fold {f})", unit="image"))
                 results += detect_fold(
-                    split, f, scorer, patches, test, samples, searched, background, judge,
+                    split, f, scorer, images, test, searched, judge,
                     progress=lambda ids: tqdm(ids, desc=f"detect ({split}-wise fold {f})", unit="image"),
                 )
     summary = summarise_detection(results)
@@ -95,7 +92,7 @@ def run(cfg: DictConfig) -> None:
     with atomic_path(metrics / "detection_images.csv") as tmp:
         pd.DataFrame([r.row() for r in results]).to_csv(tmp, index=False)
     write_text(Path(cfg.paths.reports) / "table2.md", table2_markdown(
-        summary, f"Table 2: grasp detection ({cfg.data.source} data, {len(samples)} images, "
+        summary, f"Table 2: grasp detection ({cfg.data.source} data, {len(images.samples)} images, "
                  f"{cfg.scorer.model} scoring{'' if ranker is None else ' with its ranker'}, "
                  f"{cfg.scorer.prune or 'no'} pruning)"))
     for split, s in summary.items():

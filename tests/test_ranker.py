@@ -118,7 +118,7 @@ def test_mining_an_image_without_a_region_gives_nothing(pcd0100):
     rgb, depth, positives = pcd0100
     flat = np.full_like(depth, 0.7)
     mined = mine_image(rgb, flat, positives, None, COARSE, PatchSettings(), RankerSettings())
-    assert len(mined) == 0 and mined.features["depth"].shape == (0, 576)
+    assert len(mined) == 0 and mined.features == {}
 
 
 def test_fit_ranker_needs_both_classes_and_the_labelled_rectangles_it_asks_for():
@@ -130,7 +130,10 @@ def test_fit_ranker_needs_both_classes_and_the_labelled_rectangles_it_asks_for()
         fit_ranker(spec, [one_class], RankerSettings(n_hidden=8))
     with pytest.raises(ValueError, match="labelled is true but no labelled rectangles"):
         fit_ranker(spec, [one_class], RankerSettings(n_hidden=8, labelled=True))
-    fitted = fit_ranker(spec, [one_class], RankerSettings(n_hidden=8, labelled=True), (features, patches.label))
+    # (an image that gave nothing, as mine_image returns it, adds nothing)
+    nothing = MinedCandidates({}, np.zeros(0, dtype=np.int64))
+    fitted = fit_ranker(spec, [nothing, one_class], RankerSettings(n_hidden=8, labelled=True),
+                        (features, patches.label))
     assert fitted.spec.params["n_hidden"] == 8 and fitted.model.n_hidden == 8
     alone = spec.replace(n_hidden=8).build().fit(np.concatenate([patches.x_depth] * 2),
                                                  np.r_[np.zeros(len(patches), int), patches.label])
@@ -157,3 +160,18 @@ def test_the_ranker_weighs_in_beside_the_recognition_model(pcd0100):
     assert [g.to_dict() for g in weighed.grasps] == [g.to_dict() for g in alone.grasps]
     with pytest.raises(ValueError, match=r"ranker_weight must be in \[0, 1\], got -0.5"):
         Scorer(final, ranker=ranker, ranker_weight=-0.5)
+
+
+def test_a_model_of_weight_zero_is_not_evaluated():
+    patches = small_patches()
+    depth, rgb = model_spec("depth", DEPTH_ELM), model_spec("rgb", {**DEPTH_ELM, "inputs": ["rgb"]})
+    final = ScoringModel(depth.build().fit(patches.x_depth, patches.label), depth)
+    ranker = ScoringModel(rgb.build().fit(patches.x_rgb, patches.label), rgb)
+    no_rgb = CandidatePatches(np.arange(len(patches)), None, patches.x_depth)
+    weight_0 = Scorer(final, ranker=ranker, ranker_weight=0.0)
+    assert weight_0.final_inputs() == ("depth",)
+    np.testing.assert_array_equal(weight_0.rank(no_rgb), Scorer(final).rank(no_rgb))  # (the ranker needs rgb)
+    weight_1 = Scorer(final, ranker=ranker, ranker_weight=1.0)
+    assert weight_1.final_inputs() == ("rgb",)
+    with pytest.raises(ValueError, match="rgb"):
+        weight_1.rank(no_rgb)

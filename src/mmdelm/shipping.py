@@ -38,11 +38,10 @@ from typing import Any
 import numpy as np
 
 from mmdelm import __version__
-from mmdelm.data.cornell import find_samples
 from mmdelm.detection import DetectionSettings, ScoringModel
 from mmdelm.detection.ranker import RankerSettings
 from mmdelm.evaluation.crossval import model_inputs
-from mmdelm.evaluation.detection_cv import backgrounds, fold_settings, ranking_model
+from mmdelm.evaluation.detection_cv import LabelledImages, fold_settings, ranking_model
 from mmdelm.features.dataset import PatchSet
 from mmdelm.features.patches import PatchSettings
 from mmdelm.io import atomic_dir, sha256_file
@@ -141,8 +140,8 @@ def ship(
         if ranker is not None:
             assert raw is not None
             start = time.perf_counter()
-            rank = ranking_model(final, pruning, patches, rows, {s.image_id: s for s in find_samples(raw)},
-                                 PatchSettings.from_config(patches_config), settings, backgrounds(raw), ranker)
+            images = LabelledImages.from_folder(patches, raw, PatchSettings.from_config(patches_config))
+            rank = ranking_model(final, pruning, images, rows, settings, ranker)
             log.info("ranker fitted in %.1f s", time.perf_counter() - start)
             ranking = {**reference(rank.spec, final.name + RANKER_SUFFIX,
                                    rank.model.save(tmp / (final.name + RANKER_SUFFIX), metadata(rank.spec))),

@@ -107,7 +107,8 @@ def ranker_settings(scorer: Mapping[str, Any]) -> RankerSettings | None:
 @dataclass(frozen=True, eq=False)
 class MinedCandidates:
     """Labelled candidates of some images: ``features[name]`` (M, d) float32 per modality of
-    :data:`~mmdelm.detection.candidates.MODALITIES`, ``labels`` (M,) int 0/1."""
+    :data:`~mmdelm.detection.candidates.MODALITIES` (no entries when M is 0), ``labels`` (M,)
+    int 0/1."""
 
     features: dict[str, np.ndarray]
     labels: np.ndarray
@@ -164,10 +165,8 @@ def mine_image(
     :func:`candidate_labels` against its labelled positive rectangles ``positives`` (R, 4, 2).
     Images as :func:`~mmdelm.detection.detect` takes them; none when nothing is proposed."""
     proposal = propose(rgb, depth, settings, background)
-    side = patch_settings.size
     if proposal.reason:
-        return MinedCandidates({"rgb": np.zeros((0, 3 * side * side), np.float32),
-                                "depth": np.zeros((0, side * side), np.float32)}, np.zeros(0, dtype=np.int64))
+        return MinedCandidates({}, np.zeros(0, dtype=np.int64))
     candidates = proposal.candidates
     assert candidates is not None
     rows = final_rows(proposal, prune, patch_settings, settings.cascade_keep)
@@ -197,7 +196,7 @@ def fit_ranker(
     """``spec`` at ``ranker.n_hidden`` fitted on the candidates ``mined`` (and, when
     ``ranker.labelled``, on ``labelled``: features per modality and 0/1 labels of the labelled
     rectangles). ValueError unless both classes occur."""
-    parts = list(mined)
+    parts = [part for part in mined if len(part)]  # (an image with nothing proposed has no features)
     if ranker.labelled:
         if labelled is None:
             raise ValueError("scorer.ranker.labelled is true but no labelled rectangles were given")

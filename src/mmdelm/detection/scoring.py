@@ -58,10 +58,12 @@ class Scorer:
             raise ValueError(f"ranker_weight must be in [0, 1], got {self.ranker_weight}")
 
     def ranking_models(self) -> list[tuple[ScoringModel, float]]:
-        """(model, weight) of the models whose weighted scores rank the final candidates."""
+        """(model, weight) of the models whose weighted scores rank the final candidates; a
+        model of weight 0 is left out (not evaluated)."""
         if self.ranker is None:
             return [(self.final, 1.0)]
-        return [(self.final, 1.0 - self.ranker_weight), (self.ranker, self.ranker_weight)]
+        weighed = [(self.final, 1.0 - self.ranker_weight), (self.ranker, self.ranker_weight)]
+        return [(model, weight) for model, weight in weighed if weight > 0.0]
 
     def final_inputs(self) -> tuple[str, ...]:
         """The modalities the ranking models take, in :data:`MODALITIES` order."""

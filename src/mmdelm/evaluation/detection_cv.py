@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from mmdelm.data.cornell import SampleFiles, load_sample, read_background_mapping, read_rgb
+from mmdelm.data.cornell import SampleFiles, find_samples, load_sample, read_background_mapping, read_rgb
 from mmdelm.detection import Candidates, DetectionSettings, Scorer, ScoringModel, detect
 from mmdelm.detection.ranker import RankerSettings, fit_ranker, mine, near_truth
 from mmdelm.evaluation.detection import MAX_ANGLE_DEG, grasp_match
@@ -82,6 +82,35 @@ def backgrounds(raw: Path) -> Callable[[int], np.ndarray | None]:
     return lookup
 
 
+@dataclass(frozen=True, eq=False)
+class LabelledImages:
+    """The images detection runs on and what is known of them: the patch artifact ``patches``
+    (each labelled rectangle's image, label and corners), each image's files ``samples`` (by
+    image id), the ``patch_settings`` its rows were cut with and each image's empty-scene
+    image, ``background(image_id)`` (None where there is none)."""
+
+    patches: PatchSet
+    samples: Mapping[int, SampleFiles]
+    patch_settings: PatchSettings
+    background: Callable[[int], np.ndarray | None]
+
+    @classmethod
+    def from_folder(cls, patches: PatchSet, raw: Path, patch_settings: PatchSettings) -> "LabelledImages":
+        """The images of the data set folder ``raw`` (as the download stage lays it out)."""
+        return cls(patches, {s.image_id: s for s in find_samples(raw)}, patch_settings, backgrounds(raw))
+
+    def load(self, image_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """(rgb (H, W, 3) uint8, depth (H, W) float metres, background or None) of one image."""
+        sample = load_sample(self.samples[image_id], require_depth=True)
+        return sample.rgb, sample.depth, self.background(image_id)
+
+    def positives(self, rows: np.ndarray, image_id: int) -> np.ndarray:
+        """(R, 4, 2) corners of the positive rectangles of image ``image_id`` among ``rows``."""
+        patches = self.patches
+        mine = rows[patches.image_id[rows] == image_id]
+        return patches.corners[mine[patches.label[mine] == 1]]
+
+
 def fold_settings(settings: DetectionSettings, patches: PatchSet, train: np.ndarray) -> DetectionSettings:
     """``settings`` with the openings of the labelled positive rectangles among the rows ``train``
     (:meth:`~mmdelm.detection.DetectionSettings.with_openings_for`)."""
@@ -113,29 +142,21 @@ def pruning_model(spec: ModelSpec | None, patches: PatchSet, train: np.ndarray) 
 def ranking_model(
     spec: ModelSpec,
     prune: ScoringModel | None,
-    patches: PatchSet,
+    images: LabelledImages,
     train: np.ndarray,
-    samples: Mapping[int, SampleFiles],
-    patch_settings: PatchSettings,
     settings: DetectionSettings,
-    background: Callable[[int], np.ndarray | None],
     ranker: RankerSettings,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
 ) -> ScoringModel:
     """The ranker (:mod:`mmdelm.detection.ranker`) of ``spec`` fitted on the candidates of the
     images of the rows ``train`` that have a labelled positive, labelled by those rows alone."""
-    positive = train[patches.label[train] == 1]
-
-    def load(image_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        sample = load_sample(samples[image_id], require_depth=True)
-        return sample.rgb, sample.depth, background(image_id)
-
-    def positives(image_id: int) -> np.ndarray:
-        return patches.corners[positive[patches.image_id[positive] == image_id]]
-
-    mined = mine(np.unique(patches.image_id[positive]).tolist(), load, positives, prune, settings, patch_settings,
-                 ranker, progress)
-    labelled = ({name: data[train] for name, data in patch_data(patches).items()}, patches.label[train])
+    patches = images.patches
+    with_positive = np.unique(patches.image_id[train[patches.label[train] == 1]]).tolist()
+    mined = mine(with_positive, images.load, lambda image_id: images.positives(train, image_id), prune, settings,
+                 images.patch_settings, ranker, progress)
+    labelled = None
+    if ranker.labelled:
+        labelled = ({name: data[train] for name, data in patch_data(patches).items()}, patches.label[train])
     return fit_ranker(spec, mined, ranker, labelled)
 
 
@@ -143,48 +164,42 @@ def fold_scorer(
     final: ScoringModel,
     prune_spec: ModelSpec | None,
     ranker: RankerSettings | None,
-    patches: PatchSet,
+    images: LabelledImages,
     train: np.ndarray,
-    samples: Mapping[int, SampleFiles],
-    patch_settings: PatchSettings,
     settings: DetectionSettings,
-    background: Callable[[int], np.ndarray | None],
     progress: Callable[[Iterable], Iterable] = lambda it: it,
 ) -> Scorer:
     """A fold's :class:`~mmdelm.detection.Scorer`: its recognition model ``final`` (fitted on the
     rows ``train``), the pruning model of ``prune_spec`` and, unless ``ranker`` is None, the
     ranker (:func:`ranking_model`; ``progress`` wraps its images), all fitted on ``train``."""
-    prune = pruning_model(prune_spec, patches, train)
+    prune = pruning_model(prune_spec, images.patches, train)
     if ranker is None:
-        return Scorer(final, prune, patch_settings)
-    rank = ranking_model(final.spec, prune, patches, train, samples, patch_settings, settings, background, ranker,
-                         progress)
-    return Scorer(final, prune, patch_settings, rank, ranker.weight)
+        return Scorer(final, prune, images.patch_settings)
+    rank = ranking_model(final.spec, prune, images, train, settings, ranker, progress)
+    return Scorer(final, prune, images.patch_settings, rank, ranker.weight)
 
 
 def detect_fold(
     split: str,
     fold: int,
     scorer: Scorer,
-    patches: PatchSet,
+    images: LabelledImages,
     test: np.ndarray,
-    samples: Mapping[int, SampleFiles],
     settings: DetectionSettings,
-    background: Callable[[int], np.ndarray | None],
     judge: Callable[[int, np.ndarray], bool] | None = None,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
 ) -> list[ImageResult]:
     """Top-1 detection of every test image of one fold that has a positive rectangle. ``test``:
-    the fold's test rows of ``patches`` (their images are the test images, their positive
+    the fold's test rows of ``images.patches`` (their images are the test images, their positive
     rectangles the truths); ``judge(image_id, corners)``: the synthetic generator's rule, if any."""
+    patches = images.patches
     results = []
     for image_id in progress(np.unique(patches.image_id[test]).tolist()):
-        rows = test[patches.image_id[test] == image_id]
-        truths = patches.corners[rows[patches.label[rows] == 1]]
+        truths = images.positives(test, image_id)
         if len(truths) == 0:
             continue  # nothing to match: such an image is not counted (Cornell images all have positives)
-        sample = load_sample(samples[image_id], require_depth=True)
-        found = detect(sample.rgb, sample.depth, scorer, settings, top_k=HIT_AT, background=background(image_id))
+        rgb, depth, background = images.load(image_id)
+        found = detect(rgb, depth, scorer, settings, top_k=HIT_AT, background=background)
         if found.reason:
             log.warning("image %d (%s-wise fold %d): %s", image_id, split, fold, found.reason)
         corners = found.grasps[0].corners if found.grasps else np.full((4, 2), np.nan)
@@ -192,8 +207,9 @@ def detect_fold(
         oracle = None
         if judge is not None:
             oracle = bool(found.grasps) and judge(image_id, corners)
+        object_id = int(patches.object_id[test[patches.image_id[test] == image_id][0]])
         results.append(ImageResult(
-            split, fold, int(image_id), int(patches.object_id[rows[0]]), hit, np.asarray(corners, float),
+            split, fold, int(image_id), object_id, hit, np.asarray(corners, float),
             float(found.grasps[0].score) if found.grasps else float("nan"), int(found.n_candidates),
             float(found.timings["total"]), any(grasp_match(g.corners, truths) for g in found.grasps),
             any_match(found.candidates, truths), found.reason, oracle,
