@@ -70,6 +70,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
+sys.path.insert(0, str(ROOT))
 
 import mmdelm  # noqa: E402,F401  (before numpy: see mmdelm.OPENBLAS_THREAD_TIMEOUT)
 import numpy as np  # noqa: E402
@@ -79,6 +80,8 @@ from mmdelm.io import write_text  # noqa: E402
 from mmdelm.models import MMDELM, ELMClassifier  # noqa: E402
 from mmdelm.models import scratch  # noqa: E402
 from mmdelm.models.linalg.polar import DEFLATE_MAX_K  # noqa: E402
+
+from benchmarks.blas import blas_kernel  # noqa: E402
 
 N, D_RGB, D_DEPTH, L = 6400, 1728, 576, 4000
 PHASES = ("weights", "projection", "gram", "solve", "polar")
@@ -484,6 +487,7 @@ def main() -> None:
         "1.0.10 lives only in that benchmark environment, not in the project's dependencies",
         f"- machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared with other "
         f"sessions' processes); numpy {np.__version__}; env {', '.join(f'{k}={v}' for k, v in env.items())}",
+        f"- BLAS: {blas_kernel()} (`benchmarks/both_kernels.py` runs this file both ways)",
         "PEAK_LINE",
         f"- CPU taken by other processes (average cores of 2) during: peak {load_peak.cores:.2f}, PART_A, PART_B",
         "",

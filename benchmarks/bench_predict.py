@@ -10,8 +10,8 @@ same run (the floor that a faster implementation of the same models cannot go be
 issue 18's target of 0.3 s per image. ``--ranker-weight`` scores with another weight than the
 shipped one (1: the ranker alone, the recognition model not evaluated). Then the final model
 alone on every candidate (no cascade), for comparison. The BLAS library and kernel that ran
-are printed (threadpoolctl, the ``bench`` extra). Issue 19: run it as these machines set the
-environment and, for a user's machine, with ``env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE``.
+are printed (threadpoolctl, the ``bench`` extra); ``benchmarks/both_kernels.py`` runs it as these
+machines set the environment and as a user's machine has it (issue 19).
 
     python benchmarks/bench_predict.py [--model data/model/mm_delm.npz] [--every 50] [--repeats 3]
         [--ranker-weight W] [--no-comparison]
@@ -29,6 +29,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
+sys.path.insert(0, str(ROOT))
 
 import mmdelm  # noqa: E402,F401  (before numpy: see mmdelm.OPENBLAS_THREAD_TIMEOUT)
 import numpy as np  # noqa: E402
@@ -37,6 +38,8 @@ from mmdelm.data.cornell import find_samples, load_sample  # noqa: E402
 from mmdelm.detection import Scorer, detect  # noqa: E402
 from mmdelm.predict import DEFAULT_MODEL, load_shipped  # noqa: E402
 from mmdelm.profiling import executed_gflop, profile  # noqa: E402
+
+from benchmarks.blas import blas_kernel  # noqa: E402
 
 TARGET_S = 0.3  # issue 18: median seconds per image
 
@@ -77,17 +80,6 @@ def run(scorer: Scorer, settings, pictures, repeats: int) -> dict[str, list[dict
     return out
 
 
-def blas_kernel() -> str:
-    """The BLAS library numpy and scipy run and the kernel it chose (threadpoolctl)."""
-    try:
-        from threadpoolctl import threadpool_info
-    except ImportError:
-        return "(unknown: pip install -e '.[bench]' for threadpoolctl)"
-    libraries = [f"{i['internal_api']} {i['version']} ({i.get('prefix')}): {i.get('architecture')} kernel, "
-                 f"{i['num_threads']} threads" for i in threadpool_info() if i.get("user_api") == "blas"]
-    return "; ".join(libraries) or "(no BLAS library loaded)"
-
-
 def table(title: str, results: dict[str, list[dict[str, float]]], peak: float) -> list[str]:
     keys = [k for k in next(iter(results.values()))[0] if k not in ("total", "candidates", "gflop")]
     lines = [f"### {title}", "", "| images | n | candidates (median) | " + " | ".join(f"{k} (ms)" for k in keys)
@@ -126,8 +118,7 @@ def main() -> None:
         f"- command: `python benchmarks/bench_predict.py {command}`",
         f"- machine: {platform.machine()}, {os.cpu_count()} cores; float32 matmul peak (2000^3) "
         f"**{peak:.0f} GFLOP/s**; load average before: {os.getloadavg()[0]:.2f}",
-        f"- BLAS: {blas_kernel()}; OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE', '(unset)')}, "
-        f"OPENBLAS_L2_SIZE={os.environ.get('OPENBLAS_L2_SIZE', '(unset)')}",
+        f"- BLAS: {blas_kernel()}",
         f"- model: {args.model} ({shipped.metadata['model']}, n_h = {shipped.metadata['model_config']['n_hidden']}), "
         f"pruning: {shipped.metadata['prune']['model'] if shipped.metadata['prune'] else 'none'}, "
         f"ranker: {ranker['model'] + ' at weight ' + str(scorer.ranker_weight) if ranker else 'none'}; "
