@@ -2,7 +2,7 @@
 # -> sensitivity sweeps -> report. Each stage is `python -m stages.<name>` on params.yaml
 # (conf/ composed by Hydra; `dvc exp run -S` recomposes it) and lists the params it reads and, as
 # its first deps, every project file it imports (written by `python -m stages.dvcyaml`; run it
-# after changing imports). tests/test_dvc_deps.py checks both.
+# after changing imports). tests/stages/test_dvc_deps.py checks both.
 vars:
   - hydra: >-
       --config-dir=. --config-name=params hydra.run.dir=. hydra.output_subdir=null
@@ -132,7 +132,7 @@ stages:
   # Every model of `models` (one conf/models/<name>.yaml each; Table 1's rows), fitted together
   # fold by fold so that shared pieces are computed once. A stage that builds models from their
   # `_target_` depends on the whole src/mmdelm/models/ folder, where model classes live, and on
-  # the `models` node (or the one model it reads); tests/test_dvc_deps.py checks every stage's
+  # the `models` node (or the one model it reads); tests/stages/test_dvc_deps.py checks every stage's
   # params against what its module reads.
   cv:
     cmd: python -m stages.cv ${hydra}

@@ -10,11 +10,13 @@ the way (``import mmdelm.models.linalg`` runs ``mmdelm/__init__.py`` and
 ``mmdelm/models/__init__.py``). Only the code deps are rewritten; the data deps, outs and params
 stay as written. Imports by computed name (``importlib``, ``__import__``, Hydra's
 ``instantiate``) cannot be followed statically: a file in a closure that uses one is an error,
-but for the one home of such imports, :mod:`mmdelm.models.spec`, which builds a model from the
-``_target_`` of its config and refuses any outside ``mmdelm.models``: a stage whose closure
-holds it depends on the whole folder ``src/mmdelm/models/`` instead of its files, so a model a
-user adds there (a new file, no other edit) is a code dep of every stage that may build it.
-tests/test_dvc_deps.py fails while dvc.yaml differs from what this writes, and checks each
+but for the two homes of such imports (:data:`DYNAMIC_IMPORT_HOMES`): :mod:`mmdelm.models.spec`,
+which builds a model from the ``_target_`` of its config and refuses any outside
+``mmdelm.models``, and :mod:`mmdelm.models._base`, which looks a model file's class up in the
+modules of ``mmdelm.models``. A stage whose closure holds either depends on the whole folder
+``src/mmdelm/models/`` instead of its files, so a model a user adds there (a new file, no other
+edit) is a code dep of every stage that may build or load it.
+tests/stages/test_dvc_deps.py fails while dvc.yaml differs from what this writes, and checks each
 stage's params against the config keys its module reads (:func:`config_reads`).
 """
 
@@ -38,7 +40,12 @@ PACKAGES = {"stages": ROOT / "stages", "mmdelm": ROOT / "src" / "mmdelm"}
 DYNAMIC_IMPORTS = frozenset({"import_module", "__import__", "instantiate", "spec_from_file_location"})
 #: Files that may import by computed name -> the folder every such import stays in (a stage
 #: whose closure holds the file depends on that folder whole).
-DYNAMIC_IMPORT_HOMES = {ROOT / "src" / "mmdelm" / "models" / "spec.py": ROOT / "src" / "mmdelm" / "models"}
+DYNAMIC_IMPORT_HOMES = {
+    # a model's class from its config's _target_ (refused outside mmdelm.models)
+    ROOT / "src" / "mmdelm" / "models" / "spec.py": ROOT / "src" / "mmdelm" / "models",
+    # a model file's class, looked up in the modules of mmdelm.models (a user's model)
+    ROOT / "src" / "mmdelm" / "models" / "_base.py": ROOT / "src" / "mmdelm" / "models",
+}
 DVC_YAML = ROOT / "dvc.yaml"
 STAGE_CMD = re.compile(r"^python -m ([\w.]+)")
 CODE_DEP = re.compile(r"^ {6}- (?:stages|src)/\S+\s*(?:#.*)?$")
@@ -211,7 +218,7 @@ def code_deps(module: str) -> list[str]:
     repository root, the stages' own package (``stages/``) first; the files of a folder of
     :data:`DYNAMIC_IMPORT_HOMES` as that folder, where the closure holds its home."""
     closure = import_closure(module)
-    folders = [folder for home, folder in DYNAMIC_IMPORT_HOMES.items() if home in closure]
+    folders = sorted({folder for home, folder in DYNAMIC_IMPORT_HOMES.items() if home in closure})
     kept = [path for path in closure if not any(path.is_relative_to(folder) for folder in folders)]
     deps = [path.relative_to(ROOT).as_posix() for path in [*kept, *folders]]
     return sorted(deps, key=lambda f: (not f.startswith("stages/"), f))

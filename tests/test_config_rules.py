@@ -220,7 +220,7 @@ def _run_in_process(module: str, overrides: list[str], monkeypatch) -> int | str
      "config: models.mm_delm._target_ = 'os.system': expected the dotted name of a model class in mmdelm.models"),
     ("stages.cv", "+models.rgb.bogus=1", "config: models.rgb.bogus: not a parameter of mmdelm.models.deep.DeepELM"),
     # the settings the library refuses (stages/_checked.py), before any work too
-    ("stages.detection", "scorer.ranker.images=0", "config: scorer.ranker.images = 0: expected an integer >= 1"),
+    ("stages.detection", "scorer.ranker.images=0", "config: scorer.ranker.images must be an int >= 1, got 0"),
     ("stages.ship", "scorer.ranker.positive_iou=0.1",
      "config: scorer.ranker: negative_iou (0.25) must be below positive_iou (0.1)"),
     ("stages.ship", "+scorer.ranker.colour=1", "config: scorer.ranker: unknown keys ['colour']"),

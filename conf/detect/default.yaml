@@ -1,5 +1,5 @@
 # Grasp detection (issue 9; mmdelm.detection.DetectionSettings holds the same defaults and
-# documents each one; tests/test_detection.py checks that they agree).
+# documents each one; tests/detection/test_detection.py checks that they agree).
 # Object region: table surface fitted to depth, pixels in front of it, largest (colour-confirmed) component.
 surface_degree: 3          # polynomial in pixel coordinates (the real Cornell table is not a plane in 3-D)
 surface_sample_px: 2000    # pixels sampled for the table fit

@@ -16,6 +16,22 @@ def check_int(value: Any, what: str, minimum: int) -> int:
     return int(value)
 
 
+def check_real(value: Any, what: str, low: float, high: float) -> float:
+    """``value`` as a float in [``low``, ``high``]; ValueError for anything else (bools included)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not low <= value <= high:
+        raise ValueError(f"{what} must be a number in [{low:g}, {high:g}], got {value!r}")
+    return float(value)
+
+
+def check_keys(config: Any, known: Any, what: str) -> None:
+    """ValueError naming the keys of the mapping ``config`` that are not ``known`` (a typo in a
+    config node must not be ignored)."""
+    unknown = sorted(set(config) - set(known))
+    if unknown:
+        raise ValueError(f"{what}: unknown keys {unknown}; expected some of {sorted(known)}")
+
+
 def check_lam(lam: Any, what: str = "lam") -> float | None:
     """A ridge lambda: a positive number, None for inf (the pseudo-inverse of eq. 6)."""
     if lam is None:

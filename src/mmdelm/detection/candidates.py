@@ -15,7 +15,7 @@ Why the features equal :func:`~mmdelm.features.patches.extract_patch`'s for the 
 the canvas is placed so that every crop starts at a whole canvas pixel and the rectangle's
 sides are whole pixels. ``extract_patch`` warps with the rectangle's crop affine ``[R | t]``;
 the canvas warp is ``[R | t + o]`` for an integer offset ``o``, and OpenCV's warp of a shifted
-matrix samples exactly the shifted pixels (tests/test_detection.py checks it on the real
+matrix samples exactly the shifted pixels (tests/detection/test_detection.py checks it on the real
 pcd0100). The only difference is that each candidate's ``R`` and ``t`` are recomputed from its
 corners (float64 rounding, ~1e-13 px), far below the resolution of OpenCV's interpolation; the
 test measures the largest difference (0 on pcd0100) and allows 1e-6 (float32 rounding).

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from mmdelm.checks import check_int, check_keys, check_real
 from mmdelm.detection.candidates import MODALITIES, cut_patches
 from mmdelm.detection.detector import final_rows, propose
 from mmdelm.detection.scoring import LABELS, ScoringModel
@@ -61,22 +62,11 @@ class RankerSettings:
     weight: float = 0.5
 
     def __post_init__(self) -> None:
-        def integer(name: str, minimum: int) -> None:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-                raise ValueError(f"scorer.ranker.{name} = {value!r}: expected an integer >= {minimum}")
-
-        def fraction(name: str, high: float) -> None:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= high:
-                raise ValueError(f"scorer.ranker.{name} = {value!r}: expected a number in [0, {high:g}]")
-
-        integer("n_hidden", 1)
-        integer("seed", 0)
-        if self.images is not None:
-            integer("images", 1)
+        for name, minimum in (("n_hidden", 1), ("seed", 0), ("images", 1)):
+            if name != "images" or self.images is not None:
+                check_int(getattr(self, name), f"scorer.ranker.{name}", minimum)
         for name, high in (("positive_iou", 1.0), ("negative_iou", 1.0), ("max_angle_deg", 90.0), ("weight", 1.0)):
-            fraction(name, high)
+            check_real(getattr(self, name), f"scorer.ranker.{name}", 0.0, high)
         if self.negative_iou >= self.positive_iou:
             raise ValueError(f"scorer.ranker: negative_iou ({self.negative_iou}) must be below positive_iou "
                              f"({self.positive_iou}), or no candidate is left out between them")
@@ -86,10 +76,7 @@ class RankerSettings:
     @classmethod
     def from_config(cls, config: Mapping[str, Any]) -> "RankerSettings":
         """From the ``scorer.ranker`` node; ValueError naming an unknown key or a bad value."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(config) - known)
-        if unknown:
-            raise ValueError(f"scorer.ranker: unknown keys {unknown}; expected some of {sorted(known)}")
+        check_keys(config, [f.name for f in fields(cls)], "scorer.ranker")
         return cls(**dict(config))
 
 

@@ -1,7 +1,7 @@
 """Every knob of grasp detection in one dataclass, :class:`DetectionSettings`.
 
 The Hydra config group ``conf/detect`` holds the same defaults (``conf/detect/default.yaml``;
-tests/test_detection.py checks that the two agree); :meth:`DetectionSettings.from_config`
+tests/detection/test_detection.py checks that the two agree); :meth:`DetectionSettings.from_config`
 builds the settings from it.
 """
 
@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from mmdelm.checks import check_keys
 from mmdelm.geometry import MIN_SIDE_PX
 
 
@@ -139,9 +140,6 @@ class DetectionSettings:
 
         ValueError naming any key that is not a field, so a typo in a config is not ignored.
         """
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(config) - names)
-        if unknown:
-            raise ValueError(f"unknown detection settings {unknown}; known: {sorted(names)}")
+        check_keys(config, [f.name for f in fields(cls)], "detect")
         values = {k: tuple(v) if isinstance(v, (list, tuple)) else v for k, v in config.items()}
         return cls(**values)

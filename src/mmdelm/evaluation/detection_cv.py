@@ -107,8 +107,8 @@ class LabelledImages:
     def positives(self, rows: np.ndarray, image_id: int) -> np.ndarray:
         """(R, 4, 2) corners of the positive rectangles of image ``image_id`` among ``rows``."""
         patches = self.patches
-        mine = rows[patches.image_id[rows] == image_id]
-        return patches.corners[mine[patches.label[mine] == 1]]
+        own = rows[patches.image_id[rows] == image_id]
+        return patches.corners[own[patches.label[own] == 1]]
 
 
 def fold_settings(settings: DetectionSettings, patches: PatchSet, train: np.ndarray) -> DetectionSettings:
@@ -195,7 +195,8 @@ def detect_fold(
     patches = images.patches
     results = []
     for image_id in progress(np.unique(patches.image_id[test]).tolist()):
-        truths = images.positives(test, image_id)
+        own = test[patches.image_id[test] == image_id]  # the image's test rows
+        truths = images.positives(own, image_id)
         if len(truths) == 0:
             continue  # nothing to match: such an image is not counted (Cornell images all have positives)
         rgb, depth, background = images.load(image_id)
@@ -207,7 +208,7 @@ def detect_fold(
         oracle = None
         if judge is not None:
             oracle = bool(found.grasps) and judge(image_id, corners)
-        object_id = int(patches.object_id[test[patches.image_id[test] == image_id][0]])
+        object_id = int(patches.object_id[own[0]])
         results.append(ImageResult(
             split, fold, int(image_id), object_id, hit, np.asarray(corners, float),
             float(found.grasps[0].score) if found.grasps else float("nan"), int(found.n_candidates),

@@ -7,13 +7,25 @@ No scikit-learn dependency. The contract follows ``sklearn.base.BaseEstimator``:
   reported by ``fit``);
 * fitted state lives in attributes ending with ``_``;
 * ``get_params()`` / ``set_params(**p)`` / ``clone(est)``.
+
+Persistence (:meth:`BaseModel.save`, :func:`load_model`): a model file holds the class name, the
+parameters and the fitted state. The library's classes write their state in a schema of their
+own (:data:`mmdelm.models._format.SCHEMAS`). Any other subclass, such as a user's model in a
+module of :mod:`mmdelm.models`, is saved as its fitted attributes, with nothing to implement:
+every public attribute whose name ends in ``_`` must be a JSON value (a number, string, bool,
+null, or a list of them), a numeric or string array, or a fitted model (saved the same way,
+nested). Loading imports the modules of :mod:`mmdelm.models` to find a class it does not know.
 """
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import json
+import logging
 import os
+import pkgutil
+import sys
 import zipfile
 import zlib
 from collections.abc import Mapping, Sequence
@@ -23,7 +35,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..io import atomic_path
-from ._format import FORMAT_1, ModelFileError, check_file
+from ._format import FORMAT_1, PARAM, ModelFileError, check_file
 from .linalg.common import float_dtype
 
 __all__ = [
@@ -45,6 +57,8 @@ __all__ = [
 FORMAT = FORMAT_1
 
 _REGISTRY: dict[str, type["BaseModel"]] = {}
+
+log = logging.getLogger(__name__)
 
 
 class NotFittedError(ValueError, AttributeError):
@@ -144,11 +158,18 @@ class BaseModel:
     # -- persistence ------------------------------------------------------------------------
 
     def _get_state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        """(JSON-able fitted scalars, arrays) of a fitted model."""
-        raise NotImplementedError
+        """(JSON-able fitted scalars, arrays) of a fitted model: by default its fitted
+        attributes (the module docstring); the library's classes write their own schema."""
+        return _attributes_state(self)
 
     def _set_state(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
-        raise NotImplementedError
+        """Restore what :meth:`_get_state` wrote (checked against the schema before)."""
+        for name, value in meta["attributes"].items():
+            setattr(self, name, value)
+        for name in meta["arrays"]:
+            setattr(self, name, arrays[name])
+        for name, entry in meta["models"].items():
+            setattr(self, name, build_part(entry, sub_state(name, arrays)))
 
     def save(self, path: str | os.PathLike[str], metadata: Mapping[str, Any] | None = None) -> Path:
         """Write the fitted model to ONE ``.npz`` file atomically (arrays + JSON description in a
@@ -192,6 +213,60 @@ def _jsonable_params(params: dict[str, Any]) -> dict[str, Any]:
             v = list(v)
         out[k] = v
     return out
+
+
+def _attributes_state(model: BaseModel) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The generic state of ``model``: ``{"attributes", "arrays", "models"}`` (the module
+    docstring; its schema is :func:`mmdelm.models._format.attributes_schema`)."""
+    attributes: dict[str, Any] = {}
+    names: list[str] = []
+    models: dict[str, Any] = {}
+    arrays: dict[str, np.ndarray] = {}
+    for name, value in sorted(vars(model).items()):
+        if name.startswith("_") or not name.endswith("_"):
+            continue
+        where = f"{type(model).__name__}.{name}"
+        if isinstance(value, BaseModel):
+            value._check_fitted()
+            models[name], sub = part_state(value)
+            arrays.update(prefixed(name, sub))
+        elif isinstance(value, np.ndarray):
+            if value.dtype.kind not in "biufU":
+                raise ValueError(f"{where} is a {value.dtype} array: a saved array must hold numbers or strings")
+            names.append(name)
+            arrays[name] = value
+        else:
+            value = _plain(value)
+            if not PARAM.test(value):
+                raise ValueError(f"{where} is a {type(value).__name__}: a fitted attribute must be a number, "
+                                 "string, bool, null, a list of them, an array or a fitted model to be saved")
+            attributes[name] = value
+    return {"attributes": attributes, "arrays": names, "models": models}, arrays
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with numpy scalars as Python ones and tuples as lists, at any depth."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def part_state(part: BaseModel) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The ``{"class", "params", "state"}`` entry of the fitted model ``part``, and its arrays:
+    how a model inside another is saved."""
+    meta, arrays = part._get_state()
+    return {"class": type(part).__name__, "params": _jsonable_params(part.get_params()), "state": meta}, arrays
+
+
+def build_part(entry: dict[str, Any], arrays: dict[str, np.ndarray]) -> BaseModel:
+    """The model of a checked ``{"class", "params", "state"}`` entry and its arrays (what
+    :func:`part_state` wrote)."""
+    cls = _REGISTRY[entry["class"]]
+    part = cls(**_restore_params(cls, entry["params"]))
+    part._set_state(entry["state"], arrays)
+    return part
 
 
 def _restore_params(cls: type[BaseModel], params: dict[str, Any]) -> dict[str, Any]:
@@ -281,13 +356,39 @@ def _read_model_file(path: str | os.PathLike[str]) -> tuple[dict[str, Any], dict
         doc = json.loads(str(meta[()]))
     except ValueError as exc:
         raise ModelFileError(f"{path}: corrupt mmdelm model file (__meta__ is not JSON: {exc})") from None
-    check_file(path, doc, arrays, _param_names)
+    check_file(path, doc, arrays, _param_names, _lineage)
     return doc, arrays
 
 
+def _registered(cls: str) -> type[BaseModel] | None:
+    """The model class named ``cls``; a name not registered yet imports every module of
+    :mod:`mmdelm.models` once (a user's model is defined in one: nothing may have imported it)."""
+    global _imported_all
+    if cls not in _REGISTRY and not _imported_all:
+        _imported_all = True
+        package = sys.modules[__package__]
+        for info in pkgutil.walk_packages(package.__path__, package.__name__ + "."):
+            try:
+                importlib.import_module(info.name)
+            except Exception as exc:  # noqa: BLE001 - a broken user module must not break loading others
+                log.warning("cannot import %s (%s: %s)", info.name, type(exc).__name__, exc)
+    return _REGISTRY.get(cls)
+
+
+_imported_all = False
+
+
 def _param_names(cls: str) -> list[str] | None:
-    """The constructor parameters of the registered model class ``cls`` (None if unknown)."""
-    return _REGISTRY[cls]._get_param_names() if cls in _REGISTRY else None
+    """The constructor parameters of the model class ``cls`` (None if unknown)."""
+    found = _registered(cls)
+    return None if found is None else found._get_param_names()
+
+
+def _lineage(cls: str) -> list[tuple[str, bool]]:
+    """``(name, defines _get_state)`` of each class in the MRO of the known model class ``cls``,
+    up to :class:`BaseModel`: what chooses the schema of its state."""
+    mro = _REGISTRY[cls].__mro__
+    return [(k.__name__, "_get_state" in vars(k)) for k in mro[: mro.index(BaseModel) + 1]]
 
 
 def load_model_with_metadata(path: str | os.PathLike[str]) -> tuple[BaseModel, dict[str, Any]]:
@@ -295,10 +396,8 @@ def load_model_with_metadata(path: str | os.PathLike[str]) -> tuple[BaseModel, d
     for a file saved without). FileNotFoundError, or :class:`ModelFileError` naming the file
     and what is wrong with it, whatever is wrong inside."""
     doc, arrays = _read_model_file(path)
-    cls = _REGISTRY[doc["class"]]
-    model = cls(**_restore_params(cls, doc["params"]))
     try:
-        model._set_state(doc["state"], arrays)
+        model = build_part(doc, arrays)
     except ValueError as exc:  # what the schema cannot see: e.g. pieces that are not the params' plan
         raise ModelFileError(f"{path}: {' '.join(str(exc).split())}") from None
     return model, doc.get("metadata", {})

@@ -4,9 +4,11 @@ A model file (:func:`mmdelm.models._base.save_model`) is an npz archive: ``__met
 string array holding a JSON description, and the model's arrays. In format ``mmdelm.models/1``
 the description is ``{"format", "class", "params", "state"}`` and, optionally, ``"metadata"``
 (a JSON object). ``params`` are exactly the class's constructor parameters. ``state`` follows
-the class's schema in :data:`SCHEMAS`: scalars in the JSON, arrays in the archive under the
+the class's schema in :data:`SCHEMAS` (that of the nearest class in its MRO that has one, or, for
+a class that inherits ``BaseModel``'s own ``_get_state``, :func:`attributes_schema`: a user's
+model saved as its fitted attributes): scalars in the JSON, arrays in the archive under the
 part's prefix; parts nest (a stack's layers, a classifier's readout, a deep model's pieces and
-readout). Every array belongs to exactly one part and has the dtype and shape its schema
+readout, a user's model's fitted models). Every array belongs to exactly one part and has the dtype and shape its schema
 derives from the JSON (so the shapes chain: a layer's input is the previous layer's output);
 every float is finite.
 
@@ -27,6 +29,8 @@ __all__ = ["ModelFileError", "check_file", "SCHEMAS"]
 
 #: Class name -> its constructor parameter names (the model registry of :mod:`._base`).
 ParamNames = Callable[[str], Sequence[str] | None]
+#: Known class name -> ``(name, defines _get_state)`` of each class of its MRO up to BaseModel.
+Lineage = Callable[[str], Sequence[tuple[str, bool]]]
 
 
 class ModelFileError(ValueError):
@@ -97,11 +101,22 @@ def _keys(where: str, entry: Any, required: Sequence[str], optional: Sequence[st
 class _Archive:
     """The arrays of one file, the schemas of its format version, and which arrays a part claimed."""
 
-    def __init__(self, arrays: Mapping[str, np.ndarray], schemas: Mapping[str, "Part"], param_names: ParamNames):
+    def __init__(self, arrays: Mapping[str, np.ndarray], schemas: Mapping[str, "Part"], param_names: ParamNames,
+                 lineage: Lineage):
         self.arrays = arrays
         self.schemas = schemas
         self.param_names = param_names
+        self.lineage = lineage
         self.claimed: set[str] = set()
+
+    def schema(self, cls: str) -> "Part | None":
+        """The schema of the state of the known class ``cls`` (None: it has none)."""
+        for name, defines_state in self.lineage(cls):
+            if name in self.schemas:
+                return self.schemas[name]
+            if defines_state:
+                return attributes_schema if name == "BaseModel" else None
+        return None
 
     def array(self, where: str, name: str, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
         """The array ``name``, claimed; _Bad unless it has ``dtype`` ("labels": sorted unique
@@ -118,9 +133,24 @@ class _Archive:
             wanted = dtype
         if not ok or arr.shape != shape:
             raise _Bad(f"{where}: array {name!r} is {arr.dtype} {arr.shape}, expected {wanted} {shape}")
-        if arr.dtype.kind == "f" and not np.isfinite(arr).all():
-            raise _Bad(f"{where}: array {name!r} holds {np.count_nonzero(~np.isfinite(arr))} NaN or infinite values")
+        _finite(where, name, arr)
         return arr
+
+    def any_array(self, where: str, name: str) -> np.ndarray:
+        """The array ``name``, claimed; _Bad unless it holds numbers or strings."""
+        if name not in self.arrays:
+            raise _Bad(f"{where}: array {name!r} is missing")
+        self.claimed.add(name)
+        arr = self.arrays[name]
+        if arr.dtype.kind not in "biufU":
+            raise _Bad(f"{where}: array {name!r} is {arr.dtype}, expected numbers or strings")
+        _finite(where, name, arr)
+        return arr
+
+
+def _finite(where: str, name: str, arr: np.ndarray) -> None:
+    if arr.dtype.kind == "f" and not np.isfinite(arr).all():
+        raise _Bad(f"{where}: array {name!r} holds {np.count_nonzero(~np.isfinite(arr))} NaN or infinite values")
 
 
 def _params(archive: _Archive, where: str, cls: str, params: Any) -> dict[str, Any]:
@@ -239,14 +269,54 @@ def _classifier(archive: _Archive, where: str, params: dict[str, Any], state: An
     return n_in, n_out
 
 
-def _part(archive: _Archive, where: str, entry: Any, prefix: str, classes: Sequence[str]) -> tuple[int, int]:
-    """A nested ``{"class", "params", "state"}`` part of one of ``classes``."""
+def _part(archive: _Archive, where: str, entry: Any, prefix: str, classes: Sequence[str] | None) -> tuple[int, int]:
+    """A nested ``{"class", "params", "state"}`` part of one of ``classes`` (None: of any model
+    class)."""
     _keys(where, entry, ["class", "params", "state"])
-    cls = entry["class"]
-    if cls not in classes:
+    cls = TEXT.check(f"{where}.class", entry["class"])
+    if classes is not None and cls not in classes:
         raise _Bad(f"{where}.class: expected {' or '.join(map(repr, classes))}, got {cls!r}")
     params = _params(archive, f"{where}.params", cls, entry["params"])
-    return archive.schemas[cls](archive, f"{where}.state", params, entry["state"], prefix)
+    return _schema(archive, where, cls)(archive, f"{where}.state", params, entry["state"], prefix)
+
+
+def _schema(archive: _Archive, where: str, cls: str) -> Part:
+    schema = archive.schema(cls)
+    if schema is None:
+        raise _Bad(f"{where}.class: no schema for {cls!r} (it writes a state of its own: give it one in "
+                   "mmdelm.models._format.SCHEMAS, or let it inherit BaseModel's)")
+    return schema
+
+
+#: What may name a saved fitted attribute: public, ending in "_" (set on the model when loaded).
+ATTRIBUTE = Value("a public attribute name ending in '_'",
+                  lambda v: isinstance(v, str) and v.isidentifier() and not v.startswith("_") and v.endswith("_"))
+ATTRIBUTES = Value("a list of public attribute names ending in '_'",
+                   lambda v: isinstance(v, list) and all(ATTRIBUTE.test(x) for x in v))
+
+
+def attributes_schema(archive: _Archive, where: str, params: dict[str, Any], state: Any, prefix: str) -> tuple[int, int]:
+    """A class that inherits ``BaseModel``'s ``_get_state`` (a user's model): its fitted
+    attributes, ``attributes`` (name -> JSON value), ``arrays`` (names, each an array under the
+    prefix) and ``models`` (name -> a nested part, its arrays under ``<prefix><name>.``), every name
+    once. Its widths are not known (0, 0): no schema chains it to another part."""
+    _keys(where, state, ["attributes", "arrays", "models"])
+    attributes = OBJECT.check(f"{where}.attributes", state["attributes"])
+    arrays = ATTRIBUTES.check(f"{where}.arrays", state["arrays"])
+    models = OBJECT.check(f"{where}.models", state["models"])
+    names = [*attributes, *arrays, *models]
+    for name in names:
+        ATTRIBUTE.check(f"{where}: attribute {name!r}", name)
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise _Bad(f"{where}: attributes {twice} are saved more than once")
+    for name, value in attributes.items():
+        PARAM.check(f"{where}.attributes.{name}", value)
+    for name in arrays:
+        archive.any_array(where, prefix + name)
+    for name, entry in models.items():
+        _part(archive, f"{where}.models.{name}", entry, f"{prefix}{name}.", None)
+    return 0, 0
 
 
 def _deep(archive: _Archive, where: str, params: dict[str, Any], state: Any, prefix: str) -> tuple[int, int]:
@@ -294,23 +364,21 @@ SCHEMAS: dict[str, dict[str, Part]] = {
 }
 
 
-def check_file(path: Any, doc: Any, arrays: Mapping[str, np.ndarray], param_names: ParamNames) -> None:
+def check_file(path: Any, doc: Any, arrays: Mapping[str, np.ndarray], param_names: ParamNames,
+               lineage: Lineage) -> None:
     """ModelFileError naming ``path`` unless ``doc`` (the parsed ``__meta__``) and ``arrays``
     (every other member) are a model file of a version in :data:`SCHEMAS`."""
     found = doc.get("format") if isinstance(doc, dict) else None
     if found not in SCHEMAS:
         raise ModelFileError(f"{path}: unsupported format {found!r} (expected {' or '.join(map(repr, SCHEMAS))})")
-    archive = _Archive(arrays, SCHEMAS[found], param_names)
+    archive = _Archive(arrays, SCHEMAS[found], param_names, lineage)
     try:
         _keys("description", doc, ["format", "class", "params", "state"], ["metadata"])
         cls = TEXT.check("class", doc["class"])
         if "metadata" in doc:
             OBJECT.check("metadata", doc["metadata"])
         params = _params(archive, "params", cls, doc["params"])
-        schema = archive.schemas.get(cls)
-        if schema is None:
-            raise _Bad(f"class: no {found} schema for {cls!r}")
-        schema(archive, "state", params, doc["state"], "")
+        _schema(archive, "description", cls)(archive, "state", params, doc["state"], "")
         junk = sorted(set(arrays) - archive.claimed)
         if junk:
             raise _Bad(f"members {junk} belong to no part of the {cls}")

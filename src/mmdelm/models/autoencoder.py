@@ -11,7 +11,6 @@ from typing import Any
 import numpy as np
 
 from ..checks import check_choice, check_int, check_lam
-from . import scratch
 from ._base import (
     BaseModel,
     _jsonable_params,
@@ -199,7 +198,6 @@ class ELMAutoEncoder(BaseModel):
         A, b = _layer_weights(seed, self.name, self.layer_index, d, L, self.weights, self.bias,
                               float(self.weight_scale), dtype)
         H = hidden_layer(X, A, b)
-        scratch.give(A)  # (unless reuse_random_weights keeps it: then read-only, left alone)
         del A
         system = None
         if with_system and solver == "ridge" and lam is not None:
@@ -382,8 +380,6 @@ class ELMAEStack(BaseModel):
         H = X
         for i, layer in enumerate(layers):
             code = layer.fit_start(start) if i == 0 and start is not None else layer.fit_transform(H)
-            if i > 0:
-                scratch.give(H)  # (a code between two layers: this fit's own)
             H = code
             del code
         self.seed_ = layers[0].random_state

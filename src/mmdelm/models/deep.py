@@ -17,13 +17,13 @@ from typing import Any
 import numpy as np
 
 from ..checks import check_int, check_lam
-from . import scratch
 from ._base import (
     BaseModel,
-    _jsonable_params,
     as_modalities,
+    build_part,
     check_array,
     check_labels,
+    part_state,
     prefixed,
     resolve_seed,
     sub_state,
@@ -142,8 +142,6 @@ class _DeepBase(ReadoutPredictor, BaseModel):
         y = _labels(y, np.shape(mods[0])[0])
         H = run_plan(pieces, self._as_dtype(mods), fit=True)
         readout = self.make_readout().fit(H, y)
-        if pieces[-1].stack is not None or pieces[-1].standardizer is not None:  # (not a model input)
-            scratch.give(H)
         del H
         return self.adopt(pieces, readout, [int(np.shape(M)[1]) for M in mods], seed)
 
@@ -186,20 +184,13 @@ class _DeepBase(ReadoutPredictor, BaseModel):
         if part is None:
             meta[key] = None
             return
-        m, a = part._get_state()
-        meta[key] = {"class": type(part).__name__, "params": _jsonable_params(part.get_params()), "state": m}
+        meta[key], a = part_state(part)
         arrays.update(prefixed(key, a))
 
     @staticmethod
     def _get(meta: dict[str, Any], arrays: dict[str, np.ndarray], key: str) -> Any:
-        entry = meta[key]
-        if entry is None:
-            return None
-        cls = {"Standardizer": Standardizer, "ELMAEStack": ELMAEStack, "RidgeReadout": RidgeReadout}[entry["class"]]
-        params = {k: (tuple(v) if isinstance(v, list) else v) for k, v in entry["params"].items()}
-        part = cls(**params)
-        part._set_state(entry["state"], sub_state(key, arrays))
-        return part
+        entry = meta[key]  # (the schema admits only a Standardizer, ELMAEStack or RidgeReadout here)
+        return None if entry is None else build_part(entry, sub_state(key, arrays))
 
     def _get_state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         meta: dict[str, Any] = {"seed": self.seed_, "n_features_in": list(self.n_features_in_),

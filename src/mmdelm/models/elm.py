@@ -361,11 +361,8 @@ class ELMClassifier(ReadoutPredictor, BaseModel):
             finally:
                 A, b = future.result()
         H = hidden_layer(Xs, A, b)
-        if std is not None:
-            scratch.give(Xs)  # (the standardised copy is this fit's own)
         del Xs
         readout._fit_valid(H, y)  # H = g(X A + b) of the validated X: finite
-        scratch.give(H)
         del H
         self.seed_ = seed
         self.standardizer_ = std

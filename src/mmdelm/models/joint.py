@@ -15,7 +15,7 @@ is identified by its inputs and its parameters (name, seed, layer index, sizes, 
 options), so two models that contain the same unit compute the same code, and it is computed
 once: MM-DELM's RGB branch is the RGB-only network's first ``k1`` layers, its depth branch the
 depth-only network's. Every model still gets exactly the predictions it gets when fitted alone
-(tests/test_joint.py checks it bit for bit), because the one-layer units compose into the
+(tests/models/test_joint.py checks it bit for bit), because the one-layer units compose into the
 stacks bit for bit. Memory: a code (train and test rows) is kept only while a unit or readout
 still needs it.
 """

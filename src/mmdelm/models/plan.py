@@ -47,8 +47,6 @@ class Piece:
         if self.stack is None:
             return Z
         code = self.stack.fit_transform(Z)
-        if code is not Z:
-            scratch.give(Z)  # (the standardised copy: this fit's own)
         return code
 
     def start(self, X: np.ndarray) -> tuple[Standardizer | None, LayerStart]:
@@ -88,21 +86,16 @@ def join(codes: Sequence[np.ndarray]) -> np.ndarray:
 def run_plan(pieces: Sequence[Piece], inputs: Sequence[np.ndarray], fit: bool) -> np.ndarray:
     """The last piece's code of ``inputs``, fitting each piece first if ``fit``.
 
-    A code is released as soon as no later piece reads it (the n x n_h codes dominate memory),
-    its memory kept for the next ones (:mod:`~mmdelm.models.scratch`) when the plan made it.
+    A code is released as soon as no later piece reads it (the n x n_h codes dominate memory);
+    the memory of one the plan made goes back to :mod:`~mmdelm.models.scratch` for the next ones.
     """
     codes: dict[str, np.ndarray] = {input_name(j): X for j, X in enumerate(inputs)}
-    made = {piece.name for piece in pieces if piece.stack is not None or piece.standardizer is not None}
     last_use = {name: i for i, piece in enumerate(pieces) for name in piece.inputs}
     for i, piece in enumerate(pieces):
         X = join([codes[name] for name in piece.inputs])
-        # a join, or a code the plan made that no later piece reads: this run's own
-        own = len(piece.inputs) > 1 or (piece.inputs[0] in made and last_use[piece.inputs[0]] == i)
         for name in piece.inputs:
             if last_use[name] == i:
                 del codes[name]
         codes[piece.name] = piece.fit_transform(X) if fit else piece.transform(X)
-        if own:
-            scratch.give(X)
         del X
     return codes[pieces[-1].name]

@@ -4,105 +4,95 @@ Why: on a virtual machine whose hypervisor backs guest memory lazily and takes f
 (virtio-balloon free page reporting, as on the machines this project is measured on), the
 first write to memory that was freed more than a few seconds ago costs about 2-3 ms per MiB,
 so filling a fresh 6400 x 4000 float32 hidden layer (98 MiB) costs ~0.3 s on top of the GEMM
-that computes it (~0.3 s). A fit's large temporaries (standardised inputs, hidden layers and
-intermediate codes, Gram matrices, polar-iteration buffers) are taken from a bounded pool
-(:func:`take`) and given back when dead (:func:`give`), so a process that fits many models
-(a cross-validation, a sweep, a benchmark) writes to memory it already holds. The numbers are
-the same bit for bit: only where they are stored changes (every buffer is fully written
-before it is read).
+that computes it (~0.3 s). The kernels take their large outputs and temporaries (standardised
+inputs, hidden layers and intermediate codes, Gram matrices, polar-iteration buffers) from a
+bounded pool (:func:`take`, a drop-in for ``np.empty``), so a process that fits many models (a
+cross-validation, a sweep, a benchmark) writes to memory it already holds.
 
-At most :data:`MAX_BYTES` are kept, the least recently given dropped first; :func:`clear`
+Nobody gives memory back by hand: an array from :func:`take` lends a pooled buffer, and the
+buffer returns to the pool when that array and every view of it are gone (a finaliser on the
+lease object that every such array reaches through its ``base``). So code that takes a buffer
+only has to stop using it, as with ``np.empty``; a live view can never see its memory reused.
+The numbers are the same bit for bit: only where they are stored changes (every caller writes
+a buffer fully before it reads it).
+
+At most :data:`MAX_BYTES` are kept, the least recently returned dropped first; :func:`clear`
 returns them all to the system.
 """
 
 from __future__ import annotations
 
-import sys
 import threading
+import weakref
+from collections import deque
 from typing import Any
 
 import numpy as np
 
-__all__ = ["take", "give", "clear", "held_bytes", "MAX_BYTES", "MIN_BYTES"]
+__all__ = ["take", "clear", "held_bytes", "MAX_BYTES", "MIN_BYTES"]
 
 #: most bytes kept for reuse (about one n_h = 4000 MM-DELM fit's working set at N = 6400)
 MAX_BYTES = 1 << 30
 #: smaller arrays are left to malloc, which reuses small blocks itself
 MIN_BYTES = 1 << 22
 
-_FREE: list[np.ndarray] = []  # flat uint8 views of dead buffers, the most recently given last
+_FREE: list[np.ndarray] = []  # flat uint8 buffers nothing reads, the most recently returned last
+# Buffers whose last array just died. A finaliser runs wherever the last reference drops (also
+# inside take, under the lock, when the garbage collector runs there), so it only appends here,
+# which needs no lock; take, held_bytes and clear move these into _FREE under the lock.
+_RETURNED: deque[np.ndarray] = deque()
 _LOCK = threading.Lock()
 
 
+class _Lease:
+    """A pooled buffer lent out: the ``base`` that every array taken from it leads to."""
+
+    __slots__ = ("__array_interface__", "__weakref__")
+
+    def __init__(self, raw: np.ndarray) -> None:
+        self.__array_interface__ = {"data": (raw.ctypes.data, False), "shape": raw.shape,
+                                    "typestr": "|u1", "version": 3}
+
+
 def take(shape: tuple[int, ...], dtype: Any, order: str = "C") -> np.ndarray:
-    """An uninitialised C- or F-contiguous array (like ``np.empty``), in a kept buffer of at
-    least its size and less than twice it when there is one."""
+    """An uninitialised C- or F-contiguous array (like ``np.empty``). A large one lives in a
+    kept buffer of at least its size and less than twice it when there is one, and its buffer
+    is kept for a later take when the array and its views are gone."""
     dtype = np.dtype(dtype)
     nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
     if nbytes < MIN_BYTES:
         return np.empty(shape, dtype=dtype, order=order)
     raw = None
     with _LOCK:
+        _sort_returned()
         fits = [i for i, r in enumerate(_FREE) if nbytes <= r.nbytes < 2 * nbytes]
         if fits:
             raw = _FREE.pop(min(fits, key=lambda i: _FREE[i].nbytes))
     if raw is None:
-        return np.empty(shape, dtype=dtype, order=order)
-    return raw[:nbytes].view(dtype).reshape(shape, order=order)
+        raw = np.empty(nbytes, dtype=np.uint8)
+    lease = _Lease(raw)
+    weakref.finalize(lease, _RETURNED.append, raw).atexit = False
+    return np.asarray(lease)[:nbytes].view(dtype).reshape(shape, order=order)
 
 
-def give(a: np.ndarray) -> None:
-    """Keep the memory of ``a``, a temporary its caller no longer reads, for a later
-    :func:`take`. The caller must hold ``a`` under one name only and not use it afterwards;
-    an array that something else still references (another name, a view, a container) is
-    left alone (CPython reference counts), as are small arrays and memory numpy does not own."""
-    if not isinstance(a, np.ndarray) or a.nbytes < MIN_BYTES or not (a.flags.c_contiguous or a.flags.f_contiguous):
-        return
-    owner = a if a.base is None else a.base  # (numpy points a view's base at the owner)
-    if (not isinstance(owner, np.ndarray) or not owner.flags.owndata or not owner.flags.writeable
-            or not (owner.flags.c_contiguous or owner.flags.f_contiguous)):
-        return
-    # a temporary held by its caller under one name has _ONE_NAME references here (the caller's
-    # name, this parameter, _references' argument); the owner of a view has as many (the view's
-    # base pointer, the name owner) and an owner that is ``a`` itself one more (the name owner)
-    if owner is a:
-        if _references(a) > _ONE_NAME + 1:
-            return
-    elif _references(a) > _ONE_NAME or _references(owner) > _ONE_NAME:
-        return
-    raw = owner.reshape(-1, order="A").view(np.uint8)
-    with _LOCK:
-        _FREE.append(raw)
-        total = sum(r.nbytes for r in _FREE)
-        while _FREE and total > MAX_BYTES:
-            total -= _FREE.pop(0).nbytes
-
-
-def _references(a: Any) -> int:
-    return sys.getrefcount(a)
-
-
-def _probe(a: Any) -> int:
-    return _references(a)
-
-
-def _one_name() -> int:
-    """What :func:`give` counts for an array its caller holds under one name, measured through
-    the same call chain: the interpreter's own reference counting differs between versions."""
-    held = object()
-    return _probe(held)
-
-
-_ONE_NAME = _one_name()
+def _sort_returned() -> None:
+    """Move returned buffers into ``_FREE`` and drop the oldest beyond MAX_BYTES (under the lock)."""
+    while _RETURNED:
+        _FREE.append(_RETURNED.popleft())
+    total = sum(r.nbytes for r in _FREE)
+    while _FREE and total > MAX_BYTES:
+        total -= _FREE.pop(0).nbytes
 
 
 def held_bytes() -> int:
     """Bytes kept for reuse now."""
     with _LOCK:
+        _sort_returned()
         return sum(r.nbytes for r in _FREE)
 
 
 def clear() -> None:
     """Give every kept buffer back to the system."""
     with _LOCK:
+        _RETURNED.clear()
         _FREE.clear()

@@ -48,7 +48,6 @@ def random_orthonormal(rng: np.random.Generator, m: int, k: int, dtype: Any = np
     del C
     if info == 0:
         Q = trsm(1.0, R, G, side=1, lower=0, overwrite_b=1)
-        scratch.give(R)
         return Q
     # (never seen for m >= 2k) the Householder construction
     return _random_orthonormal_stewart(rng, m, k, dtype)
@@ -58,7 +57,6 @@ def _random_orthonormal_stewart(rng: np.random.Generator, m: int, k: int, dtype:
     """Stewart's (1980) Haar matrix: ``k`` Gaussian reflectors of lengths ``m, m-1, ...``."""
     G, tau, sign = random_reflectors(rng, m, k, dtype)
     Q = householder_q(G, tau)
-    scratch.give(G)
     del G
     Q *= sign[None, :]
     return Q

@@ -215,8 +215,6 @@ def _polar_newton(
                 break
     else:
         return None, k
-    scratch.give(buf1)
-    scratch.give(buf2)
     del buf1, buf2
     symm, syrk = blas.get_blas_funcs(("symm", "syrk"), (X,))
     ns = 0
@@ -225,10 +223,8 @@ def _polar_newton(
         S = syrk(1.0, X, beta=0.0, c=scratch.take((n, n), dtype, order="F"), trans=1, overwrite_c=1)  # X^T X (upper)
         # -0.5 X S (B and C must not alias in BLAS)
         P = symm(-0.5, S, X, beta=0.0, c=scratch.take((n, n), dtype, order="F"), side=1, lower=0, overwrite_c=1)
-        scratch.give(S)
         del S
         P += dtype.type(1.5) * X
-        scratch.give(X)
         X = P
         err = 1.5 * err * err
         ns += 1
@@ -392,7 +388,6 @@ def _polar_deflated(
     Q22, its = _polar_newton(B22, max_iter, ns_switch, trace, norm2=float(s[k]),  # ||B22|| ~ sigma_{k+1}
                              overwrite=True)
     if Q22 is None:
-        scratch.give(B22)
         del B22
         restore()
         return None, its, k
@@ -402,11 +397,7 @@ def _polar_deflated(
     Q[k:, :k] = 0
     Q[:k, :k] = U11 @ V11t
     Q[k:, k:] = Q22
-    if not np.shares_memory(Q22, B22):  # (the iterate may end in B22's memory)
-        scratch.give(Q22)
-    del Q22
-    scratch.give(B22)
-    del B22, B
+    del Q22, B22, B
     t_back = tic()
     ut_apply(Vu, Tu, Q, right=False, trans=False)  # Q_u diag(...)
     ut_apply(Vv, Tv, Q, right=True, trans=True)  # ... Q_v^T

@@ -88,8 +88,6 @@ def householder_q(G: np.ndarray, tau: np.ndarray, nb: int = _HOUSEHOLDER_BLOCK) 
         assert np.shares_memory(C, D)
         del D, V, W
     assert C is not None
-    spare = bufs.pop(0 if np.shares_memory(bufs[1], C) else 1)
-    del bufs
-    scratch.give(spare)
+    del bufs  # (the one C is not in goes back to the pool)
     return C
 

@@ -275,8 +275,6 @@ def solve_ridge(
         system._overwritten = private
         A.flat[:: A.shape[0] + 1] += A.dtype.type(1.0 / lam)
         X = _chol_solve(A, system.rhs if private else system.rhs.copy(order="F"))
-        if not private:
-            scratch.give(A)
         del A
     flops = n**3 / 3.0 + 2.0 * n * n * q  # potrf + potrs
     if X is None:
@@ -299,8 +297,6 @@ def solve_ridge(
     beta = np.asfortranarray(beta, dtype=dtype)
     if dual or info.fallback is not None:  # (the fast primal result was checked by _chol_solve)
         require_finite(beta, "ridge solution")
-    if private:
-        scratch.give(system.gram)  # (the Cholesky factor, or the unused Gram: this solve's own)
     toc("solve", t0, flops)
     return beta, info
 

@@ -67,9 +67,9 @@ def test_best_overlap_is_the_metric_graded():
 
 
 @pytest.mark.parametrize("config, problem", [
-    ({"images": 0}, "scorer.ranker.images = 0: expected an integer >= 1"),
-    ({"n_hidden": 2.5}, "scorer.ranker.n_hidden = 2.5: expected an integer >= 1"),
-    ({"weight": 2}, "scorer.ranker.weight = 2: expected a number in [0, 1]"),
+    ({"images": 0}, "scorer.ranker.images must be an int >= 1, got 0"),
+    ({"n_hidden": 2.5}, "scorer.ranker.n_hidden must be an int >= 1, got 2.5"),
+    ({"weight": 2}, "scorer.ranker.weight must be a number in [0, 1], got 2"),
     ({"positive_iou": 0.2}, "negative_iou (0.25) must be below positive_iou (0.2)"),
     ({"labelled": "yes"}, "scorer.ranker.labelled = 'yes': expected true or false"),
     ({"colour": 1}, "scorer.ranker: unknown keys ['colour']"),

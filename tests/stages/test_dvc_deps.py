@@ -202,12 +202,14 @@ def test_config_reads_resolve_aliases_methods_and_readers(tmp_path):
                      dvcyaml.ConfigRead("b.z", "print")}
 
 
-def test_stages_that_build_models_from_the_config_depend_on_the_whole_models_folder():
+def test_stages_that_build_or_load_models_depend_on_the_whole_models_folder():
     # a model a user adds to src/mmdelm/models/ (a new file, nothing else edited) is then a code dep
+    # of every stage that builds one from the config (spec.py) or loads a model file (_base.py)
+    models = dvcyaml.ROOT / "src" / "mmdelm" / "models"
     for name, stage in STAGES.items():
         deps = stage["deps"]
         closure = dvcyaml.import_closure(dvcyaml.stage_module(stage["cmd"]))
-        builds = dvcyaml.ROOT / "src" / "mmdelm" / "models" / "spec.py" in closure
+        builds = models / "spec.py" in closure or models / "_base.py" in closure
         assert ("src/mmdelm/models" in deps) == builds, name
         if builds:
             assert not [d for d in deps if d.startswith("src/mmdelm/models/")], name

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import warnings
 
@@ -10,6 +11,7 @@ import pytest
 
 from mmdelm.models import (
     MMDELM,
+    BaseModel,
     DeepELM,
     ELMAEStack,
     ELMAutoEncoder,
@@ -211,6 +213,88 @@ def test_every_array_of_a_model_file_is_checked(kind, tmp_path):
             refused({**members, name: np.where(np.arange(array.size).reshape(array.shape) == 0, np.nan, array)
                      .astype(array.dtype)}, f"array {name!r} holds 1 NaN or infinite values")
     refused({**members, "extra": np.zeros(1)}, "members ['extra'] belong to no part")
+
+
+class ScaledELM(BaseModel):
+    """A user's model with no persistence code of its own: an ELM on its input times ``gain``,
+    with fitted attributes of every kind the generic state saves."""
+
+    def __init__(self, n_hidden: int = 20, gain: float = 1.0, random_state: int = 0):
+        self.n_hidden = n_hidden
+        self.gain = gain
+        self.random_state = random_state
+
+    def fit(self, X, y):
+        self.elm_ = ELMClassifier(n_hidden=self.n_hidden, random_state=self.random_state).fit(np.asarray(X) * self.gain, y)
+        self.classes_ = self.elm_.classes_
+        self.n_features_in_ = self.elm_.n_features_in_
+        self.offsets_ = (0.5, np.float32(2.0))  # a tuple and a numpy scalar: saved as JSON
+        self.note_ = None
+        self._cache = object()  # private: not fitted state, not saved
+        return self
+
+    def decision_function(self, X):
+        return self.elm_.decision_function(np.asarray(X) * self.gain)
+
+
+def test_a_model_without_persistence_code_is_saved_as_its_fitted_attributes(tmp_path):
+    X1, _X2, y = _data()
+    model = ScaledELM(n_hidden=30, gain=2.0).fit(X1, y)
+    model.save(tmp_path / "m.npz")
+    loaded = load(tmp_path / "m.npz")
+    assert type(loaded) is ScaledELM and loaded.get_params() == model.get_params()
+    np.testing.assert_array_equal(loaded.decision_function(X1), model.decision_function(X1))
+    np.testing.assert_array_equal(loaded.classes_, model.classes_)
+    assert loaded.n_features_in_ == 14 and loaded.offsets_ == [0.5, 2.0] and loaded.note_ is None
+    assert not hasattr(loaded, "_cache") and type(loaded.elm_) is ELMClassifier
+    with np.load(tmp_path / "m.npz") as z:
+        assert sorted(z.files) == ["__meta__", "classes_", "elm_.bias", "elm_.input_weights",
+                                   "elm_.readout.classes", "elm_.readout.coef", "elm_.standardizer.constant",
+                                   "elm_.standardizer.mean", "elm_.standardizer.scale"]
+
+
+def test_a_fitted_attribute_that_cannot_be_saved_is_named(tmp_path):
+    X1, _X2, y = _data()
+    model = ScaledELM().fit(X1, y)
+    model.table_ = {"a": 1}
+    with pytest.raises(ValueError, match=r"ScaledELM\.table_ is a dict: a fitted attribute must be"):
+        model.save(tmp_path / "m.npz")
+    model.table_ = np.array([object()])
+    with pytest.raises(ValueError, match=r"ScaledELM\.table_ is a object array"):
+        model.save(tmp_path / "m.npz")
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_a_crafted_file_of_a_model_saved_as_its_attributes_is_refused(tmp_path):
+    """Attribute names are checked before anything is set on a model (no private or dunder
+    attribute), and the arrays and nested models as for the library's classes."""
+    X1, _X2, y = _data()
+    ScaledELM().fit(X1, y).save(tmp_path / "m.npz")
+    with np.load(tmp_path / "m.npz") as z:
+        doc = json.loads(str(z["__meta__"][()]))
+        members = {k: z[k] for k in z.files if k != "__meta__"}
+    crafted = tmp_path / "crafted.npz"
+
+    def refused(problem, state=None, **arrays):
+        with open(crafted, "wb") as fh:
+            np.savez(fh, __meta__=np.array(json.dumps({**doc, "state": state or doc["state"]})),
+                     **{**members, **arrays})
+        with pytest.raises(ModelFileError) as info:
+            load(crafted)
+        message = str(info.value)
+        assert message.startswith(f"{crafted}: ") and problem in message and "\n" not in message, message
+
+    state = doc["state"]
+    refused("attribute '__class__'", {**state, "attributes": {"__class__": 1}})
+    refused("attribute '_cache'", {**state, "attributes": {**state["attributes"], "_cache": 1}})
+    refused("expected a number, string, bool, null or a list",
+            {**state, "attributes": {**state["attributes"], "note_": {"x": 1}}})
+    refused("array 'weights_' is missing", {**state, "arrays": [*state["arrays"], "weights_"]})
+    refused("saved more than once", {**state, "arrays": [*state["arrays"], "note_"], }, note_=np.zeros(2))
+    refused("array 'elm_.bias' holds 20 NaN", **{"elm_.bias": np.full_like(members["elm_.bias"], np.nan)})
+    refused("models.elm_.class: expected a string", {**state, "models": {"elm_": {**state["models"]["elm_"], "class": 3}}})
+    refused("unknown model class 'Nope'", {**state, "models": {"elm_": {**state["models"]["elm_"], "class": "Nope"}}})
+    refused("members ['spare_'] belong to no part", spare_=np.zeros(2))
 
 
 def test_save_unfitted_fails(tmp_path):

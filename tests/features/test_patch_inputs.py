@@ -21,8 +21,8 @@ from mmdelm.data.cornell import CornellFormatError
 from mmdelm.evaluation.splits import make_splits
 from mmdelm.features.dataset import extract_patches
 from mmdelm.synthetic import SyntheticConfig, generate_dataset
+from tests.helpers import ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
 #: Object count the configs are cut down to: the fewest that still fill 5 object-wise folds.
 FEW_OBJECTS = 5
 

@@ -4,7 +4,7 @@ SIMD targets, OpenCV's SIMD paths and IPP) must hash, file by file, to the diges
 ``tests/data/synthetic_bytes.json``.
 
 A deliberate change of the generator's output changes the digests: regenerate them with
-``PYTHONPATH=src:. python -m tests.test_synthetic_bytes > tests/data/synthetic_bytes.json``.
+``PYTHONPATH=src:. python -m tests.synthetic.test_synthetic_bytes > tests/data/synthetic_bytes.json``.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ import cv2
 import pytest
 
 from mmdelm.synthetic import SyntheticConfig, generate_dataset
+from tests.helpers import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "tests" / "data" / "synthetic_bytes.json"
 # Two objects of one session (a labelled bottle, a transparent Frisbee) on a cloth table (its
 # texture takes sines of whole images), one image each. TIFF depth only: a point cloud is exact
@@ -73,7 +73,7 @@ def test_other_dispatch_gives_committed_bytes(setting: str) -> None:
     if not all(env.values()):
         pytest.skip(f"{setting}: nothing to disable on this CPU")
     path = os.pathsep.join([str(ROOT / "src"), str(ROOT), os.environ.get("PYTHONPATH", "")])
-    done = subprocess.run([sys.executable, "-m", "tests.test_synthetic_bytes"], cwd=ROOT, capture_output=True,
+    done = subprocess.run([sys.executable, "-m", "tests.synthetic.test_synthetic_bytes"], cwd=ROOT, capture_output=True,
                           text=True, env={**os.environ, **env, "PYTHONPATH": path}, timeout=300)
     assert done.returncode == 0, done.stderr
     _compare(json.loads(done.stdout), setting)

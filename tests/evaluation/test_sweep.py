@@ -115,7 +115,7 @@ import numpy as np
 import pandas as pd
 from mmdelm.evaluation.sweep import run_sweep
 from mmdelm.features.dataset import PatchSet
-from tests.test_sweep import BASE
+from tests.evaluation.test_sweep import BASE
 data, out = sys.argv[1], sys.argv[2]
 folds = np.load(f"{data}/splits.npz")["image"]
 rows, _ = run_sweep(BASE, [20, 30], [1.0, 1e4], "all", PatchSet.load(f"{data}/patches.npz"), folds,

@@ -2,9 +2,12 @@
 
 In a tiny copy of this repository the test writes a model class with a hyper-parameter no other
 model has (``gain``) into ``src/mmdelm/models/`` and its ``conf/models/gain_elm.yaml``, runs it
-through DVC (``dvc exp run -S +models=gain_elm table1``) and checks the new row of Table 1, that
-``models.gain_elm.gain`` is a param of exactly the stages that read it, and that editing the new
-module makes ``dvc status`` report cv stale. (Slow: one tiny pipeline run and one experiment.)
+through DVC as the detection's scoring model too (``dvc exp run -S +models=gain_elm -S
+scorer.model=gain_elm table1 predict_real``) and checks the new row of Table 1, that the model
+was shipped (saved as its fitted attributes, with no persistence code) and ``mmdelm predict``
+loaded it, that ``models.gain_elm.gain`` is a param of exactly the stages that read it, and that
+editing the new module makes ``dvc status`` report cv stale. (Slow: one tiny pipeline run and
+one experiment.)
 """
 
 from __future__ import annotations
@@ -103,13 +106,21 @@ def test_a_new_model_is_one_module_and_one_config_file(tmp_path):
     status = sh(repo, "git", "status", "--porcelain", "--untracked-files=all").splitlines()
     assert {line[3:] for line in status} == ADDED and all(line.startswith("??") for line in status)
 
-    out = dvc(repo, "exp", "run", "-S", "+models=gain_elm", "table1")
-    assert "Running stage 'cv'" in out and "Running stage 'table1'" in out
+    out = dvc(repo, "exp", "run", "-S", "+models=gain_elm", "-S", "scorer.model=gain_elm", "table1", "predict_real")
+    assert all(f"Running stage '{stage}'" in out for stage in ("cv", "table1", "ship", "predict_real")), out
 
     table1 = (repo / "reports" / "table1.md").read_text()
     assert re.search(r"^\| Gain ELM \(ours\) \| \d+\.\d\d \+- \d+\.\d\d \|", table1, re.M), table1
     metrics = json.loads((repo / "metrics" / "table1.json").read_text())
     assert list(metrics["image"]) == ["rgb", "depth", "shallow_fusion", "mm_delm", "gain_elm"]
+
+    # shipped as the scoring model and its ranker, and loaded by `mmdelm predict` (predict_real)
+    assert {p.name for p in (repo / "data" / "model").iterdir()} == {
+        "gain_elm.npz", "gain_elm.prune.npz", "gain_elm.rank.npz"}
+    prediction = json.loads((repo / "reports" / "predict" / "pcd0100r.json").read_text())
+    assert prediction["model"]["model"] == "gain_elm" and prediction["model"]["ranker"]["model"] == "gain_elm"
+    assert prediction["model"]["model_config"]["_target_"] == "mmdelm.models.gain_elm.GainELM"
+    assert 1 <= len(prediction["grasps"]) <= prediction["top_k"]
 
     # the new key is a param of exactly the stages that read the whole `models` node
     params = yaml.safe_load((repo / "params.yaml").read_text())

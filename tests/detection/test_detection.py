@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -31,9 +30,8 @@ from mmdelm.evaluation.detection import angle_difference_deg, grasp_match
 from mmdelm.features.patches import PatchSettings, crop_affine, extract_patch, rgb_to_yuv
 from mmdelm.geometry import closing_angle_deg, rectangle_corners, rectangle_geometry, rectangle_problem
 from mmdelm.models.spec import model_specs
-from tests.helpers import compose_conf
+from tests.helpers import ROOT, compose_conf
 
-ROOT = Path(__file__).resolve().parent.parent
 
 # ---------------------------------------------------------------------------------------------
 # a synthetic scene with a known answer: a box on a tilted table, seen by a pinhole camera
@@ -95,7 +93,7 @@ def test_default_angles_are_lenz_twelve_orientations():
 
 
 def test_settings_errors_name_the_problem():
-    with pytest.raises(ValueError, match="unknown detection settings.*'strid'"):
+    with pytest.raises(ValueError, match="detect: unknown keys .*'strid'"):
         DetectionSettings.from_config({"strid": 3})
     with pytest.raises(ValueError, match="stride_px must be >= 1"):
         DetectionSettings(stride_px=0)
