@@ -27,8 +27,11 @@ repro: $(STAMP)
 	@echo ""
 	@echo "Done. Results: reports/index.md (report), reports/table1.md, metrics/, reports/figures/"
 
+# The unit suite first (tests not marked `slow`: a few minutes), then the tests marked `slow`
+# (tiny pipelines run through DVC and the launchers), each with its own summary and time.
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m slow
 
 clean:
 	rm -rf $(VENV)
