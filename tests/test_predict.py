@@ -16,6 +16,7 @@ import pytest
 
 from mmdelm.cli import main
 from mmdelm.data.cornell import read_depth_tiff, read_rgb, write_depth_tiff, write_point_cloud
+from mmdelm.io import sha256_file
 from mmdelm.models import RidgeReadout
 from mmdelm.models._base import ModelFileError, load_model_with_metadata
 from mmdelm.predict import InputError, load_shipped
@@ -413,6 +414,26 @@ def test_a_crafted_model_file_is_refused_by_name(tmp_path, model, capsys, case):
     status, err = predict(capsys, "--rgb", RGB, "--depth", DEPTH, "--model", crafted, "--out", tmp_path / "out")
     assert status == 2
     assert len(err) == 1 and err[0].startswith(f"mmdelm predict: error: {crafted}: ") and problem in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("part", ["final", "ranker"])
+def test_a_model_that_cannot_score_is_refused_when_loaded(tmp_path, model, capsys, part):
+    """A file that builds a model that fails in use (here fitted on the labels 0 and 2, which
+    the detector cannot rank by) is named as a bad model file when loaded, before any image."""
+    shutil.copytree(model.parent, tmp_path / "ship")
+    final = tmp_path / "ship" / model.name
+    with np.load(final) as z:
+        ranker = json.loads(str(z["__meta__"][()]))["metadata"]["ranker"]["file"]
+    crafted = final if part == "final" else tmp_path / "ship" / ranker
+    craft(crafted, crafted, lambda doc, a: _set(a, "readout.classes", np.array([0, 2], a["readout.classes"].dtype)))
+    if part == "ranker":  # the final model pins its ranker by sha256
+        craft(final, final, lambda doc, a: _set(doc["metadata"]["ranker"], "sha256", sha256_file(crafted)))
+    with pytest.raises(InputError, match=f"^{crafted}: its model cannot score a candidate .*labels \\[0, 1\\]") as info:
+        load_shipped(final)
+    assert info.value.reason == "model file" and "\n" not in str(info.value)
+    status, err = predict(capsys, "--rgb", RGB, "--depth", DEPTH, "--model", final, "--out", tmp_path / "out")
+    assert status == 2 and len(err) == 1 and err[0].startswith(f"mmdelm predict: error: {crafted}: "), err
     assert not (tmp_path / "out").exists()
 
 

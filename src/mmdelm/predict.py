@@ -11,8 +11,8 @@ before decoding); depth of another size than the RGB image, not in metres of a t
 (:data:`TABLETOP_DEPTH_M`), or with too few valid pixels (:data:`MIN_VALID_DEPTH_FRACTION`); a
 model file that is not a valid model file of its format version
 (:class:`~mmdelm.models.ModelFileError`), without shipping metadata or with metadata of
-the wrong types, or not the model its metadata describes; a model that gives non-finite
-scores; an output that cannot be written.
+the wrong types, not the model its metadata describes, or one that cannot score a blank
+candidate; a model that gives non-finite scores; an output that cannot be written.
 """
 
 from __future__ import annotations
@@ -38,7 +38,17 @@ from mmdelm.data.cornell import (
     read_point_cloud,
     read_rgb,
 )
-from mmdelm.detection import Detection, DetectionSettings, Grasp, Scorer, ScoringModel, detect
+from mmdelm.detection import (
+    CandidatePatches,
+    Detection,
+    DetectionSettings,
+    Grasp,
+    Scorer,
+    ScoringModel,
+    detect,
+    score_candidates,
+)
+from mmdelm.detection.candidates import feature_widths
 from mmdelm.features.patches import PatchSettings
 from mmdelm.geometry import draw_rectangle
 from mmdelm.io import atomic_path, fsync_path, sha256_file
@@ -153,6 +163,18 @@ def _patch_settings(path: Path, patches: dict[str, Any]) -> PatchSettings:
     return settings
 
 
+def _check_usable(path: Path, scoring: ScoringModel, patches: PatchSettings) -> None:
+    """InputError unless the model of the file ``path`` scores one blank candidate: a file that
+    builds a model can still fail in use (a user's model class, its file lacking an attribute
+    that its ``decision_function`` reads), and that is a bad model file, not a crash."""
+    blank = {name: np.zeros((1, width), np.float32) for name, width in feature_widths(patches.size).items()}
+    try:
+        score_candidates(scoring.model, scoring.spec, CandidatePatches(np.zeros(1, np.int64), blank["rgb"], blank["depth"]))
+    except Exception as exc:  # noqa: BLE001 - model code, a user's included, may raise anything
+        raise InputError(f"{path}: its model cannot score a candidate ({type(exc).__name__}: {one_line(exc)})",
+                         "model file") from None
+
+
 def _companion_model(path: Path, reference: dict[str, Any], patches: dict[str, Any], role: str,
                      keys: Mapping[str, type]) -> ScoringModel:
     """The model (``role``: "pruning model" or "ranker") that ``reference``, an entry of the
@@ -169,6 +191,7 @@ def _companion_model(path: Path, reference: dict[str, Any], patches: dict[str, A
     model, metadata = _scoring_model(companion)
     if metadata["patches"] != patches:
         raise InputError(f"{companion}: its patch settings differ from those of {path}", "model file")
+    _check_usable(companion, model, _patch_settings(path, patches))
     return model
 
 
@@ -178,6 +201,7 @@ def load_shipped(path: str | Path) -> ShippedModel:
     path = Path(path)
     final, metadata = _scoring_model(path)
     patches = _patch_settings(path, metadata["patches"])
+    _check_usable(path, final, patches)
     recorded = metadata["patches"]
     prune = _companion_model(path, metadata["prune"], recorded, "pruning model", PRUNE_KEYS) if metadata["prune"] else None
     try:

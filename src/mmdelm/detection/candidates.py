@@ -109,6 +109,11 @@ class CandidatePatches:
         return array
 
 
+def feature_widths(side: int) -> dict[str, int]:
+    """Features per modality of a ``side`` x ``side`` patch: YUV colour 3 * side**2, depth side**2."""
+    return {"rgb": 3 * side * side, "depth": side * side}
+
+
 def rotation(angle_deg: float) -> np.ndarray:
     """(2, 2) rotation that makes a closing edge of ``angle_deg`` horizontal, taken from
     :func:`~mmdelm.features.patches.crop_affine` so that both paths share one convention."""
@@ -263,8 +268,9 @@ def cut_patches(
         raise ValueError(f"unknown modalities {unknown}; candidates have {', '.join(MODALITIES)}")
     rows = np.arange(len(candidates)) if rows is None else np.asarray(rows, dtype=np.int64)
     side = patch_settings.size
-    x_rgb = np.empty((rows.size, 3 * side * side), np.float32) if "rgb" in modalities else None
-    x_depth = np.empty((rows.size, side * side), np.float32) if "depth" in modalities else None
+    widths = feature_widths(side)
+    x_rgb = np.empty((rows.size, widths["rgb"]), np.float32) if "rgb" in modalities else None
+    x_depth = np.empty((rows.size, widths["depth"]), np.float32) if "depth" in modalities else None
     # Plain ints: indexing numpy arrays element by element costs more than the slicing itself.
     places = zip(candidates.view[rows].tolist(), candidates.offset[rows].tolist(), candidates.size[rows].tolist())
     for i, (v, (x, y), (w, h)) in enumerate(places):

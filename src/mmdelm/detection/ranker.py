@@ -62,9 +62,10 @@ class RankerSettings:
     weight: float = 0.5
 
     def __post_init__(self) -> None:
-        for name, minimum in (("n_hidden", 1), ("seed", 0), ("images", 1)):
-            if name != "images" or self.images is not None:
-                check_int(getattr(self, name), f"scorer.ranker.{name}", minimum)
+        check_int(self.n_hidden, "scorer.ranker.n_hidden", 1)
+        check_int(self.seed, "scorer.ranker.seed", 0)
+        if self.images is not None:  # None: every training image
+            check_int(self.images, "scorer.ranker.images", 1)
         for name, high in (("positive_iou", 1.0), ("negative_iou", 1.0), ("max_angle_deg", 90.0), ("weight", 1.0)):
             check_real(getattr(self, name), f"scorer.ranker.{name}", 0.0, high)
         if self.negative_iou >= self.positive_iou:
