@@ -24,6 +24,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from mmdelm import __version__
+from mmdelm import compare as compare_module
+from mmdelm.compare import CompareError, compare_results, findings_table, verdict
 from mmdelm.predict import (
     DEFAULT_MAX_PIXELS,
     DEFAULT_MODEL,
@@ -82,6 +84,18 @@ def run_predict(args: argparse.Namespace) -> int:
     return EXIT_BAD_INPUT if skipped else 0
 
 
+def run_compare(args: argparse.Namespace) -> int:
+    """``mmdelm compare``: 0 when the results agree, 1 when some differ, 2 when no comparison
+    can be made."""
+    try:
+        findings = compare_results(args.root, args.against, args.atol)
+    except CompareError as exc:
+        print(f"mmdelm compare: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(findings_table(findings, args.against))
+    return 0 if verdict(findings) else 1
+
+
 def positive_int(text: str) -> int:
     """argparse type of --top-k and --max-pixels: an int >= 1."""
     value = int(text)
@@ -127,14 +141,15 @@ with nothing written for that image: a missing or unreadable file, an image over
 --max-pixels, depth of another size than the RGB, not in metres or with too few valid pixels,
 a model file that is not a valid file of its format version (a missing, extra or mistyped
 array, parameter or state entry, NaN weights), without shipping metadata or with metadata of
-the wrong types, or not the model its metadata describes, a model that gives non-finite
+the wrong types, not the model its metadata describes, or one that cannot score a blank
+candidate when loaded, a model that gives non-finite
 scores, an --out that is not a folder or cannot be created (checked before any image), an
 output file that cannot be written; argparse's usage errors also exit with 2.
 """
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``mmdelm`` parser and its ``predict`` subcommand."""
+    """The ``mmdelm`` parser and its ``predict`` and ``compare`` subcommands."""
     parser = argparse.ArgumentParser(
         prog="mmdelm",
         description="Grasp recognition and detection with multi-modal deep extreme learning machines.",
@@ -161,6 +176,19 @@ def build_parser() -> argparse.ArgumentParser:
                          help="refuse an image (or a PCD) of more than N pixels (points), read from its header "
                               "(default: %(default)s)")
     predict.set_defaults(run=run_predict, parser=predict)
+    compare = commands.add_parser(
+        "compare", help="compare a rerun's results with those committed at a git revision",
+        description=compare_module.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Exit status: 0 the results agree, 1 some differ, 2 no comparison (no dvc.lock, no such revision).",
+    )
+    compare.add_argument("--against", default="HEAD", metavar="REV",
+                         help="the git revision whose committed results to compare with (default: %(default)s)")
+    compare.add_argument("--atol", type=float, default=0.0, metavar="A",
+                         help="numbers within A agree (default: %(default)s, bit for bit)")
+    compare.add_argument("--root", type=Path, default=Path("."), metavar="DIR",
+                         help="the checkout that ran dvc repro (default: the working directory)")
+    compare.set_defaults(run=run_compare, parser=compare)
     return parser
 
 

@@ -1,0 +1,240 @@
+"""Is a rerun's result the committed one? (``mmdelm compare``, issue 17 section 4.)
+
+After ``dvc repro`` in a clone, ``git status`` lists every metrics file as modified, because
+each records its own seconds. This module tells drift from noise: it compares the results in
+the working tree with those committed at a git revision (``HEAD`` by default), value by value,
+leaving out what measures time.
+
+- **Results**: the stage outputs that git keeps (``cache: false`` in ``dvc.yaml``, so they have
+  a copy at the revision). A CSV is compared cell by cell, a JSON document leaf by leaf, with
+  every column, key or path component named like a timing left out (:func:`is_timing`:
+  ``seconds``, ``*_seconds``, ``*_s``, ``gflop_per_s``). Numbers agree when within ``atol``
+  (default 0: the same machine kind and BLAS kernel give them bit for bit); text, booleans and
+  missing values must be equal. Any other file (a figure, a markdown table) is compared by its
+  bytes and reported, but does not decide: figures and tables are drawn from the compared
+  values, and some show timings or the git revision.
+- **Data**: the outputs DVC caches (``data/raw``, the patches, the fitted models) are compared
+  by the md5 that ``dvc.lock`` records at the revision and in the working tree. They do not
+  decide either (``data/predictions.npz`` stores fit timings), but they show where a
+  difference begins.
+
+The verdict is "same" when every result agrees. Nothing is written; a path in a ``dvc.lock``
+that leaves the checkout is refused by name.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import re
+import subprocess
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+from typing import Any
+
+import pandas as pd
+import yaml
+
+#: A column, key or path component with such a name holds a measured time (or a speed).
+TIMING_NAME = re.compile(r"^(seconds|.*_seconds|.*_s|gflop_per_s)$")
+#: Results compared by value (any other file by its bytes, which do not decide).
+VALUED = (".csv", ".json")
+#: How many differing values a finding names (the rest are counted).
+SHOWN = 3
+
+
+class CompareError(ValueError):
+    """The comparison cannot be made (no git revision, a malformed ``dvc.lock``); one line."""
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One output compared: its ``path``, ``kind`` ("result" or "data"), whether it ``agrees``
+    and a one-line ``detail``. ``decides``: whether it takes part in the verdict."""
+
+    path: str
+    kind: str
+    agrees: bool
+    decides: bool
+    detail: str
+
+
+def is_timing(name: str) -> bool:
+    """Whether a column or key called ``name`` holds a measured time (:data:`TIMING_NAME`)."""
+    return bool(TIMING_NAME.match(name))
+
+
+def _git(root: Path, *args: str) -> bytes | None:
+    """Stdout of ``git args`` in ``root``; None when git fails (e.g. no such file there)."""
+    done = subprocess.run(["git", "-C", str(root), *args], capture_output=True, check=False)
+    return done.stdout if done.returncode == 0 else None
+
+
+def lock_outputs(text: str, where: str) -> dict[str, dict[str, Any]]:
+    """Every output of a ``dvc.lock`` document ``text`` (named ``where`` in errors): path ->
+    its lock entry (md5, size, ...). CompareError for a malformed lock or a path that leaves
+    the checkout (absolute, or with ``..``)."""
+    try:
+        lock = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise CompareError(f"{where}: not YAML ({' '.join(str(exc).split())})") from None
+    stages = lock.get("stages") if isinstance(lock, dict) else None
+    if not isinstance(stages, dict):
+        raise CompareError(f"{where}: no 'stages' mapping (not a dvc.lock)")
+    outputs: dict[str, dict[str, Any]] = {}
+    for name, stage in stages.items():
+        for entry in (stage or {}).get("outs", []) if isinstance(stage, dict) else []:
+            path = entry.get("path") if isinstance(entry, dict) else None
+            if not isinstance(path, str):
+                raise CompareError(f"{where}: stage {name!r} has an output without a path: {entry!r}")
+            posix = PurePosixPath(path)
+            if posix.is_absolute() or ".." in posix.parts:
+                raise CompareError(f"{where}: stage {name!r} has an output outside the checkout: {path!r}")
+            outputs[path] = entry
+    return outputs
+
+
+def _leaves(value: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    """(path, leaf) of a JSON document, dicts and lists walked in order (``a.b[0].c``)."""
+    if isinstance(value, dict):
+        for key, item in value.items():
+            yield from _leaves(item, f"{prefix}.{key}" if prefix else str(key))
+    elif isinstance(value, list):
+        for i, item in enumerate(value):
+            yield from _leaves(item, f"{prefix}[{i}]")
+    else:
+        yield prefix, value
+
+
+def _timing_names(path: str) -> set[str]:
+    """The components of a leaf path (``a.b[0].c``) that are timing names."""
+    return {part for part in re.split(r"[.\[\]]+", path) if part and is_timing(part)}
+
+
+def _same(a: Any, b: Any, atol: float) -> bool:
+    """Two cells or leaves agree: equal, both missing, or numbers within ``atol``."""
+    missing = [x is None or (isinstance(x, float) and math.isnan(x)) for x in (a, b)]
+    if any(missing):
+        return all(missing)
+    numbers = [isinstance(x, (int, float)) and not isinstance(x, bool) for x in (a, b)]
+    if all(numbers):
+        return a == b or abs(a - b) <= atol
+    return a == b
+
+
+def _report(differences: list[str], compared: int, what: str, ignored: list[str]) -> tuple[bool, str]:
+    """(agrees, detail) from the differing values' descriptions."""
+    left_out = f"; timings left out: {', '.join(ignored)}" if ignored else ""
+    if not differences:
+        return True, f"all {compared} {what} agree{left_out}"
+    shown = "; ".join(differences[:SHOWN]) + (f"; and {len(differences) - SHOWN} more" if len(differences) > SHOWN else "")
+    return False, f"{len(differences)} of {compared} {what} differ: {shown}{left_out}"
+
+
+def compare_json(ours: bytes, theirs: bytes, atol: float) -> tuple[bool, str]:
+    """Leaf by leaf, timing paths left out: (agrees, detail). Ours is the working tree's."""
+    a, b = (dict(_leaves(json.loads(x))) for x in (ours, theirs))
+    ignored = sorted(set().union(*(_timing_names(p) for p in a.keys() | b.keys())))
+    keys = [k for k in dict.fromkeys([*b, *a]) if not _timing_names(k)]
+    differences = [f"{k}: {b.get(k, '(none)')!r} -> {a.get(k, '(none)')!r}" for k in keys
+                   if k not in a or k not in b or not _same(a[k], b[k], atol)]
+    return _report(differences, len(keys), "values", ignored)
+
+
+def compare_csv(ours: bytes, theirs: bytes, atol: float) -> tuple[bool, str]:
+    """Cell by cell, timing columns left out: (agrees, detail). Ours is the working tree's."""
+    a, b = (pd.read_csv(io.BytesIO(x)) for x in (ours, theirs))
+    ignored = sorted({c for c in [*a.columns, *b.columns] if is_timing(str(c))})
+    if list(a.columns) != list(b.columns):
+        return False, f"columns differ: {list(b.columns)} -> {list(a.columns)}"
+    if len(a) != len(b):
+        return False, f"{len(b)} rows -> {len(a)}"
+    columns = [c for c in a.columns if not is_timing(str(c))]
+    differences = []
+    for column in columns:
+        for row, (x, y) in enumerate(zip(a[column].tolist(), b[column].tolist())):
+            if not _same(x, y, atol):
+                differences.append(f"row {row} {column}: {y!r} -> {x!r}")
+    return _report(differences, len(a) * len(columns), "cells", ignored)
+
+
+def compare_results(root: Path, against: str = "HEAD", atol: float = 0.0) -> list[Finding]:
+    """Every output of the working tree's ``dvc.lock`` in ``root`` against revision ``against``
+    (module docstring). CompareError when ``against`` has no ``dvc.lock``."""
+    if atol < 0 or not math.isfinite(atol):
+        raise CompareError(f"--atol must be a finite number >= 0, got {atol}")
+    root = Path(root)
+    theirs_lock = _git(root, "show", f"{against}:dvc.lock")
+    if theirs_lock is None:
+        raise CompareError(f"{root}: no dvc.lock at revision {against!r} (git show {against}:dvc.lock failed)")
+    lock_file = root / "dvc.lock"
+    if not lock_file.is_file():
+        raise CompareError(f"{lock_file}: no such file (run dvc repro first)")
+    ours = lock_outputs(lock_file.read_text(), str(lock_file))
+    theirs = lock_outputs(theirs_lock.decode(), f"{against}:dvc.lock")
+    findings = []
+    for path in sorted(ours.keys() | theirs.keys()):
+        if path not in ours or path not in theirs:
+            where = "the working tree's" if path in ours else f"{against}'s"
+            findings.append(Finding(path, "data", False, False, f"only in {where} dvc.lock"))
+            continue
+        listed = _git(root, "ls-tree", "-r", "-z", "--name-only", against, "--", path) or b""
+        committed = [name for name in listed.decode().split("\0") if name]
+        if not committed:  # a cached output: only its md5 is at the revision
+            same = ours[path].get("md5") == theirs[path].get("md5")
+            detail = "same md5" if same else f"md5 {theirs[path].get('md5')} -> {ours[path].get('md5')}"
+            findings.append(Finding(path, "data", same, False, detail))
+            continue
+        for name in committed:  # the output's file, or each file of its folder
+            findings.append(_compare_result(root, name, _git(root, "show", f"{against}:{name}") or b"", atol))
+        folder = root / path
+        if folder.is_dir():
+            for extra in sorted(str(f.relative_to(root).as_posix()) for f in folder.rglob("*") if f.is_file()):
+                if extra not in committed:
+                    findings.append(Finding(extra, "result", False, Path(extra).suffix.lower() in VALUED,
+                                            f"not at {against}"))
+    return findings
+
+
+def _compare_result(root: Path, path: str, committed: bytes, atol: float) -> Finding:
+    """A git-kept output against its committed bytes."""
+    current = root / path
+    if not current.is_file():
+        return Finding(path, "result", False, True, "missing in the working tree")
+    ours = current.read_bytes()
+    suffix = current.suffix.lower()
+    if suffix in VALUED:
+        try:
+            agrees, detail = (compare_csv if suffix == ".csv" else compare_json)(ours, committed, atol)
+        except (ValueError, pd.errors.ParserError) as exc:  # json.JSONDecodeError is a ValueError
+            return Finding(path, "result", False, True, f"unreadable: {' '.join(str(exc).split())}")
+        return Finding(path, "result", agrees, True, detail)
+    same = ours == committed
+    return Finding(path, "result", same, False, "same bytes" if same else "bytes differ (not compared by value)")
+
+
+def findings_table(findings: list[Finding], against: str) -> str:
+    """The findings as a plain-text table, the verdict last."""
+    width = max([len(f.path) for f in findings] + [4])
+    lines = [f"{'path':<{width}}  {'kind':<6}  {'':<8}  detail"]
+    for f in findings:
+        mark = "same" if f.agrees else ("DIFFERS" if f.decides else "differs")
+        lines.append(f"{f.path:<{width}}  {f.kind:<6}  {mark:<8}  {f.detail}")
+    deciding = [f for f in findings if f.decides]
+    bad = [f.path for f in deciding if not f.agrees]
+    verdict = (f"same results as {against}: {len(deciding)} result files agree" if not bad
+               else f"results differ from {against} in {len(bad)} of {len(deciding)} files: {', '.join(bad)}")
+    return "\n".join([*lines, "", verdict])
+
+
+def verdict(findings: list[Finding]) -> bool:
+    """Whether every deciding finding agrees."""
+    return all(f.agrees for f in findings if f.decides)
+
+
+__all__ = [
+    "CompareError", "Finding", "compare_csv", "compare_json", "compare_results", "findings_table",
+    "is_timing", "lock_outputs", "verdict",
+]
