@@ -53,9 +53,9 @@ def by_path(findings):
 
 
 def test_timing_names():
-    for name in ("seconds", "fit_seconds", "cv_s", "gflop_per_s"):
+    for name in ("seconds", "fit_seconds", "fit_seconds_mean", "seconds_total", "cv_s", "gflop_per_s"):
         assert is_timing(name), name
-    for name in ("accuracy", "gflop", "images", "s", "sweep_seconds_total"):
+    for name in ("accuracy", "gflop", "images", "s", "milliseconds", "lambdas", "n_samples"):
         assert not is_timing(name), name
 
 

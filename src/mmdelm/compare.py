@@ -8,7 +8,7 @@ leaving out what measures time.
 - **Results**: the stage outputs that git keeps (``cache: false`` in ``dvc.yaml``, so they have
   a copy at the revision). A CSV is compared cell by cell, a JSON document leaf by leaf, with
   every column, key or path component named like a timing left out (:func:`is_timing`:
-  ``seconds``, ``*_seconds``, ``*_s``, ``gflop_per_s``). Numbers agree when within ``atol``
+  the word ``seconds`` in its name, or a name ending in ``_s``, such as ``gflop_per_s``). Numbers agree when within ``atol``
   (default 0: the same machine kind and BLAS kernel give them bit for bit); text, booleans and
   missing values must be equal. Any other file (a figure, a markdown table) is compared by its
   bytes and reported, but does not decide: figures and tables are drawn from the compared
@@ -37,8 +37,10 @@ from typing import Any
 import pandas as pd
 import yaml
 
-#: A column, key or path component with such a name holds a measured time (or a speed).
-TIMING_NAME = re.compile(r"^(seconds|.*_seconds|.*_s|gflop_per_s)$")
+#: A column, key or path component with such a name holds a measured time or a speed: one of
+#: its ``_``-separated words is ``seconds`` (``fit_seconds``, ``fit_seconds_mean``), or it ends
+#: in ``_s`` (a stage's ``cv_s``, ``gflop_per_s``).
+TIMING_NAME = re.compile(r"^((.*_)?seconds(_.*)?|.*_s)$")
 #: Results compared by value (any other file by its bytes, which do not decide).
 VALUED = (".csv", ".json")
 #: How many differing values a finding names (the rest are counted).
