@@ -139,6 +139,9 @@ def test_no_comparison_is_one_line_and_exit_2(repo, capsys):
     err = capsys.readouterr().err.splitlines()
     assert err == [f"mmdelm compare: error: {repo}: no dvc.lock at revision 'no-such-rev' "
                    "(git show no-such-rev:dvc.lock failed)"]
+    with pytest.raises(CompareError, match="--against '--output=x': expected a git revision"):
+        compare_results(repo, against="--output=x")  # (git would take it for an option)
+    assert not (repo / "x").exists()
     (repo / "dvc.lock").write_text("stages: [1, 2]\n")
     with pytest.raises(CompareError, match="dvc.lock: no 'stages' mapping"):
         compare_results(repo)

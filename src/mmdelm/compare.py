@@ -167,6 +167,8 @@ def compare_results(root: Path, against: str = "HEAD", atol: float = 0.0) -> lis
     (module docstring). CompareError when ``against`` has no ``dvc.lock``."""
     if atol < 0 or not math.isfinite(atol):
         raise CompareError(f"--atol must be a finite number >= 0, got {atol}")
+    if not against or against.startswith("-"):  # git would read it as an option
+        raise CompareError(f"--against {against!r}: expected a git revision (a commit, branch or tag)")
     root = Path(root)
     theirs_lock = _git(root, "show", f"{against}:dvc.lock")
     if theirs_lock is None:
@@ -226,9 +228,9 @@ def findings_table(findings: list[Finding], against: str) -> str:
         lines.append(f"{f.path:<{width}}  {f.kind:<6}  {mark:<8}  {f.detail}")
     deciding = [f for f in findings if f.decides]
     bad = [f.path for f in deciding if not f.agrees]
-    verdict = (f"same results as {against}: {len(deciding)} result files agree" if not bad
+    summary = (f"same results as {against}: {len(deciding)} result files agree" if not bad
                else f"results differ from {against} in {len(bad)} of {len(deciding)} files: {', '.join(bad)}")
-    return "\n".join([*lines, "", verdict])
+    return "\n".join([*lines, "", summary])
 
 
 def verdict(findings: list[Finding]) -> bool:
