@@ -167,8 +167,10 @@ stages:
       - evaluate
       - scorer.model
     outs:
-      - ${paths.predictions}
+      - ${paths.predictions}   # no timing in it: a rerun writes the same bytes
       - ${paths.fold_models}   # scorer.model of each fold, reused by the detection evaluation
+      - ${paths.metrics}/cv_seconds.json:   # each fold's fit and predict seconds (Table 1's columns)
+          cache: false
     metrics:
       - ${paths.metrics}/cv.json:
           cache: false
@@ -200,6 +202,7 @@ stages:
       - ${paths.patches}
       - ${paths.splits}
       - ${paths.predictions}
+      - ${paths.metrics}/cv_seconds.json
       - ${paths.metrics}/download.json
     params:
       - legend   # the rows' labels and the paper's numbers

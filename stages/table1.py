@@ -1,5 +1,7 @@
 """Stage: Table 1 (every configured model, mean +- std over folds, the paper's numbers beside ours).
 
+Reads the cv stage's predictions and its per-fold seconds (metrics/cv_seconds.json).
+
 Writes metrics/table1.json (metrics only: accuracy mean and std, seconds per fold), the per-fold
 rows metrics/table1_folds.csv and reports/table1.md.
 """
@@ -25,9 +27,10 @@ log = logging.getLogger(__name__)
 
 def run(cfg: DictConfig) -> None:
     patches = PatchSet.load(cfg.paths.patches)
-    frame = rows_frame(prediction_rows(cfg.paths.predictions, patches, load_splits(cfg.paths.splits)))
-    results = table1_results(frame)
     metrics = Path(cfg.paths.metrics)
+    seconds = json.loads((metrics / "cv_seconds.json").read_text())
+    frame = rows_frame(prediction_rows(cfg.paths.predictions, patches, load_splits(cfg.paths.splits), seconds))
+    results = table1_results(frame)
     write_json(metrics / "table1.json", table1_metrics(results))
     with atomic_path(metrics / "table1_folds.csv") as tmp:
         frame.to_csv(tmp, index=False)

@@ -5,6 +5,7 @@ is fitted alone; the cv and table1 stages record it faithfully."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -152,6 +153,34 @@ def test_cv_and_table1_stages_record_the_alone_fitted_models(cfg, tmp_path):
     text = (tmp_path / "reports" / "table1.md").read_text()
     labels = legends(OmegaConf.to_container(cfg.legend, resolve=True))
     assert "lambda = 10, n_h = 40" in text and all(labels[name].label in text for name in specs)
+
+
+def test_a_cv_rerun_writes_the_same_predictions_and_table1_reads_the_seconds_beside_them(cfg, tmp_path):
+    # The predictions artifact holds no timing, so a rerun leaves it (and the sweep after it) as
+    # it was; each fold's seconds go to metrics/cv_seconds.json, which Table 1 reads.
+    from mmdelm.evaluation.results import prediction_rows
+    from stages import cv, table1
+
+    cv.run(cfg)
+    first = Path(cfg.paths.predictions).read_bytes()
+    first_seconds = json.loads((tmp_path / "metrics" / "cv_seconds.json").read_text())
+    cv.run(cfg)
+    assert Path(cfg.paths.predictions).read_bytes() == first
+    seconds = json.loads((tmp_path / "metrics" / "cv_seconds.json").read_text())
+    assert seconds != first_seconds  # measured again (the clock moved), yet the artifact is the same
+    table1.run(cfg)
+    folds = pd.read_csv(tmp_path / "metrics" / "table1_folds.csv")
+    assert len(folds) == len(seconds) * 2 * 3  # every model, both splits, 3 folds
+    for row in folds.itertuples():
+        timed = seconds[row.model][row.split][row.fold]
+        assert row.fit_seconds == timed["fit_seconds"] > 0 and row.predict_seconds == timed["predict_seconds"] > 0
+    patches, splits = PatchSet.load(cfg.paths.patches), dict(np.load(cfg.paths.splits))
+    untimed = pd.DataFrame(prediction_rows(cfg.paths.predictions, patches, splits))
+    assert untimed["fit_seconds"].isna().all() and untimed["predict_seconds"].isna().all()
+    assert sorted(untimed["accuracy"]) == sorted(folds["accuracy"])
+    del seconds["rgb"]["object"][2]
+    with pytest.raises(ValueError, match="no fit and predict seconds of rgb object fold 2"):
+        prediction_rows(cfg.paths.predictions, patches, splits, seconds)
 
 
 def test_hydra_single_model_app_matches_table1(cfg, tmp_path):

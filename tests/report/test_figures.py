@@ -783,16 +783,16 @@ def test_verdict_panels_pick_the_images_with_most_rectangles(tmp_path):
             np.testing.assert_array_equal(verdicts, 1 - patches.label[rows])
 
 
-def cv_timings(models) -> np.ndarray:
-    """The ``timings`` entry of the cv stage's predictions (it lists the models, in Table 1's order)."""
-    return np.array(json.dumps({m: {"image": [{"fit_seconds": 1.0, "predict_seconds": 0.1}]} for m in models}))
+def cv_models(models) -> np.ndarray:
+    """The ``model_params`` entry of the cv stage's predictions (it lists the models, in Table 1's order)."""
+    return np.array(json.dumps({m: {"n_hidden": 40, "lam": 1.0} for m in models}))
 
 
 def test_fold_predictions_reads_every_model_the_cv_stage_lists(tmp_path):
     models = MODELS[::-1]  # its order, not the config's
     arrays = {f"{m}/image/0/predicted": np.full(3, i, np.int8) for i, m in enumerate(MODELS)}
     arrays["rgb/image/1/predicted"] = np.zeros(2, np.int8)
-    write_npz(tmp_path / "p.npz", timings=cv_timings(models), **arrays)
+    write_npz(tmp_path / "p.npz", model_params=cv_models(models), **arrays)
     predicted = index.fold_predictions(tmp_path / "p.npz", "image", 0)
     assert list(predicted) == models
     for i, model in enumerate(MODELS):
@@ -845,7 +845,7 @@ def test_report_stage_writes_its_declared_outputs(tmp_path):
         arrays[f"{model}/image/{fold}/predicted"] = patches.label[test]
         rows.append({"model": model, "n_hidden": 40, "lambda": 1.0, "lambda_ae": 1.0, "split": "image", "fold": fold,
                      "accuracy": 0.8 + 0.05 * fold, "fit_seconds": 2.0, "predict_seconds": 0.01})
-    write_npz(cfg.paths.predictions, timings=cv_timings(MODELS), **arrays)
+    write_npz(cfg.paths.predictions, model_params=cv_models(MODELS), **arrays)
     metrics = tmp_path / "metrics"
     metrics.mkdir()
     pd.DataFrame(rows).to_csv(metrics / "table1_folds.csv", index=False)

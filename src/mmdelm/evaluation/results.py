@@ -6,8 +6,9 @@ split, accuracy (fraction), fit_seconds, predict_seconds.
 
 from __future__ import annotations
 
+import itertools
 import json
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,8 @@ from mmdelm.evaluation.splits import fold_indices
 from mmdelm.evaluation.sweep_analysis import model_order
 from mmdelm.features.dataset import PatchSet
 
-COLUMNS = ["model", "n_hidden", "lambda", "lambda_ae", "split", "fold", "accuracy", "fit_seconds", "predict_seconds"]
+SECONDS = ("fit_seconds", "predict_seconds")
+COLUMNS = ["model", "n_hidden", "lambda", "lambda_ae", "split", "fold", "accuracy", *SECONDS]
 
 
 def rows_frame(rows: Iterable[Mapping[str, Any]]) -> pd.DataFrame:
@@ -60,23 +62,34 @@ def hyper_parameters(params: Mapping[str, Any]) -> dict[str, Any]:
             "lambda": None if lam is None else float(lam), "lambda_ae": None if lam_ae is None else float(lam_ae)}
 
 
-def prediction_rows(predictions: str | Path, patches: PatchSet, splits: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
+def prediction_rows(predictions: str | Path, patches: PatchSet, splits: Mapping[str, np.ndarray],
+                    seconds: Mapping[str, Mapping[str, Sequence[Mapping[str, float]]]] | None = None,
+                    ) -> list[dict[str, Any]]:
     """The result rows of the predictions artifact of the ``cv`` stage: every model, split and
-    fold in it, labelled with the hyper-parameters it records (``model_params``: each model's
-    ``models.<name>`` node)."""
+    fold in it (``folds``: split -> number of folds), labelled with the hyper-parameters it records
+    (``model_params``: each model's ``models.<name>`` node, in Table 1's order).
+
+    ``seconds`` (the cv stage's ``metrics/cv_seconds.json``: model -> split -> one
+    ``{fit_seconds, predict_seconds}`` per fold) gives each row its seconds; without it they are
+    NaN. The artifact itself holds no timing, so a rerun writes it byte for byte and what reads
+    only its accuracies (the sweep) stays cached."""
     rows = []
     with np.load(predictions, allow_pickle=False) as pred:
-        timings = json.loads(str(pred["timings"]))
         params = json.loads(str(pred["model_params"]))
-        for model, by_split in timings.items():
-            for split, folds in by_split.items():
-                for f, seconds in enumerate(folds):
-                    _, test = fold_indices(splits[split], f)
-                    rows.append({
-                        "model": model, **hyper_parameters(params[model]), "split": split, "fold": f,
-                        "accuracy": accuracy(patches.label[test], pred[f"{model}/{split}/{f}/predicted"]),
-                        **seconds,
-                    })
+        n_folds = json.loads(str(pred["folds"]))
+        for model, split in itertools.product(params, n_folds):
+            for f in range(n_folds[split]):
+                _, test = fold_indices(splits[split], f)
+                try:
+                    timed = {key: float(seconds[model][split][f][key]) for key in SECONDS} if seconds else {}
+                except (KeyError, IndexError, TypeError, ValueError) as exc:
+                    raise ValueError(f"cv seconds: no fit and predict seconds of {model} {split} fold {f} "
+                                     f"({type(exc).__name__}: {exc})") from None
+                rows.append({
+                    "model": model, **hyper_parameters(params[model]), "split": split, "fold": f,
+                    "accuracy": accuracy(patches.label[test], pred[f"{model}/{split}/{f}/predicted"]),
+                    **{key: timed.get(key, np.nan) for key in SECONDS},
+                })
     return rows
 
 

@@ -31,10 +31,10 @@ CONFIG_GROUPS = ("data", "patches", "splits", "common", "models", "evaluate", "s
 
 def fold_predictions(path: str | os.PathLike[str], split: str, fold: int) -> dict[str, np.ndarray]:
     """Every model's 0/1 verdicts on the test rows of ``fold`` of ``split``, in Table 1's order,
-    from the predictions artifact (keys ``<model>/<split>/<fold>/predicted``; its ``timings``
+    from the predictions artifact (keys ``<model>/<split>/<fold>/predicted``; its ``model_params``
     list the models)."""
     with np.load(path, allow_pickle=False) as pred:
-        models = list(json.loads(str(pred["timings"])))
+        models = list(json.loads(str(pred["model_params"])))
         missing = [m for m in models if f"{m}/{split}/{fold}/predicted" not in pred.files]
         if missing:
             raise ValueError(f"{path}: no {split} fold {fold} predictions of {missing}")
