@@ -121,6 +121,19 @@ def test_missing_and_extra_results_differ(repo):
     assert not verdict(findings.values())
 
 
+def test_an_output_the_lock_dropped_differs_and_a_new_one_does_not_decide(repo):
+    outs = {"data/model": "aaa", "metrics/cv.json": "b2", "reports/predict": "b3.dir", "metrics/new.json": "b4"}
+    (repo / "dvc.lock").write_text(lock(outs))  # metrics/table.csv dropped, metrics/new.json added
+    (repo / "metrics/new.json").write_text("{}")
+    findings = by_path(compare_results(repo))
+    dropped, added = findings["metrics/table.csv"], findings["metrics/new.json"]
+    assert (dropped.agrees, dropped.decides, dropped.detail) == (False, True, "no longer an output of dvc.lock")
+    assert (added.agrees, added.decides) == (False, False) and "not at HEAD" in added.detail
+    assert not verdict(findings.values())
+    (repo / "dvc.lock").write_text(lock({**outs, "metrics/table.csv": "b1"}))
+    assert verdict(compare_results(repo))  # the new output alone does not make it differ
+
+
 def test_an_unreadable_result_differs(repo):
     (repo / "metrics/cv.json").write_text("{not json")
     finding = by_path(compare_results(repo))["metrics/cv.json"]

@@ -15,8 +15,10 @@ leaving out what measures time.
   values, and some show timings or the git revision.
 - **Data**: the outputs DVC caches (``data/raw``, the patches, the fitted models) are compared
   by the md5 that ``dvc.lock`` records at the revision and in the working tree. They do not
-  decide either (``data/predictions.npz`` stores fit timings), but they show where a
-  difference begins.
+  decide either (the sweep's cached rows store fit seconds), but they show where a difference
+  begins.
+- **Outputs in one lock only**: a result the revision keeps and the working tree's ``dvc.lock``
+  no longer lists decides (it differs: the rerun lost it); a new output is listed, not decided.
 
 The verdict is "same" when every result agrees. Nothing is written; a path in a ``dvc.lock``
 that leaves the checkout is refused by name.
@@ -180,12 +182,16 @@ def compare_results(root: Path, against: str = "HEAD", atol: float = 0.0) -> lis
     theirs = lock_outputs(theirs_lock.decode(), f"{against}:dvc.lock")
     findings = []
     for path in sorted(ours.keys() | theirs.keys()):
-        if path not in ours or path not in theirs:
-            where = "the working tree's" if path in ours else f"{against}'s"
-            findings.append(Finding(path, "data", False, False, f"only in {where} dvc.lock"))
-            continue
         listed = _git(root, "ls-tree", "-r", "-z", "--name-only", against, "--", path) or b""
         committed = [name for name in listed.decode().split("\0") if name]
+        if path not in theirs:  # a new output: nothing to compare it with
+            findings.append(Finding(path, "data", False, False, f"only in the working tree's dvc.lock (not at {against})"))
+            continue
+        if path not in ours:  # a result the revision has and the rerun no longer writes
+            findings.extend(Finding(name, "result", False, True, "no longer an output of dvc.lock") for name in committed)
+            if not committed:
+                findings.append(Finding(path, "data", False, False, f"only in {against}'s dvc.lock"))
+            continue
         if not committed:  # a cached output: only its md5 is at the revision
             same = ours[path].get("md5") == theirs[path].get("md5")
             detail = "same md5" if same else f"md5 {theirs[path].get('md5')} -> {ours[path].get('md5')}"
