@@ -10,7 +10,13 @@ graspable by the rule, hit@5, candidate recall, images without a grasp (by reaso
 median seconds per image.
 
     python benchmarks/bench_detection_sample.py [--split image] [--fold 0] [--images 100] [--seed 0]
-        [--detect KEY=VALUE ...] [--scorer KEY=VALUE ...]
+        [--detect KEY=VALUE ...] [--scorer KEY=VALUE ...] [--batch-images N] [--model PATH]
+
+``--batch-images``: how many images' final scoring runs as one product (the stage's
+``BATCH_IMAGES`` by default; 1 scores each image alone, as ``mmdelm predict`` does). The
+detection's wall seconds, the GFLOP its model kernels ran and their ratio are printed with the
+machine's sgemm peak, measured in the same process just before. ``--model`` can be the cv
+stage's fold model (``data/fold-models/image-0.npz`` for fold 0).
 
 The pruning model and the ranker (``scorer.ranker``, unless null) are fitted on the fold's
 training rows as the stage fits them.
@@ -42,6 +48,8 @@ from mmdelm.features.dataset import PatchSet  # noqa: E402
 from mmdelm.features.patches import PatchSettings  # noqa: E402
 from mmdelm.models import load_model  # noqa: E402
 from mmdelm.models.spec import model_specs  # noqa: E402
+from mmdelm import profiling  # noqa: E402
+from benchmarks.blas import sgemm_peak  # noqa: E402
 from stages._models import scorer_models  # noqa: E402
 from stages.detection import oracle  # noqa: E402
 
@@ -67,6 +75,8 @@ def main() -> None:
                         help="detect settings over params.yaml's (YAML values), e.g. min_on_object=0.5")
     parser.add_argument("--scorer", nargs="*", default=[], metavar="KEY=VALUE",
                         help="scorer settings over params.yaml's, e.g. ranker=null or ranker.weight=0.25")
+    parser.add_argument("--batch-images", type=int, default=detection_cv.BATCH_IMAGES,
+                        help="images whose final scoring runs as one product (default: the stage's)")
     args = parser.parse_args()
 
     cfg = OmegaConf.load(ROOT / "params.yaml")
@@ -87,9 +97,13 @@ def main() -> None:
     with_positives = np.unique(patches.image_id[test][patches.label[test] == 1])
     chosen = np.random.default_rng(args.seed).choice(with_positives, size=args.images, replace=False)
     sample_rows = test[np.isin(patches.image_id[test], chosen)]
+    peak = sgemm_peak()
     start = time.perf_counter()
-    results = detection_cv.detect_fold(args.split, args.fold, scorer, images, sample_rows, settings, oracle(raw))
+    with profiling.profile() as phases:
+        results = detection_cv.detect_fold(args.split, args.fold, scorer, images, sample_rows, settings, oracle(raw),
+                                           batch_images=args.batch_images)
     wall = time.perf_counter() - start
+    gflop = profiling.executed_gflop(phases)
     reasons = collections.Counter(r.reason for r in results if r.reason)
     n = len(results)
     changed = [f"--{k} {v}" for k, v in (("scorer", args.scorer), ("detect", args.detect)) if v]
@@ -97,7 +111,9 @@ def main() -> None:
           f"{'' if ranker is None else f' with its ranker (n_h {ranker.n_hidden}, {ranker.images} images)'}, "
           f"{cfg.scorer.prune} pruning; openings {list(settings.openings_px)} px, min_on_object "
           f"{settings.min_on_object:g}{'; ' + ', '.join(changed) if changed else ''}; {platform.node()}; "
-          f"pruning model and ranker fitted in {fit_seconds:.0f} s, detection wall {wall:.0f} s\n")
+          f"pruning model and ranker fitted in {fit_seconds:.0f} s; detection ({args.batch_images} images per "
+          f"final product): wall {wall:.0f} s, {gflop:.0f} GFLOP, {gflop / wall:.1f} GFLOP/s = "
+          f"{100 * gflop / wall / peak:.0f} % of the sgemm peak ({peak:.0f} GFLOP/s, just before)\n")
     print("| top-1 rectangle metric (%) | top-1 graspable by the rule (%) | hit@5 (%) | candidate recall (%) "
           "| no grasp (images, by reason) | median candidates | median s/image |")
     print("|---:|---:|---:|---:|---|---:|---:|")

@@ -24,7 +24,6 @@ import dataclasses
 import os
 import platform
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,20 +38,9 @@ from mmdelm.detection import Scorer, detect  # noqa: E402
 from mmdelm.predict import DEFAULT_MODEL, load_shipped  # noqa: E402
 from mmdelm.profiling import executed_gflop, profile  # noqa: E402
 
-from benchmarks.blas import blas_kernel  # noqa: E402
+from benchmarks.blas import blas_kernel, sgemm_peak  # noqa: E402
 
 TARGET_S = 0.3  # issue 18: median seconds per image
-
-
-def matmul_peak(n: int = 2000, repeats: int = 3) -> float:
-    """Best float32 GFLOP/s of an n x n matmul here (the anchor)."""
-    a = np.random.default_rng(0).standard_normal((n, n)).astype(np.float32)
-    best = np.inf
-    for _ in range(repeats):
-        t = time.perf_counter()
-        a @ a
-        best = min(best, time.perf_counter() - t)
-    return 2 * n**3 / best / 1e9
 
 
 def images(raw: Path, every: int) -> list[tuple[str, np.ndarray, np.ndarray]]:
@@ -110,7 +98,7 @@ def main() -> None:
     if args.ranker_weight is not None:
         scorer = dataclasses.replace(scorer, ranker_weight=args.ranker_weight)
     pictures = images(args.raw, args.every)
-    peak = matmul_peak()
+    peak = sgemm_peak()
     ranker = shipped.metadata["ranker"]
     command = " ".join(sys.argv[1:])
     lines = [

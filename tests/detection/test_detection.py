@@ -18,6 +18,7 @@ from mmdelm.detection import (
     ScoringModel,
     cut_patches,
     detect,
+    detect_images,
     find_candidates,
     height_above_table,
     non_maximum_suppression,
@@ -25,7 +26,7 @@ from mmdelm.detection import (
     rotate_views,
     score_candidates,
 )
-from mmdelm.detection.candidates import CandidatePatches
+from mmdelm.detection.candidates import CandidatePatches, stack_patches
 from mmdelm.evaluation.detection import angle_difference_deg, grasp_match
 from mmdelm.features.patches import PatchSettings, crop_affine, extract_patch, rgb_to_yuv
 from mmdelm.geometry import closing_angle_deg, rectangle_corners, rectangle_geometry, rectangle_problem
@@ -353,6 +354,51 @@ def test_cascade_keeping_everything_equals_the_final_model_alone(real, tiny_mode
     pruned = dataclasses.replace(settings, cascade_keep=5)
     five = detect(rgb, depth, Scorer(tiny_models["mm_delm"], prune=tiny_models["depth"]), pruned, top_k=10)
     assert 1 <= len(five.grasps) <= 5
+
+
+def test_detect_images_scores_them_together_as_detect_scores_each(real, real_dir, tiny_models):
+    rgb, depth, _, _ = real
+    empty_depth, _ = box_scene(box_height_m=0.0, wall=False)
+    images = [
+        (rgb, depth, None),
+        (np.full(SHAPE + (3,), 128, np.uint8), empty_depth, None),  # no object: no region, nothing scored
+        (read_rgb(real_dir / "pcd0101r.png"), read_depth_tiff(real_dir / "pcd0101d.tiff"), None),
+        (rgb[:, ::-1].copy(), depth[:, ::-1].copy(), None),
+    ]
+    settings = dataclasses.replace(DetectionSettings(), angles_deg=(0.0, 45.0, 90.0, 135.0), cascade_keep=40)
+    scorer = Scorer(tiny_models["mm_delm"], prune=tiny_models["rgb"], ranker=tiny_models["depth"], ranker_weight=0.5)
+    alone = [detect(r, d, scorer, settings, top_k=3, background=b) for r, d, b in images]
+    together = detect_images(images, scorer, settings, top_k=3)
+    assert len(together) == len(images)
+    for one, joint in zip(alone, together):
+        assert (joint.reason, joint.n_candidates) == (one.reason, one.n_candidates)
+        np.testing.assert_array_equal(joint.region, one.region)
+        # One product over every image's rows sums each row as BLAS blocks it: float32 rounding apart.
+        np.testing.assert_allclose([g.score for g in joint.grasps], [g.score for g in one.grasps], rtol=1e-5, atol=1e-6)
+        for a, b in zip(joint.grasps, one.grasps):
+            np.testing.assert_array_equal(a.corners, b.corners)
+        assert set(joint.timings) == set(one.timings)
+    assert together[1].reason == "no region" and "score_final" not in together[1].timings
+    assert together[1].timings["total"] > 0
+    # Each scored image's score_final is its share, by rows (cascade_keep each), of one product.
+    shares = [together[k].timings["score_final"] for k in (0, 2, 3)]
+    assert shares[0] > 0 and np.allclose(shares, shares[0], rtol=1e-9)
+    with pytest.raises(ValueError, match="top_k"):
+        detect_images(images, scorer, settings, top_k=0)
+
+
+def test_stack_patches_joins_the_parts_in_turn():
+    rng = np.random.default_rng(3)
+    parts = [CandidatePatches(rows=np.arange(n), x_rgb=rng.random((n, 12), dtype=np.float32), x_depth=None)
+             for n in (3, 1, 2)]
+    stacked = stack_patches(parts)
+    assert stacked.rows.tolist() == [0, 1, 2, 0, 0, 1] and stacked.x_depth is None
+    np.testing.assert_array_equal(stacked.x_rgb, np.concatenate([p.x_rgb for p in parts]))
+    with_depth = CandidatePatches(rows=np.arange(1), x_rgb=parts[0].x_rgb[:1], x_depth=np.zeros((1, 4), np.float32))
+    with pytest.raises(ValueError, match="x_depth is computed in some parts"):
+        stack_patches([parts[0], with_depth])
+    with pytest.raises(ValueError, match="no parts"):
+        stack_patches([])
 
 
 def test_detect_without_an_object_returns_no_grasps(tiny_models, caplog):

@@ -17,7 +17,7 @@ from mmdelm.detection.candidates import (
     find_candidates,
     rotate_views,
 )
-from mmdelm.detection.detector import Detection, detect
+from mmdelm.detection.detector import Detection, detect, detect_images
 from mmdelm.detection.region import background_mask, height_above_table, object_region
 from mmdelm.detection.scoring import (
     Grasp,
@@ -40,6 +40,7 @@ __all__ = [
     "background_mask",
     "cut_patches",
     "detect",
+    "detect_images",
     "find_candidates",
     "height_above_table",
     "non_maximum_suppression",

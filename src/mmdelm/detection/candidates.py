@@ -109,6 +109,20 @@ class CandidatePatches:
         return array
 
 
+def stack_patches(parts: Sequence[CandidatePatches]) -> CandidatePatches:
+    """The candidates of every part in turn, as one :class:`CandidatePatches` (``rows``: each
+    part's own candidate indices, concatenated). The parts must have the same modalities."""
+    if not parts:
+        raise ValueError("stack_patches: no parts")
+    arrays = {}
+    for name, get in (("x_rgb", lambda p: p.x_rgb), ("x_depth", lambda p: p.x_depth)):
+        present = [get(p) is not None for p in parts]
+        if any(present) and not all(present):
+            raise ValueError(f"stack_patches: {name} is computed in some parts, not in others")
+        arrays[name] = np.concatenate([get(p) for p in parts]) if all(present) else None
+    return CandidatePatches(rows=np.concatenate([p.rows for p in parts]), **arrays)
+
+
 def feature_widths(side: int) -> dict[str, int]:
     """Features per modality of a ``side`` x ``side`` patch: YUV colour 3 * side**2, depth side**2."""
     return {"rgb": 3 * side * side, "depth": side * side}

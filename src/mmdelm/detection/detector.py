@@ -4,19 +4,21 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from mmdelm.detection.candidates import (
+    CandidatePatches,
     Candidates,
     RotatedView,
     cut_patches,
     find_candidates,
     least_on_object,
     rotate_views,
+    stack_patches,
 )
 from mmdelm.detection.region import object_region
 from mmdelm.detection.scoring import Grasp, Scorer, ScoringModel, grasps_of, non_maximum_suppression, score_candidates
@@ -143,6 +145,87 @@ def final_rows(
     return np.sort(np.argsort(-scores, kind="stable")[:keep])
 
 
+@dataclass(frozen=True, eq=False)
+class _Scoring:
+    """One image between its own steps and the final scoring (:func:`detect_images`): its
+    proposal without the rotated views (not kept: they are the bulk of an image's memory), the
+    rows the final model scores and their features (None when there is nothing to score), the
+    steps' seconds so far and the wall seconds they took (glue included)."""
+
+    region: np.ndarray
+    candidates: Candidates | None
+    reason: str
+    rows: np.ndarray | None
+    features: CandidatePatches | None
+    timings: dict[str, float]
+    own_seconds: float
+
+
+def _prepare(rgb: np.ndarray, depth: np.ndarray, scorer: Scorer, settings: DetectionSettings,
+             background: np.ndarray | None) -> _Scoring:
+    """The steps of one image before the final scoring: proposal, pruning, the final patches."""
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    proposal = propose(rgb, depth, settings, background, timings)
+    if proposal.reason:
+        return _Scoring(proposal.region, proposal.candidates, proposal.reason, None, None, timings,
+                        time.perf_counter() - start)
+    assert proposal.candidates is not None
+    rows = final_rows(proposal, scorer.prune, scorer.patches, settings.cascade_keep, timings)
+    with _timed(timings, "patches_final"):
+        features = cut_patches(proposal.views, proposal.candidates, scorer.patches, scorer.final_inputs(), rows)
+    return _Scoring(proposal.region, proposal.candidates, "", rows, features, timings, time.perf_counter() - start)
+
+
+def _finish(scoring: _Scoring, scores: np.ndarray, score_seconds: float, nms_iou: float, top_k: int) -> Detection:
+    """The detection of one image from its final ``scores`` (those of ``scoring.rows``), which
+    took ``score_seconds`` (its share when scored with other images): NMS, top-k, the total."""
+    timings, candidates, rows = scoring.timings, scoring.candidates, scoring.rows
+    start = time.perf_counter()
+    if scoring.reason:
+        timings["total"] = scoring.own_seconds
+        return Detection([], scoring.region, 0, timings, candidates, scoring.reason)
+    assert candidates is not None and rows is not None
+    timings["score_final"] = score_seconds
+    with _timed(timings, "nms"):
+        kept = non_maximum_suppression(candidates.corners[rows], scores, nms_iou, top_k)
+        grasps = grasps_of(candidates, rows[kept], scores[kept])
+    timings["total"] = scoring.own_seconds + score_seconds + time.perf_counter() - start
+    breakdown = ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in timings.items())
+    log.debug("detect: %d candidates; %s", len(candidates), breakdown)
+    return Detection(grasps, scoring.region, len(candidates), timings, candidates, "")
+
+
+def detect_images(
+    images: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray | None]],
+    scorer: Scorer,
+    settings: DetectionSettings = DetectionSettings(),
+    top_k: int = 5,
+) -> list[Detection]:
+    """:func:`detect` of each ``(rgb, depth, background)`` of ``images``, with the final scoring
+    of all of them in one call: its matrix products then have the candidates of every image as
+    rows, not ``settings.cascade_keep``, and run near the machine's peak.
+
+    Each image's ``timings`` are its own steps, its ``score_final`` its share (by rows) of the
+    joint scoring. The scores equal those of :func:`detect` up to float32 rounding: BLAS sums a
+    product's row in an order that can depend on how many rows the product has.
+    """
+    if top_k < 1:
+        raise ValueError(f"top_k must be >= 1, got {top_k}")
+    prepared = [_prepare(rgb, depth, scorer, settings, background) for rgb, depth, background in images]
+    scored = [p.features for p in prepared if p.features is not None]
+    start = time.perf_counter()
+    scores = scorer.rank(stack_patches(scored)) if scored else np.zeros(0)
+    seconds = time.perf_counter() - start
+    total_rows = max(1, len(scores))
+    detections, offset = [], 0
+    for p in prepared:
+        n = 0 if p.features is None else len(p.features)
+        detections.append(_finish(p, scores[offset:offset + n], seconds * n / total_rows, settings.nms_iou, top_k))
+        offset += n
+    return detections
+
+
 def detect(
     rgb: np.ndarray,
     depth: np.ndarray,
@@ -158,26 +241,6 @@ def detect(
     :mod:`mmdelm.detection.region`). Each scoring stage cuts the patches of the candidates it
     scores, of the modalities its model takes: every candidate for the first stage, the best
     ``settings.cascade_keep`` for the final model after a pruning one (:func:`final_rows`).
+    Many images at once: :func:`detect_images`.
     """
-    if top_k < 1:
-        raise ValueError(f"top_k must be >= 1, got {top_k}")
-    timings: dict[str, float] = {}
-    start = time.perf_counter()
-    proposal = propose(rgb, depth, settings, background, timings)
-    candidates = proposal.candidates
-    if proposal.reason:
-        timings["total"] = time.perf_counter() - start
-        return Detection([], proposal.region, 0, timings, candidates, proposal.reason)
-    assert candidates is not None
-    rows = final_rows(proposal, scorer.prune, scorer.patches, settings.cascade_keep, timings)
-    with _timed(timings, "patches_final"):
-        features = cut_patches(proposal.views, candidates, scorer.patches, scorer.final_inputs(), rows)
-    with _timed(timings, "score_final"):
-        scores = scorer.rank(features)
-    with _timed(timings, "nms"):
-        kept = non_maximum_suppression(candidates.corners[rows], scores, settings.nms_iou, top_k)
-        grasps = grasps_of(candidates, rows[kept], scores[kept])
-    timings["total"] = time.perf_counter() - start
-    breakdown = ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in timings.items())
-    log.debug("detect: %d candidates; %s", len(candidates), breakdown)
-    return Detection(grasps, proposal.region, len(candidates), timings, candidates, "")
+    return detect_images([(rgb, depth, background)], scorer, settings, top_k)[0]

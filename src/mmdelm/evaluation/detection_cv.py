@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from mmdelm.data.cornell import SampleFiles, find_samples, load_sample, read_background_mapping, read_rgb
-from mmdelm.detection import Candidates, DetectionSettings, Scorer, ScoringModel, detect
+from mmdelm.detection import Candidates, DetectionSettings, Scorer, ScoringModel, detect_images
 from mmdelm.detection.ranker import RankerSettings, fit_ranker, mine, near_truth
 from mmdelm.evaluation.detection import MAX_ANGLE_DEG, grasp_match
 from mmdelm.evaluation.crossval import model_inputs, patch_data
@@ -32,6 +32,9 @@ from mmdelm.models.spec import ModelSpec
 
 #: hit@k is reported for this k.
 HIT_AT = 5
+#: Test images whose final scoring :func:`detect_fold` runs as one matrix product (their
+#: ``cascade_keep`` candidates each): enough rows for the products to run near the peak.
+BATCH_IMAGES = 32
 #: Lenz et al. 2015, Table 3 (real Cornell data): detection accuracy (%) of their two-stage
 #: deep network, image-wise and object-wise 5-fold.
 LENZ_2015 = {"image": 73.9, "object": 75.6}
@@ -188,33 +191,48 @@ def detect_fold(
     settings: DetectionSettings,
     judge: Callable[[int, np.ndarray], bool] | None = None,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
+    batch_images: int = BATCH_IMAGES,
 ) -> list[ImageResult]:
     """Top-1 detection of every test image of one fold that has a positive rectangle. ``test``:
     the fold's test rows of ``images.patches`` (their images are the test images, their positive
-    rectangles the truths); ``judge(image_id, corners)``: the synthetic generator's rule, if any."""
+    rectangles the truths); ``judge(image_id, corners)``: the synthetic generator's rule, if any.
+    The final scoring runs on ``batch_images`` images at once (:func:`detect_images`)."""
+    if batch_images < 1:
+        raise ValueError(f"batch_images must be >= 1, got {batch_images}")
     patches = images.patches
-    results = []
+    results: list[ImageResult] = []
+    pending: list[tuple[int, np.ndarray, np.ndarray]] = []  # (image id, its test rows, truths)
+    loaded: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = []
+
+    def flush() -> None:
+        for (image_id, own, truths), found in zip(pending, detect_images(loaded, scorer, settings, top_k=HIT_AT)):
+            if found.reason:
+                log.warning("image %d (%s-wise fold %d): %s", image_id, split, fold, found.reason)
+            corners = found.grasps[0].corners if found.grasps else np.full((4, 2), np.nan)
+            hit = bool(found.grasps) and grasp_match(corners, truths)
+            oracle = None
+            if judge is not None:
+                oracle = bool(found.grasps) and judge(image_id, corners)
+            results.append(ImageResult(
+                split, fold, image_id, int(patches.object_id[own[0]]), hit, np.asarray(corners, float),
+                float(found.grasps[0].score) if found.grasps else float("nan"), int(found.n_candidates),
+                float(found.timings["total"]), any(grasp_match(g.corners, truths) for g in found.grasps),
+                any_match(found.candidates, truths), found.reason, oracle,
+            ))
+        pending.clear()
+        loaded.clear()
+
     for image_id in progress(np.unique(patches.image_id[test]).tolist()):
         own = test[patches.image_id[test] == image_id]  # the image's test rows
         truths = images.positives(own, image_id)
         if len(truths) == 0:
             continue  # nothing to match: such an image is not counted (Cornell images all have positives)
-        rgb, depth, background = images.load(image_id)
-        found = detect(rgb, depth, scorer, settings, top_k=HIT_AT, background=background)
-        if found.reason:
-            log.warning("image %d (%s-wise fold %d): %s", image_id, split, fold, found.reason)
-        corners = found.grasps[0].corners if found.grasps else np.full((4, 2), np.nan)
-        hit = bool(found.grasps) and grasp_match(corners, truths)
-        oracle = None
-        if judge is not None:
-            oracle = bool(found.grasps) and judge(image_id, corners)
-        object_id = int(patches.object_id[own[0]])
-        results.append(ImageResult(
-            split, fold, int(image_id), object_id, hit, np.asarray(corners, float),
-            float(found.grasps[0].score) if found.grasps else float("nan"), int(found.n_candidates),
-            float(found.timings["total"]), any(grasp_match(g.corners, truths) for g in found.grasps),
-            any_match(found.candidates, truths), found.reason, oracle,
-        ))
+        pending.append((int(image_id), own, truths))
+        loaded.append(images.load(image_id))
+        if len(pending) == batch_images:
+            flush()
+    if pending:
+        flush()
     return results
 
 
