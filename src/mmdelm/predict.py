@@ -175,11 +175,12 @@ def _check_usable(path: Path, scoring: ScoringModel, patches: PatchSettings) -> 
                          "model file") from None
 
 
-def _companion_model(path: Path, reference: dict[str, Any], patches: dict[str, Any], role: str,
-                     keys: Mapping[str, type]) -> ScoringModel:
+def _companion_model(path: Path, reference: dict[str, Any], recorded: dict[str, Any], patches: PatchSettings,
+                     role: str, keys: Mapping[str, type]) -> ScoringModel:
     """The model (``role``: "pruning model" or "ranker") that ``reference``, an entry of the
     final model's metadata with the ``keys``, points to: a file beside ``path``, of that sha256,
-    cut with the same patch settings."""
+    cut with the same patch settings (``recorded`` in the final model's metadata, parsed as
+    ``patches``)."""
     _require(path, reference, keys)
     if Path(reference["file"]).name != reference["file"]:  # beside the model, nowhere else
         raise InputError(f"{path}: the {role}'s file {reference['file']!r} is not a plain file name", "model file")
@@ -189,9 +190,9 @@ def _companion_model(path: Path, reference: dict[str, Any], patches: dict[str, A
     if sha256_file(companion) != reference["sha256"]:
         raise InputError(f"{companion}: not the {role} {path} was shipped with (sha256 differs)", "model file")
     model, metadata = _scoring_model(companion)
-    if metadata["patches"] != patches:
+    if metadata["patches"] != recorded:
         raise InputError(f"{companion}: its patch settings differ from those of {path}", "model file")
-    _check_usable(companion, model, _patch_settings(path, patches))
+    _check_usable(companion, model, patches)
     return model
 
 
@@ -203,12 +204,14 @@ def load_shipped(path: str | Path) -> ShippedModel:
     patches = _patch_settings(path, metadata["patches"])
     _check_usable(path, final, patches)
     recorded = metadata["patches"]
-    prune = _companion_model(path, metadata["prune"], recorded, "pruning model", PRUNE_KEYS) if metadata["prune"] else None
+    prune = None
+    if metadata["prune"]:
+        prune = _companion_model(path, metadata["prune"], recorded, patches, "pruning model", PRUNE_KEYS)
     try:
         settings = DetectionSettings.from_config(metadata["detect"])
         scorer = Scorer(final=final, prune=prune, patches=patches)
         if metadata["ranker"]:
-            ranker = _companion_model(path, metadata["ranker"], recorded, "ranker", RANKER_KEYS)
+            ranker = _companion_model(path, metadata["ranker"], recorded, patches, "ranker", RANKER_KEYS)
             scorer = Scorer(final, prune, patches, ranker, metadata["ranker"]["weight"])
     except (TypeError, ValueError) as exc:
         raise InputError(f"{path}: {one_line(exc)}", "model file") from None
