@@ -9,11 +9,13 @@ import pytest
 
 from mmdelm.features.patches import (
     PatchSettings,
+    SquarePlacement,
     crop_affine,
     extract_patch,
     fit_to_square,
     normalise_depth,
     rgb_to_yuv,
+    square_placement,
 )
 from mmdelm.geometry import rectangle_corners, rectangle_geometry, rectangle_problem
 
@@ -101,6 +103,20 @@ def test_fit_to_square_keeps_aspect_ratio_and_masks_padding():
     rows = np.flatnonzero(mask.any(axis=1))
     assert rows.tolist() == list(range(6, 18))  # centred vertically
     assert np.all(canvas[~mask] == 0) and np.all(canvas[mask] == 1)
+
+
+def test_square_placement_hand_computed_and_as_fit_to_square_places():
+    import cv2
+
+    # 63 x 30 shrinks by 24/63: 24 x 11.43 -> 24 x 11, rows 6..16; 20 x 10 grows by 1.2: 24 x 12.
+    assert square_placement(30, 63, 24) == SquarePlacement(24, 11, 6, 0, cv2.INTER_AREA)
+    assert square_placement(10, 20, 24) == SquarePlacement(24, 12, 6, 0, cv2.INTER_LINEAR)
+    assert square_placement(47, 15, 24) == SquarePlacement(8, 24, 0, 8, cv2.INTER_AREA)
+    for h, w in ((30, 63), (10, 20), (47, 15), (24, 24), (1, 120)):
+        place = square_placement(h, w, 24)
+        _, mask = fit_to_square(np.ones((h, w), np.float32), 24)
+        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        assert (rows[0], rows.size, cols[0], cols.size) == (place.top, place.new_h, place.left, place.new_w)
 
 
 def test_yuv_of_white_and_grey():

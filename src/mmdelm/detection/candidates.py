@@ -30,7 +30,14 @@ import cv2
 import numpy as np
 
 from mmdelm.detection.settings import DetectionSettings
-from mmdelm.features.patches import PatchSettings, crop_affine, fit_to_square, normalise_depth
+from mmdelm.features.patches import (
+    PatchSettings,
+    SquarePlacement,
+    crop_affine,
+    fit_to_square,
+    normalise_depth,
+    square_placement,
+)
 from mmdelm.geometry import IMAGE_EDGE_TOLERANCE_PX, RectangleGeometry, rectangle_corners
 
 #: Modalities :func:`cut_patches` can compute, named as in ``ModelSpec.inputs``.
@@ -272,29 +279,35 @@ def cut_patches(
 ) -> CandidatePatches:
     """Features of the candidates ``rows`` (default: all), for the ``modalities`` asked only.
 
-    Each crop is a slice of its view's canvas; scaling and depth normalisation are
+    Each crop is a slice of its view's canvas; scaling and depth normalisation are those of
+    ``extract_patch`` (colour: the same ``cv2.resize`` at
+    :func:`~mmdelm.features.patches.square_placement`, written into the rows directly; depth:
     :func:`~mmdelm.features.patches.fit_to_square` and
-    :func:`~mmdelm.features.patches.normalise_depth`, called exactly as ``extract_patch`` calls
-    them (colour and depth separately), so the rows equal ``extract_patch``'s.
+    :func:`~mmdelm.features.patches.normalise_depth`), so the rows equal ``extract_patch``'s.
     """
     unknown = sorted(set(modalities) - set(MODALITIES))
     if unknown:
         raise ValueError(f"unknown modalities {unknown}; candidates have {', '.join(MODALITIES)}")
     rows = np.arange(len(candidates)) if rows is None else np.asarray(rows, dtype=np.int64)
     side = patch_settings.size
-    widths = feature_widths(side)
-    x_rgb = np.empty((rows.size, widths["rgb"]), np.float32) if "rgb" in modalities else None
-    x_depth = np.empty((rows.size, widths["depth"]), np.float32) if "depth" in modalities else None
+    # The colour patches are scaled straight into one zeroed (M, s, s, 3) canvas, one placement per
+    # crop size: the per-candidate canvases and masks of fit_to_square cost more than the scaling.
+    colour = np.zeros((rows.size, side, side, 3), np.float32) if "rgb" in modalities else None
+    x_depth = np.empty((rows.size, feature_widths(side)["depth"]), np.float32) if "depth" in modalities else None
+    placements: dict[tuple[int, int], SquarePlacement] = {}
     # Plain ints: indexing numpy arrays element by element costs more than the slicing itself.
     places = zip(candidates.view[rows].tolist(), candidates.offset[rows].tolist(), candidates.size[rows].tolist())
     for i, (v, (x, y), (w, h)) in enumerate(places):
         view = views[v]
-        if x_rgb is not None:
-            colour, _ = fit_to_square(view.yuv[y : y + h, x : x + w], side)
-            x_rgb[i] = colour.transpose(2, 0, 1).reshape(-1)
+        if colour is not None:
+            place = placements.get((w, h)) or placements.setdefault((w, h), square_placement(h, w, side))
+            colour[i, place.top : place.top + place.new_h, place.left : place.left + place.new_w] = cv2.resize(
+                view.yuv[y : y + h, x : x + w], (place.new_w, place.new_h), interpolation=place.interpolation)
         if x_depth is not None:
             depth, mask = fit_to_square(view.depth[y : y + h, x : x + w], side)
             x_depth[i] = normalise_depth(
                 depth, mask, patch_settings.depth_outlier_sigma, patch_settings.depth_std_floor
             ).reshape(-1)
+    # Channel-major rows, as extract_patch lays out a colour patch.
+    x_rgb = None if colour is None else colour.transpose(0, 3, 1, 2).reshape(rows.size, -1)
     return CandidatePatches(rows=rows, x_rgb=x_rgb, x_depth=x_depth)

@@ -49,23 +49,42 @@ def crop_affine(geometry: RectangleGeometry) -> tuple[np.ndarray, int, int]:
     return affine, width, height
 
 
-def fit_to_square(crop: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """Scale a (h, w[, c]) crop so its longer side is ``size``, centre it on a ``size x size``
-    canvas and return (canvas float32, mask bool (size, size)) with the padding masked out."""
-    h, w = crop.shape[:2]
+@dataclass(frozen=True)
+class SquarePlacement:
+    """Where :func:`fit_to_square` puts an (h, w) crop: scaled to ``new_w`` x ``new_h`` pixels by
+    ``interpolation`` (an OpenCV flag), its top-left corner at (``left``, ``top``) of the canvas."""
+
+    new_w: int
+    new_h: int
+    top: int
+    left: int
+    interpolation: int
+
+
+def square_placement(h: int, w: int, size: int) -> SquarePlacement:
+    """The :class:`SquarePlacement` of an (h, w) crop on a ``size`` x ``size`` canvas: its longer
+    side scaled to ``size``, centred."""
     scale = size / max(h, w)
     new_w = min(size, max(1, int(round(w * scale))))
     new_h = min(size, max(1, int(round(h * scale))))
     # INTER_AREA averages when shrinking (no aliasing); bilinear when the crop is enlarged.
     interpolation = cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR
-    resized = cv2.resize(crop, (new_w, new_h), interpolation=interpolation)
+    return SquarePlacement(new_w, new_h, (size - new_h) // 2, (size - new_w) // 2, interpolation)
+
+
+def fit_to_square(crop: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Scale a (h, w[, c]) crop so its longer side is ``size``, centre it on a ``size x size``
+    canvas and return (canvas float32, mask bool (size, size)) with the padding masked out
+    (:func:`square_placement`)."""
+    place = square_placement(crop.shape[0], crop.shape[1], size)
+    resized = cv2.resize(crop, (place.new_w, place.new_h), interpolation=place.interpolation)
     if resized.ndim == 2 and crop.ndim == 3:
         resized = resized[:, :, None]
     canvas = np.zeros((size, size) + crop.shape[2:], dtype=np.float32)
     mask = np.zeros((size, size), dtype=bool)
-    top, left = (size - new_h) // 2, (size - new_w) // 2
-    canvas[top : top + new_h, left : left + new_w] = resized
-    mask[top : top + new_h, left : left + new_w] = True
+    rows, cols = slice(place.top, place.top + place.new_h), slice(place.left, place.left + place.new_w)
+    canvas[rows, cols] = resized
+    mask[rows, cols] = True
     return canvas, mask
 
 
