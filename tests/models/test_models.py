@@ -265,6 +265,22 @@ def test_a_fitted_attribute_that_cannot_be_saved_is_named(tmp_path):
     assert not (tmp_path / "m.npz").exists()
 
 
+class ForgetfulELM(ScaledELM):
+    """A user's model whose own ``_set_state`` restores nothing."""
+
+    def _set_state(self, state, arrays):
+        pass
+
+
+def test_a_model_that_its_state_leaves_unfitted_is_refused_when_loaded(tmp_path):
+    X1, _X2, y = _data()
+    ForgetfulELM().fit(X1, y).save(tmp_path / "m.npz")
+    with pytest.raises(ModelFileError) as info:
+        load(tmp_path / "m.npz")
+    assert str(info.value) == (f"{tmp_path / 'm.npz'}: its ForgetfulELM is not fitted once its state is restored "
+                               "(no 'n_features_in_' after _set_state)")
+
+
 def test_a_crafted_file_of_a_model_saved_as_its_attributes_is_refused(tmp_path):
     """Attribute names are checked before anything is set on a model (no private or dunder
     attribute), and the arrays and nested models as for the library's classes."""

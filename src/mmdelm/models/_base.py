@@ -262,10 +262,16 @@ def part_state(part: BaseModel) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
 
 def build_part(entry: dict[str, Any], arrays: dict[str, np.ndarray]) -> BaseModel:
     """The model of a checked ``{"class", "params", "state"}`` entry and its arrays (what
-    :func:`part_state` wrote)."""
+    :func:`part_state` wrote). ValueError when its state leaves it unfitted (a class whose
+    ``_set_state`` does not restore its ``_fitted_attr``), rather than a model that fails later."""
     cls = _REGISTRY[entry["class"]]
     part = cls(**_restore_params(cls, entry["params"]))
     part._set_state(entry["state"], arrays)
+    try:
+        part._check_fitted()
+    except NotFittedError:
+        raise ValueError(f"its {cls.__name__} is not fitted once its state is restored "
+                         f"(no {part._fitted_attr!r} after _set_state)") from None
     return part
 
 

@@ -118,13 +118,17 @@ class _Archive:
                 return attributes_schema if name == "BaseModel" else None
         return None
 
-    def array(self, where: str, name: str, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
-        """The array ``name``, claimed; _Bad unless it has ``dtype`` ("labels": sorted unique
-        ints, bools or strings, the classes a readout predicts) and ``shape``."""
+    def _claim(self, where: str, name: str) -> np.ndarray:
+        """The array ``name``, marked as read; _Bad when the file lacks it."""
         if name not in self.arrays:
             raise _Bad(f"{where}: array {name!r} is missing")
         self.claimed.add(name)
-        arr = self.arrays[name]
+        return self.arrays[name]
+
+    def array(self, where: str, name: str, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
+        """The array ``name``, claimed; _Bad unless it has ``dtype`` ("labels": sorted unique
+        ints, bools or strings, the classes a readout predicts) and ``shape``."""
+        arr = self._claim(where, name)
         if dtype == "labels":
             ok = arr.dtype.kind in "biuU" and arr.ndim == 1 and bool(np.all(arr[1:] > arr[:-1]))
             wanted = "sorted distinct labels (ints, bools or strings)"
@@ -138,10 +142,7 @@ class _Archive:
 
     def any_array(self, where: str, name: str) -> np.ndarray:
         """The array ``name``, claimed; _Bad unless it holds numbers or strings."""
-        if name not in self.arrays:
-            raise _Bad(f"{where}: array {name!r} is missing")
-        self.claimed.add(name)
-        arr = self.arrays[name]
+        arr = self._claim(where, name)
         if arr.dtype.kind not in "biufU":
             raise _Bad(f"{where}: array {name!r} is {arr.dtype}, expected numbers or strings")
         _finite(where, name, arr)
