@@ -30,7 +30,7 @@ from mmdelm.detection.candidates import CandidatePatches, stack_patches
 from mmdelm.evaluation.detection import angle_difference_deg, grasp_match
 from mmdelm.features.patches import PatchSettings, crop_affine, extract_patch, rgb_to_yuv
 from mmdelm.geometry import closing_angle_deg, rectangle_corners, rectangle_geometry, rectangle_problem
-from mmdelm.models.spec import model_specs
+from mmdelm.models.spec import model_input, model_specs
 from tests.helpers import ROOT, compose_conf
 
 
@@ -253,8 +253,7 @@ def tiny_specs():
 
 
 def _model_input(spec, x_rgb, x_depth):
-    arrays = [{"rgb": x_rgb, "depth": x_depth}[m] for m in spec.inputs]
-    return arrays[0] if len(arrays) == 1 else arrays
+    return model_input(spec.inputs, {"rgb": x_rgb, "depth": x_depth})
 
 
 @pytest.fixture(scope="module")

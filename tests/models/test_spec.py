@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from mmdelm.legend import Legend, legends
 from mmdelm.models import MMDELM, DeepELM, ShallowFusionELM
-from mmdelm.models.spec import model_spec, model_specs
+from mmdelm.models.spec import model_input, model_spec, model_specs
 from tests.helpers import compose_conf
 
 
@@ -122,3 +123,12 @@ def test_legends_of_the_config(conf):
 def test_legends_refuse_a_bad_entry_naming_it(entry, key):
     message = _refused(lambda: legends({"rgb": {"label": "RGB", "colour": "#D55E00"}, "x": entry}), key)
     assert "expected" in message
+
+
+def test_model_input_is_the_one_array_or_the_list_in_input_order():
+    data = {"rgb": np.arange(12.0).reshape(4, 3), "depth": -np.arange(8.0).reshape(4, 2)}
+    assert model_input(("rgb",), data) is data["rgb"]
+    both = model_input(("depth", "rgb"), data, np.array([3, 1]))
+    assert isinstance(both, list) and len(both) == 2
+    np.testing.assert_array_equal(both[0], data["depth"][[3, 1]])
+    np.testing.assert_array_equal(both[1], data["rgb"][[3, 1]])

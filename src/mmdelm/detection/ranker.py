@@ -35,7 +35,7 @@ from mmdelm.detection.settings import DetectionSettings
 from mmdelm.features.patches import PatchSettings
 from mmdelm.geometry import closing_angle_deg, rectangle_iou
 from mmdelm.models import BaseModel
-from mmdelm.models.spec import ModelSpec
+from mmdelm.models.spec import ModelSpec, model_input
 
 
 @dataclass(frozen=True)
@@ -194,9 +194,9 @@ def fit_ranker(
     if missing:
         raise ValueError(f"the ranker's training candidates lack the classes {missing} ({len(labels)} candidates): "
                          "mine more images (scorer.ranker.images) or loosen positive_iou / negative_iou")
-    arrays = [np.concatenate([p.features[name] for p in parts]) for name in spec.inputs]
+    features = {name: np.concatenate([p.features[name] for p in parts]) for name in spec.inputs}
     ranking = spec.replace(n_hidden=ranker.n_hidden)
-    model: BaseModel = ranking.build().fit(arrays[0] if len(arrays) == 1 else arrays, labels)
+    model: BaseModel = ranking.build().fit(model_input(spec.inputs, features), labels)
     return ScoringModel(model, ranking)
 
 

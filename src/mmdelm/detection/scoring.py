@@ -19,7 +19,7 @@ from mmdelm.detection.candidates import MODALITIES, CandidatePatches, Candidates
 from mmdelm.features.patches import PatchSettings
 from mmdelm.geometry import rectangle_iou
 from mmdelm.models import BaseModel
-from mmdelm.models.spec import ModelSpec
+from mmdelm.models.spec import ModelSpec, model_input
 
 #: The labels a scoring model must have been fitted on, in ``classes_`` order: 0 not graspable,
 #: 1 graspable, so that ``decision_function(...)[:, 1]`` is the graspable score.
@@ -85,10 +85,9 @@ def score_candidates(model: BaseModel, spec: ModelSpec, features: CandidatePatch
     classes = getattr(model, "classes_", None)
     if classes is None or [int(c) for c in classes] != list(LABELS):
         raise ValueError(f"model {spec.name!r} must be fitted on labels {list(LABELS)}, has classes {classes}")
-    arrays = [features.modality(name) for name in spec.inputs]
+    inputs = model_input(spec.inputs, {name: features.modality(name) for name in spec.inputs})
     if len(features) == 0:
         return np.zeros(0)
-    inputs: Any = arrays[0] if len(arrays) == 1 else arrays
     scores = np.asarray(model.decision_function(inputs))
     if scores.shape != (len(features), len(LABELS)):
         raise ValueError(

@@ -16,7 +16,7 @@ import numpy as np
 
 from mmdelm.features.dataset import PatchSet
 from mmdelm.models.joint import FoldPrediction, Member, fit_predict
-from mmdelm.models.spec import MODALITIES, ModelSpec
+from mmdelm.models.spec import MODALITIES, ModelSpec, model_input
 
 
 def fold_model_path(folder: str | os.PathLike[str], split: str, fold: int) -> Path:
@@ -31,8 +31,7 @@ def patch_data(patches: PatchSet) -> dict[str, np.ndarray]:
 
 def model_inputs(spec: ModelSpec, patches: PatchSet, rows: np.ndarray) -> np.ndarray | list[np.ndarray]:
     """What the model of ``spec`` takes in ``fit`` / ``predict`` for the rectangles ``rows``."""
-    arrays = [patch_data(patches)[m][rows] for m in spec.inputs]
-    return arrays[0] if len(arrays) == 1 else arrays
+    return model_input(spec.inputs, patch_data(patches), rows)
 
 
 def members(specs: Sequence[ModelSpec]) -> list[Member]:

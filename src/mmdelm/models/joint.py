@@ -35,6 +35,7 @@ import numpy as np
 from ._base import BaseModel, _jsonable_params
 from .elm import RidgeReadout
 from .plan import Piece, input_name, join
+from .spec import model_input
 
 __all__ = ["Member", "FoldCode", "FoldPrediction", "is_joint", "model_codes", "fit_predict", "readout_prediction"]
 
@@ -59,8 +60,7 @@ class Member:
 
 def member_inputs(member: Member, data: Mapping[str, np.ndarray], rows: np.ndarray) -> np.ndarray | list[np.ndarray]:
     """What ``member.model`` takes in ``fit`` / ``predict`` for the rows ``rows``."""
-    arrays = [data[m][rows] for m in member.inputs]
-    return arrays[0] if len(arrays) == 1 else arrays
+    return model_input(member.inputs, data, rows)
 
 
 @dataclass(frozen=True)

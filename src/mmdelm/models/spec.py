@@ -20,13 +20,15 @@ from __future__ import annotations
 
 import importlib
 import inspect
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from ._base import BaseModel
 
-__all__ = ["MODALITIES", "MODEL_PACKAGE", "ModelSpec", "model_class", "model_spec", "model_specs"]
+__all__ = ["MODALITIES", "MODEL_PACKAGE", "ModelSpec", "model_class", "model_input", "model_spec", "model_specs"]
 
 #: The patch modalities a model may read: 1728 YUV colour features, 576 depth features.
 MODALITIES = ("rgb", "depth")
@@ -81,6 +83,15 @@ class ModelSpec:
     def config(self) -> dict[str, Any]:
         """The ``models.<name>`` node this spec reads from (what results record)."""
         return {"_target_": self.target, "inputs": list(self.inputs), **self.params}
+
+
+def model_input(inputs: Sequence[str], data: Mapping[str, np.ndarray],
+                rows: np.ndarray | None = None) -> np.ndarray | list[np.ndarray]:
+    """What a model that reads the modalities ``inputs`` takes in ``fit`` / ``predict``: the
+    (N, d) array of its one modality, or the list of them in ``inputs`` order; ``data`` maps a
+    modality to its feature matrix, ``rows`` picks rows of each (default: all)."""
+    arrays = [data[m] if rows is None else data[m][rows] for m in inputs]
+    return arrays[0] if len(arrays) == 1 else arrays
 
 
 def _check_params(name: str, cls: type[BaseModel], params: Mapping[str, Any]) -> None:
