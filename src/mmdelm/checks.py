@@ -1,5 +1,6 @@
 """Value checks shared by the estimators (``fit`` validates with them) and the config check
-(:mod:`mmdelm.config`), so that a rule is written once. No project imports: every stage loads
+(:mod:`mmdelm.config`), so that a rule is written once, and :func:`one_line`, the form of every
+user error's message. No project imports: every stage loads
 this through the config check, and its code deps stay the few files it imports."""
 
 from __future__ import annotations
@@ -50,3 +51,9 @@ def check_choice(value: Any, choices: tuple[str, ...], what: str) -> str:
     if value not in choices:
         raise ValueError(f"{what} must be one of {choices}, got {value!r}")
     return value
+
+
+def one_line(message: Any) -> str:
+    """``message`` (an exception or text) on one line: every run of whitespace one space, so an
+    error that a library wrapped still prints as the one line a user error must be."""
+    return " ".join(str(message).split())

@@ -39,6 +39,8 @@ from typing import Any
 import pandas as pd
 import yaml
 
+from mmdelm.checks import one_line
+
 #: A column, key or path component with such a name holds a measured time or a speed: one of
 #: its ``_``-separated words is ``seconds`` (``fit_seconds``, ``fit_seconds_mean``), or it ends
 #: in ``_s`` (a stage's ``cv_s``, ``gflop_per_s``).
@@ -83,7 +85,7 @@ def lock_outputs(text: str, where: str) -> dict[str, dict[str, Any]]:
     try:
         lock = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise CompareError(f"{where}: not YAML ({' '.join(str(exc).split())})") from None
+        raise CompareError(f"{where}: not YAML ({one_line(exc)})") from None
     stages = lock.get("stages") if isinstance(lock, dict) else None
     if not isinstance(stages, dict):
         raise CompareError(f"{where}: no 'stages' mapping (not a dvc.lock)")
@@ -219,7 +221,7 @@ def _compare_result(root: Path, path: str, committed: bytes, atol: float) -> Fin
         try:
             agrees, detail = (compare_csv if suffix == ".csv" else compare_json)(ours, committed, atol)
         except (ValueError, pd.errors.ParserError) as exc:  # json.JSONDecodeError is a ValueError
-            return Finding(path, "result", False, True, f"unreadable: {' '.join(str(exc).split())}")
+            return Finding(path, "result", False, True, f"unreadable: {one_line(exc)}")
         return Finding(path, "result", agrees, True, detail)
     same = ours == committed
     return Finding(path, "result", same, False, "same bytes" if same else "bytes differ (not compared by value)")

@@ -30,7 +30,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
 
-from mmdelm.checks import check_int, check_lam
+from mmdelm.checks import check_int, check_lam, one_line
 from mmdelm.legend import legends
 
 #: What to do with an image without the requested depth file, and with an invalid rectangle:
@@ -182,7 +182,7 @@ def check_config(cfg: DictConfig) -> None:
             raise ConfigError(_LOCAL_PATH) from None
         raise ConfigError(f"config: {exc.full_key} is not set") from None
     except OmegaConfBaseException as exc:
-        raise ConfigError(f"config: {exc.full_key}: {' '.join(str(exc.msg).split())}") from None
+        raise ConfigError(f"config: {exc.full_key}: {one_line(exc.msg)}") from None
     checked = dict(RULES)
     models = _lookup(config, "models")  # type: ignore[arg-type]
     if not isinstance(models, Mapping) or not models:

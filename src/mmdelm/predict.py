@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 import tifffile
 
+from mmdelm.checks import one_line
 from mmdelm.data.cornell import (
     fill_missing_depth,
     find_samples,
@@ -84,11 +85,6 @@ class InputError(Exception):
     def __init__(self, message: str, reason: str):
         super().__init__(message)
         self.reason = reason
-
-
-def one_line(exc: BaseException) -> str:
-    """The message of ``exc`` on one line (readers may wrap theirs)."""
-    return " ".join(str(exc).split())
 
 
 # --------------------------------------------------------------------------------------------

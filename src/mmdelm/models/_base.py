@@ -34,6 +34,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ..checks import one_line
 from ..io import atomic_path
 from ._format import FORMAT_1, PARAM, ModelFileError, check_file
 from .linalg.common import float_dtype
@@ -405,7 +406,7 @@ def load_model_with_metadata(path: str | os.PathLike[str]) -> tuple[BaseModel, d
     try:
         model = build_part(doc, arrays)
     except ValueError as exc:  # what the schema cannot see: e.g. pieces that are not the params' plan
-        raise ModelFileError(f"{path}: {' '.join(str(exc).split())}") from None
+        raise ModelFileError(f"{path}: {one_line(exc)}") from None
     return model, doc.get("metadata", {})
 
 
