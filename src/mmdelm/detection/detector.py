@@ -204,7 +204,7 @@ def detect_images(
 ) -> list[Detection]:
     """:func:`detect` of each ``(rgb, depth, background)`` of ``images``, with the final scoring
     of all of them in one call: its matrix products then have the candidates of every image as
-    rows, not ``settings.cascade_keep``, and run near the machine's peak.
+    rows, not ``settings.cascade_keep``, and run closer to the machine's peak.
 
     Each image's ``timings`` are its own steps, its ``score_final`` its share (by rows) of the
     joint scoring. The scores equal those of :func:`detect` up to float32 rounding: BLAS sums a
