@@ -122,11 +122,12 @@ def stack_patches(parts: Sequence[CandidatePatches]) -> CandidatePatches:
     if not parts:
         raise ValueError("stack_patches: no parts")
     arrays = {}
-    for name, get in (("x_rgb", lambda p: p.x_rgb), ("x_depth", lambda p: p.x_depth)):
-        present = [get(p) is not None for p in parts]
-        if any(present) and not all(present):
+    for name in ("x_rgb", "x_depth"):
+        values = [getattr(p, name) for p in parts]
+        computed = [v is not None for v in values]
+        if any(computed) and not all(computed):
             raise ValueError(f"stack_patches: {name} is computed in some parts, not in others")
-        arrays[name] = np.concatenate([get(p) for p in parts]) if all(present) else None
+        arrays[name] = np.concatenate(values) if all(computed) else None
     return CandidatePatches(rows=np.concatenate([p.rows for p in parts]), **arrays)
 
 

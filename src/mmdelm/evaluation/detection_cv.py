@@ -33,7 +33,7 @@ from mmdelm.models.spec import ModelSpec
 #: hit@k is reported for this k.
 HIT_AT = 5
 #: Test images whose final scoring :func:`detect_fold` runs as one matrix product (their
-#: ``cascade_keep`` candidates each): enough rows for the products to run near the peak.
+#: ``cascade_keep`` candidates each): enough rows for the products to run closer to the peak.
 BATCH_IMAGES = 32
 #: Lenz et al. 2015, Table 3 (real Cornell data): detection accuracy (%) of their two-stage
 #: deep network, image-wise and object-wise 5-fold.
