@@ -34,6 +34,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ..checks import one_line
 from ..io import atomic_path
 from ._format import FORMAT_1, PARAM, ModelFileError, check_file
 from .linalg.common import float_dtype
@@ -262,10 +263,16 @@ def part_state(part: BaseModel) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
 
 def build_part(entry: dict[str, Any], arrays: dict[str, np.ndarray]) -> BaseModel:
     """The model of a checked ``{"class", "params", "state"}`` entry and its arrays (what
-    :func:`part_state` wrote)."""
+    :func:`part_state` wrote). ValueError when its state leaves it unfitted (a class whose
+    ``_set_state`` does not restore its ``_fitted_attr``), rather than a model that fails later."""
     cls = _REGISTRY[entry["class"]]
     part = cls(**_restore_params(cls, entry["params"]))
     part._set_state(entry["state"], arrays)
+    try:
+        part._check_fitted()
+    except NotFittedError:
+        raise ValueError(f"its {cls.__name__} is not fitted once its state is restored "
+                         f"(no {part._fitted_attr!r} after _set_state)") from None
     return part
 
 
@@ -399,7 +406,7 @@ def load_model_with_metadata(path: str | os.PathLike[str]) -> tuple[BaseModel, d
     try:
         model = build_part(doc, arrays)
     except ValueError as exc:  # what the schema cannot see: e.g. pieces that are not the params' plan
-        raise ModelFileError(f"{path}: {' '.join(str(exc).split())}") from None
+        raise ModelFileError(f"{path}: {one_line(exc)}") from None
     return model, doc.get("metadata", {})
 
 
