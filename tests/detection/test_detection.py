@@ -28,6 +28,7 @@ from mmdelm.detection import (
 )
 from mmdelm.detection.candidates import CandidatePatches, stack_patches
 from mmdelm.evaluation.detection import angle_difference_deg, grasp_match
+from mmdelm.features.dataset import PatchSet
 from mmdelm.features.patches import PatchSettings, crop_affine, extract_patch, rgb_to_yuv
 from mmdelm.geometry import closing_angle_deg, rectangle_corners, rectangle_geometry, rectangle_problem
 from mmdelm.models.spec import model_input, model_specs
@@ -384,6 +385,61 @@ def test_detect_images_scores_them_together_as_detect_scores_each(real, real_dir
     assert shares[0] > 0 and np.allclose(shares, shares[0], rtol=1e-9)
     with pytest.raises(ValueError, match="top_k"):
         detect_images(images, scorer, settings, top_k=0)
+
+
+def test_detect_fold_judges_the_top_1_of_each_image_whatever_the_batch(real, real_dir, tiny_models):
+    from mmdelm.evaluation.detection_cv import LabelledImages, detect_fold
+
+    rgb, depth, positives, _ = real
+    width = rgb.shape[1]
+    mirrored = positives.copy()
+    mirrored[..., 0] = width - 1 - mirrored[..., 0]
+    views = {
+        7: (rgb, depth, None),
+        8: (rgb[:, ::-1].copy(), depth[:, ::-1].copy(), None),
+        9: (read_rgb(real_dir / "pcd0101r.png"), read_depth_tiff(real_dir / "pcd0101d.tiff"), None),
+    }
+    corners = np.concatenate([positives, mirrored, positives[:1]]).astype(np.float32)
+    image_id = np.array([7] * len(positives) + [8] * len(mirrored) + [9], np.int32)
+    label = np.array([1] * (2 * len(positives)) + [0], np.int8)  # image 9: a negative only
+    n = len(label)
+    patches = PatchSet(np.zeros((n, 1728), np.float32), np.zeros((n, 576), np.float32), np.ones((n, 576), bool),
+                       label, image_id, image_id + 100, corners)
+
+    class InMemory(LabelledImages):
+        def load(self, image_id):
+            return views[image_id]
+
+    images = InMemory(patches, {}, PatchSettings(), lambda image_id: None)
+    settings = dataclasses.replace(DetectionSettings(), angles_deg=(0.0, 90.0), openings_px=(40, 60), cascade_keep=40)
+    scorer = Scorer(tiny_models["mm_delm"], prune=tiny_models["rgb"], ranker=tiny_models["depth"])
+    judged = []
+
+    def judge(image_id, top1):  # stands in for the generator's rule: left half of the image
+        judged.append(image_id)
+        return bool(top1[:, 0].mean() < width / 2)
+
+    test = np.arange(n)
+    alone = detect_fold("image", 3, scorer, images, test, settings, judge, batch_images=1)
+    together = detect_fold("image", 3, scorer, images, test, settings, judge, batch_images=2)
+    # Image 9 has no positive rectangle to match: not counted, not judged.
+    assert [r.image_id for r in alone] == [r.image_id for r in together] == [7, 8]
+    assert judged == [7, 8, 7, 8]
+    for image, one, joint in zip((7, 8), alone, together):
+        found = detect(*views[image][:2], scorer, settings, top_k=5)
+        truths = positives if image == 7 else mirrored
+        top1 = found.grasps[0].corners
+        assert (one.split, one.fold, one.object_id, one.reason) == ("image", 3, image + 100, "")
+        assert one.hit == grasp_match(top1, truths)
+        assert one.hit_at_5 == any(grasp_match(g.corners, truths) for g in found.grasps)
+        assert one.oracle == (top1[:, 0].mean() < width / 2)
+        np.testing.assert_array_equal(one.corners, top1)
+        for name in ("hit", "hit_at_5", "covered", "reason", "oracle", "n_candidates"):
+            assert getattr(joint, name) == getattr(one, name), name
+        np.testing.assert_array_equal(joint.corners, one.corners)
+        assert joint.score == pytest.approx(one.score, rel=1e-5, abs=1e-6)
+    with pytest.raises(ValueError, match="batch_images must be >= 1"):
+        detect_fold("image", 3, scorer, images, test, settings, judge, batch_images=0)
 
 
 def test_stack_patches_joins_the_parts_in_turn():
