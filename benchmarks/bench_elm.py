@@ -2,12 +2,13 @@
 
 (a) ``ELMClassifier.fit`` at N=6400, d=1728, L=4000, float32 beside hpelm 1.0.10's ELM
     (``hpelm.ELM(1728, 2, precision='single'); add_neurons(4000, 'sigm'); train(X, T)``) on the
-    same data in the same run, fits alternating (target: mmdelm <= 0.6 x hpelm, best of each);
+    same data in the same run, fits alternating (target, issue 19: mmdelm at most
+    ``TARGET_A`` x its FLOP floor at the run's peak; hpelm is the anchor beside it, best of each);
     then hpelm as installed, in a fresh process without the OpenBLAS setting mmdelm makes on
     import (``mmdelm.OPENBLAS_THREAD_TIMEOUT``), so both comparisons are shown.
 (b) ``MMDELM.fit`` at the paper's size (N=6400, n_hidden=4000, k1=k2=2, d=1728+576), float32,
     each fit in a fresh subprocess: wall time against the FLOP floor below at the matrix-multiply
-    peak measured in the same run (target: time <= 1.45 x floor / peak), peak RSS (< 2 GiB), and
+    peak measured in the same run (target, issue 19: time <= ``TARGET_B`` x floor / peak), peak RSS (< 2 GiB), and
     the seconds, flops and GFLOP/s of each phase (``mmdelm.profiling.profile``).
 
 FLOP floor of ``MMDELM.fit`` (what the algorithm as the paper defines it cannot avoid; one
@@ -84,6 +85,9 @@ from mmdelm.models.linalg.polar import DEFLATE_MAX_K  # noqa: E402
 from benchmarks.blas import blas_kernel  # noqa: E402
 
 N, D_RGB, D_DEPTH, L = 6400, 1728, 576, 4000
+#: Issue 19's targets on the user's kernel: ELMClassifier.fit and MMDELM.fit at most this many
+#: times their FLOP floor at the sgemm peak measured in the same run.
+TARGET_A, TARGET_B = 1.15, 1.3
 PHASES = ("weights", "projection", "gram", "solve", "polar")
 
 
@@ -340,7 +344,9 @@ def bench_a(repeats: int, hpelm_python: str, quiet_wait: float, max_attempts: in
         hp_note = "hpelm not available"
     assert model is not None
     with profiling.profile() as prof:
+        t = time.perf_counter()
         ELMClassifier(n_hidden=L, lam=1.0, random_state=0).fit(X, y)
+        t_profiled = time.perf_counter() - t
     return {
         "mmdelm": mm_times,
         "hpelm": hp_times,
@@ -351,6 +357,7 @@ def bench_a(repeats: int, hpelm_python: str, quiet_wait: float, max_attempts: in
         "flops": floor_elm(N, D_RGB, L, 2),
         "train_acc": model.score(X, y),
         "phases": prof,
+        "profiled_seconds": t_profiled,
     }
 
 
@@ -493,6 +500,7 @@ def main() -> None:
         "",
     ]
     notes: list[str] = []
+    phase_sections: list[str] = []
     load_a = load_b = None
     peaks = [peak["float32"]]
     a = runs = None
@@ -513,10 +521,13 @@ def main() -> None:
     if a is not None:
         mm_b, mm_m = min(a["mmdelm"]), float(np.median(a["mmdelm"]))
         gf = a["flops"] / 1e9
+        floor_a = gf / p32
+        ratios_a = [t / floor_a for t in a["mmdelm"]]
         lines.append(f"| (a) ELMClassifier.fit N={N} d={D_RGB} L={L} f32 | {mm_b:.2f} | {mm_m:.2f} | {gf:.0f} | "
-                     f"{gf / mm_b:.0f} | {100 * gf / mm_b / p32:.0f}% | <= 0.6 x hpelm | "
-                     + (f"{'yes' if mm_b <= 0.6 * min(a['hpelm']) else 'NO'} ({mm_b / min(a['hpelm']):.2f}x) |"
-                        if a["hpelm"] else "n/a |"))
+                     f"{gf / mm_b:.0f} | {100 * gf / mm_b / p32:.0f}% | <= {TARGET_A} x floor ({TARGET_A * floor_a:.2f} s) | "
+                     f"{'yes' if mm_b <= TARGET_A * floor_a else 'NO'} ({mm_b / floor_a:.2f}x, fits "
+                     f"{min(ratios_a):.2f}-{max(ratios_a):.2f}x; floor {floor_a:.2f} s"
+                     + (f"; {mm_b / min(a['hpelm']):.2f}x hpelm" if a["hpelm"] else "") + ") |")
         if a["hpelm"]:
             hb, hm = min(a["hpelm"]), float(np.median(a["hpelm"]))
             lines.append(f"| (a) hpelm 1.0.10 ELM.train, same data and OpenBLAS settings | {hb:.2f} | {hm:.2f} | "
@@ -525,7 +536,7 @@ def main() -> None:
             db, dm = min(a["hpelm_default"]), float(np.median(a["hpelm_default"]))
             lines.append(f"| (a) hpelm as installed (fresh process, OpenBLAS's default idle spin) | {db:.2f} | "
                          f"{dm:.2f} | {gf:.0f} | {gf / db:.0f} | {100 * gf / db / p32:.0f}% | "
-                         f"mmdelm <= 0.6 x this | {'yes' if mm_b <= 0.6 * db else 'NO'} ({mm_b / db:.2f}x) |")
+                         f"(anchor: mmdelm {mm_b / db:.2f}x this) | |")
         notes.append(
             f"(a) hpelm timed {a['hpelm_how']}; {len(a['mmdelm'])} timed pairs after one untimed warm-up pair "
             f"(alternating when in-process; {a['dropped']} pairs disturbed by other processes (> {CLEAN_CORES} cores) "
@@ -536,8 +547,10 @@ def main() -> None:
             "OPENBLAS_THREAD_TIMEOUT unset: both of its OpenBLAS pools spin ~0.1 s after each call); ratio of medians "
             + (f"{mm_m / float(np.median(a['hpelm'])):.2f}x" if a["hpelm"] else "n/a")
             + f"; mmdelm train accuracy {a['train_acc']:.3f}; flops = projection 2NdL + syrk NL^2 + potrf L^3/3 "
-            "(+ small terms), the same count for both; mmdelm phases: "
-            + ", ".join(f"{k} {v[0]:.2f} s" for k, v in a["phases"].items()) + ".")
+            "(+ small terms), the same count for both.")
+        phase_sections += ["", f"Phases of one more ELMClassifier fit, profiled ({a['profiled_seconds']:.2f} s; "
+                           f"against the {p32:.0f} GFLOP/s peak):", "",
+                           *phase_table(a["phases"], a["profiled_seconds"], p32)]
     if runs is not None:
         best = min(runs, key=lambda r: r["seconds"])
         secs = [r["seconds"] for r in runs]
@@ -548,12 +561,12 @@ def main() -> None:
         ratio = b / floor_s
         lines.append(f"| (b) MMDELM.fit N={N} L={L} k1=k2=2 d={D_RGB}+{D_DEPTH} f32, fresh process (cold memory) | "
                      f"{b:.1f} | {float(np.median(secs)):.1f} | {gf:.0f} | {gf / b:.0f} | {100 * gf / b / p32:.0f}% | "
-                     f"<= 1.45 x floor ({1.45 * floor_s:.1f} s) | {'yes' if ratio <= 1.45 else 'NO'} "
-                     f"({ratio:.2f}x; floor {floor_s:.1f} s) |")
+                     f"<= {TARGET_B} x floor ({TARGET_B * floor_s:.1f} s) | {'yes' if ratio <= TARGET_B else 'NO'} "
+                     f"({ratio:.2f}x, fits {min(secs) / floor_s:.2f}-{max(secs) / floor_s:.2f}x; floor {floor_s:.1f} s) |")
         strict_s = best["floor_strict"] / (p32 * 1e9)
         lines.append(f"| (b) the same fit against the strict floor (polar at 22n^3/3, not correct in float32) | "
-                     f"| | {best['floor_strict'] / 1e9:.0f} | | | <= 1.45 x ({1.45 * strict_s:.1f} s) | "
-                     f"{'yes' if b / strict_s <= 1.45 else 'NO'} ({b / strict_s:.2f}x; floor {strict_s:.1f} s) |")
+                     f"| | {best['floor_strict'] / 1e9:.0f} | | | <= {TARGET_B} x ({TARGET_B * strict_s:.1f} s) | "
+                     f"{'yes' if b / strict_s <= TARGET_B else 'NO'} ({b / strict_s:.2f}x; floor {strict_s:.1f} s) |")
         if warm_runs:
             wb = min(warm_runs, key=lambda r: r["seconds"])
             wf = wb["floor"] / (p32 * 1e9)
@@ -561,13 +574,12 @@ def main() -> None:
                          f"that fitted before) | {wb['seconds']:.1f} | "
                          f"{float(np.median([r['seconds'] for r in warm_runs])):.1f} | {wb['floor'] / 1e9:.0f} | "
                          f"{wb['floor'] / 1e9 / wb['seconds']:.0f} | {100 * wb['floor'] / 1e9 / wb['seconds'] / p32:.0f}% | "
-                         f"<= 1.45 x floor ({1.45 * wf:.1f} s) | {'yes' if wb['seconds'] / wf <= 1.45 else 'NO'} "
+                         f"<= {TARGET_B} x floor ({TARGET_B * wf:.1f} s) | {'yes' if wb['seconds'] / wf <= TARGET_B else 'NO'} "
                          f"({wb['seconds'] / wf:.2f}x; strict {wb['seconds'] / (wb['floor_strict'] / (p32 * 1e9)):.2f}x) |")
         lines.append(f"| (b) MMDELM.fit peak RSS (fresh process) | {rss:.2f} GiB | | | | | < 2 GiB | "
                      f"{'yes' if rss < 2 else 'NO'} |")
-        lines += ["", f"Phases of the best MMDELM fit ({b:.1f} s; executed flops of the algorithm as run, "
-                  f"against the {p32:.0f} GFLOP/s peak):", ""]
-        lines += phase_table(best["phases"], b, p32)
+        phase_sections += ["", f"Phases of the best MMDELM fit ({b:.1f} s; executed flops of the algorithm as run, "
+                           f"against the {p32:.0f} GFLOP/s peak):", "", *phase_table(best["phases"], b, p32)]
         executed = profiling.executed_gflop(best["phases"]) * 1e9
         notes.append(
             f"(b) times {', '.join(f'{s:.1f}' for s in secs)} s cold, "
@@ -588,7 +600,7 @@ def main() -> None:
             f"{best['rss_before_fit_kib'] / 2**20:.2f} GiB; scratch memory kept for the next fit after it "
             f"(`models.scratch`, part of the peak) {best['scratch_kept_bytes'] / 2**30:.2f} GiB; "
             f"train accuracy {best['train_acc']:.4f}.")
-    lines += ["", *[f"- {n}" for n in notes], ""]
+    lines += [*phase_sections, "", *[f"- {n}" for n in notes], ""]
     text = "\n".join(lines)
     text = text.replace("PART_A", f"(a) {load_a.cores:.2f}" if load_a else "(a) -")
     text = text.replace("PART_B", f"(b) {load_b.cores:.2f}" if load_b else "(b) -")
