@@ -96,9 +96,22 @@ def test_atol_lets_close_numbers_agree(repo):
         compare_results(repo, atol=-1)
 
 
+def test_a_difference_names_the_atol_that_would_let_it_agree(repo):
+    # two accuracies moved (0.8125 -> 0.8, 0.75 -> 0.7625: gaps 0.0125 each) and a fold accuracy
+    # (85.08 -> 85.33: gap 0.25); the largest gap is the --atol named, and that --atol agrees
+    (repo / "metrics/table.csv").write_text(TABLE.replace("0.8125", "0.8").replace("0.75", "0.7625"))
+    (repo / "metrics/cv.json").write_text(json.dumps({**METRICS, "image": {"acc": 84.54, "folds": [84.0, 85.33]}}))
+    findings = by_path(compare_results(repo))
+    assert findings["metrics/table.csv"].detail.startswith("2 of 6 cells differ: ")
+    assert "; within --atol 0.0125;" in findings["metrics/table.csv"].detail
+    assert "; within --atol 0.25;" in findings["metrics/cv.json"].detail
+    assert not verdict(compare_results(repo, atol=0.2)) and verdict(compare_results(repo, atol=0.25 + 1e-9))
+
+
 def test_text_and_shape_changes_differ(repo):
     (repo / "metrics/table.csv").write_text(TABLE.replace("rgb,1", "depth,1"))
-    assert "row 1 model: 'rgb' -> 'depth'" in by_path(compare_results(repo))["metrics/table.csv"].detail
+    detail = by_path(compare_results(repo))["metrics/table.csv"].detail
+    assert "row 1 model: 'rgb' -> 'depth'" in detail and "--atol" not in detail  # no atol makes text agree
     (repo / "metrics/table.csv").write_text(TABLE + "rgb,2,0.5,1.0\n")
     assert by_path(compare_results(repo))["metrics/table.csv"].detail == "2 rows -> 3"
 

@@ -130,13 +130,24 @@ def _same(a: Any, b: Any, atol: float) -> bool:
     return a == b
 
 
-def _report(differences: list[str], compared: int, what: str, ignored: list[str]) -> tuple[bool, str]:
-    """(agrees, detail) from the differing values' descriptions."""
+def _gap(a: Any, b: Any) -> float:
+    """``|a - b|`` of two differing numbers; infinite when either is not a number (no ``atol``
+    makes them agree)."""
+    numbers = [isinstance(x, (int, float)) and not isinstance(x, bool) and not math.isnan(x) for x in (a, b)]
+    return abs(a - b) if all(numbers) else math.inf
+
+
+def _report(differences: list[str], gaps: list[float], compared: int, what: str,
+            ignored: list[str]) -> tuple[bool, str]:
+    """(agrees, detail) from the differing values' descriptions and their :func:`_gap`; a
+    detail with differences ends with the ``--atol`` that would let them agree, if one would."""
     left_out = f"; timings left out: {', '.join(ignored)}" if ignored else ""
     if not differences:
         return True, f"all {compared} {what} agree{left_out}"
     shown = "; ".join(differences[:SHOWN]) + (f"; and {len(differences) - SHOWN} more" if len(differences) > SHOWN else "")
-    return False, f"{len(differences)} of {compared} {what} differ: {shown}{left_out}"
+    largest = max(gaps)
+    within = f"; within --atol {largest:.3g}" if math.isfinite(largest) else ""
+    return False, f"{len(differences)} of {compared} {what} differ: {shown}{within}{left_out}"
 
 
 def compare_json(ours: bytes, theirs: bytes, atol: float) -> tuple[bool, str]:
@@ -144,9 +155,9 @@ def compare_json(ours: bytes, theirs: bytes, atol: float) -> tuple[bool, str]:
     a, b = (dict(_leaves(json.loads(x))) for x in (ours, theirs))
     ignored = sorted(set().union(*(_timing_names(p) for p in a.keys() | b.keys())))
     keys = [k for k in dict.fromkeys([*b, *a]) if not _timing_names(k)]
-    differences = [f"{k}: {b.get(k, '(none)')!r} -> {a.get(k, '(none)')!r}" for k in keys
-                   if k not in a or k not in b or not _same(a[k], b[k], atol)]
-    return _report(differences, len(keys), "values", ignored)
+    differing = [k for k in keys if k not in a or k not in b or not _same(a[k], b[k], atol)]
+    differences = [f"{k}: {b.get(k, '(none)')!r} -> {a.get(k, '(none)')!r}" for k in differing]
+    return _report(differences, [_gap(a.get(k), b.get(k)) for k in differing], len(keys), "values", ignored)
 
 
 def compare_csv(ours: bytes, theirs: bytes, atol: float) -> tuple[bool, str]:
@@ -158,12 +169,13 @@ def compare_csv(ours: bytes, theirs: bytes, atol: float) -> tuple[bool, str]:
     if len(a) != len(b):
         return False, f"{len(b)} rows -> {len(a)}"
     columns = [c for c in a.columns if not is_timing(str(c))]
-    differences = []
+    differences, gaps = [], []
     for column in columns:
         for row, (x, y) in enumerate(zip(a[column].tolist(), b[column].tolist())):
             if not _same(x, y, atol):
                 differences.append(f"row {row} {column}: {y!r} -> {x!r}")
-    return _report(differences, len(a) * len(columns), "cells", ignored)
+                gaps.append(_gap(x, y))
+    return _report(differences, gaps, len(a) * len(columns), "cells", ignored)
 
 
 def compare_results(root: Path, against: str = "HEAD", atol: float = 0.0) -> list[Finding]:
