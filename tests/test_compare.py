@@ -9,7 +9,9 @@ from pathlib import Path
 import pytest
 
 from mmdelm.cli import main
-from mmdelm.compare import CompareError, compare_results, is_timing, verdict
+from mmdelm import compare as compare_module
+from mmdelm.compare import ACROSS_KERNELS, CompareError, compare_results, is_timing, lock_outputs, verdict
+from tests.helpers import ROOT
 
 TABLE = "model,fold,accuracy,fit_seconds\nrgb,0,0.75,12.5\nrgb,1,0.8125,13.0\n"
 METRICS = {"image": {"acc": 84.54, "folds": [84.0, 85.08]}, "cv_s": 1806.2, "gflop": 91122.386}
@@ -171,3 +173,34 @@ def test_no_comparison_is_one_line_and_exit_2(repo, capsys):
     (repo / "dvc.lock").write_text("stages: [1, 2]\n")
     with pytest.raises(CompareError, match="dvc.lock: no 'stages' mapping"):
         compare_results(repo)
+
+
+def test_across_kernels_only_the_enveloped_results_decide_each_within_its_tolerance(repo, capsys, monkeypatch):
+    # another kernel moved a fold accuracy in the JSON by 0.25 (within its envelope 0.3), the work
+    # count (gflop: kernel-dependent, left out), and a per-fold CSV cell (not in the envelope)
+    (repo / "metrics/cv.json").write_text(json.dumps({**METRICS, "image": {"acc": 84.54, "folds": [84.0, 85.33]},
+                                                      "gflop": 91000.0}))
+    (repo / "metrics/table.csv").write_text(TABLE.replace("0.8125", "0.8"))
+    envelope = {"metrics/cv.json": 0.3}
+    assert not verdict(compare_results(repo))
+    findings = by_path(compare_results(repo, envelope=envelope))
+    assert verdict(findings.values())
+    cv = findings["metrics/cv.json"]
+    assert cv.agrees and cv.decides and cv.detail == "all 3 values agree; timings left out: cv_s, gflop"
+    table = findings["metrics/table.csv"]
+    assert (table.agrees, table.decides) == (False, False) and table.detail.endswith("(not decided across kernels)")
+    # beyond its tolerance the enveloped result differs
+    assert not verdict(compare_results(repo, envelope={"metrics/cv.json": 0.2}))
+    # the command line uses the measured envelope, and says so in its verdict
+    monkeypatch.setattr(compare_module, "ACROSS_KERNELS", envelope)
+    assert main(["compare", "--root", str(repo), "--across-kernels"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == (
+        "same results as HEAD within the envelope across BLAS kernels: 1 result files agree")
+
+
+def test_the_measured_envelope_names_results_the_lock_keeps_in_git():
+    outputs = lock_outputs((ROOT / "dvc.lock").read_text(), "dvc.lock")
+    assert ACROSS_KERNELS
+    for path, tol in ACROSS_KERNELS.items():
+        assert any(path == p or path.startswith(p.rstrip("/") + "/") for p in outputs), path
+        assert (ROOT / path).is_file() and 0 < tol < 5, (path, tol)

@@ -88,11 +88,12 @@ def run_compare(args: argparse.Namespace) -> int:
     """``mmdelm compare``: 0 when the results agree, 1 when some differ, 2 when no comparison
     can be made."""
     try:
-        findings = compare_results(args.root, args.against, args.atol)
+        findings = compare_results(args.root, args.against, args.atol,
+                                   compare_module.ACROSS_KERNELS if args.across_kernels else None)
     except CompareError as exc:
         print(f"mmdelm compare: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    print(findings_table(findings, args.against))
+    print(findings_table(findings, args.against, args.across_kernels))
     return 0 if verdict(findings) else 1
 
 
@@ -186,6 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
                          help="the git revision whose committed results to compare with (default: %(default)s)")
     compare.add_argument("--atol", type=float, default=0.0, metavar="A",
                          help="numbers within A agree (default: %(default)s, bit for bit)")
+    compare.add_argument("--across-kernels", action="store_true",
+                         help="a rerun on another BLAS kernel: only the tables and curves decide, each within "
+                              "the envelope measured between kernels (mmdelm.compare.ACROSS_KERNELS)")
     compare.add_argument("--root", type=Path, default=Path("."), metavar="DIR",
                          help="the checkout that ran dvc repro (default: the working directory)")
     compare.set_defaults(run=run_compare, parser=compare)

@@ -20,6 +20,12 @@ leaving out what measures time.
 - **Outputs in one lock only**: a result the revision keeps and the working tree's ``dvc.lock``
   no longer lists decides (it differs: the rerun lost it); a new output is listed, not decided.
 
+- **Across BLAS kernels** (``--across-kernels``): a rerun whose OpenBLAS picked another kernel
+  (AVX-512 against Haswell) rounds its sums differently, so its models differ in their last bits
+  and some verdicts flip. Then only the tables and curves decide (:data:`ACROSS_KERNELS`), each
+  within the envelope measured between the two kernels, with the counts of work that ran
+  (:data:`KERNEL_DEPENDENT`) left out; the per-fold and per-image results are reported only.
+
 The verdict is "same" when every result agrees. Nothing is written; a path in a ``dvc.lock``
 that leaves the checkout is refused by name.
 """
@@ -31,8 +37,8 @@ import json
 import math
 import re
 import subprocess
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, replace
 from pathlib import Path, PurePosixPath
 from typing import Any
 
@@ -49,6 +55,26 @@ TIMING_NAME = re.compile(r"^((.*_)?seconds(_.*)?|.*_s)$")
 VALUED = (".csv", ".json")
 #: How many differing values a finding names (the rest are counted).
 SHOWN = 3
+#: ``--across-kernels``: the results that decide when the rerun ran on another BLAS kernel than
+#: the committed results (the Haswell and the AVX-512 kernels of OpenBLAS sum in other orders),
+#: each with the absolute tolerance of its numbers: ENVELOPE_MARGIN times the largest gap
+#: measured between the two kernels' fresh-clone ``make repro`` on one machine, same code and
+#: data (README, "Across BLAS kernels"), rounded up. They are the paper's tables and curves:
+#: means over folds. Per-fold and per-image results (a fold's accuracy moves by one test
+#: sample, an image's top-1 by a near tie) and the shipped model's digests are reported, not
+#: decided.
+ACROSS_KERNELS: dict[str, float] = {
+    # largest gap measured at e64df68 (percentage points), AVX-512 (SkylakeX) against Haswell
+    "metrics/table1.json": 0.08,  # 0.04: rgb's mean 74.71 -> 74.67
+    "metrics/detection.json": 2.0,  # 0.99: the std over folds of the top-1 metric 1.80 -> 2.79 (mean 54.43 -> 54.74)
+    "reports/plots/fig11_accuracy_vs_n_hidden.csv": 0.08,  # 0.0375: n_h 500's mean
+    "reports/plots/fig12_accuracy_vs_lambda.csv": 0.8,  # 0.369: lambda 100's std over folds (a mean: 0.300)
+}
+#: How much wider than the one measured gap the tolerances of :data:`ACROSS_KERNELS` are.
+ENVELOPE_MARGIN = 2.0
+#: Keys that count the work that ran (how many solver iterations a layer took), which moves
+#: with the kernel's rounding: left out like timings under ``--across-kernels``.
+KERNEL_DEPENDENT = frozenset({"gflop"})
 
 
 class CompareError(ValueError):
@@ -114,9 +140,14 @@ def _leaves(value: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
         yield prefix, value
 
 
-def _timing_names(path: str) -> set[str]:
-    """The components of a leaf path (``a.b[0].c``) that are timing names."""
-    return {part for part in re.split(r"[.\[\]]+", path) if part and is_timing(part)}
+def _left_out(name: str, also: frozenset[str]) -> bool:
+    """Whether a column or key called ``name`` is not compared: a timing, or one of ``also``."""
+    return is_timing(name) or name in also
+
+
+def _timing_names(path: str, also: frozenset[str] = frozenset()) -> set[str]:
+    """The components of a leaf path (``a.b[0].c``) that are left out (:func:`_left_out`)."""
+    return {part for part in re.split(r"[.\[\]]+", path) if part and _left_out(part, also)}
 
 
 def _same(a: Any, b: Any, atol: float) -> bool:
@@ -150,25 +181,27 @@ def _report(differences: list[str], gaps: list[float], compared: int, what: str,
     return False, f"{len(differences)} of {compared} {what} differ: {shown}{within}{left_out}"
 
 
-def compare_json(ours: bytes, theirs: bytes, atol: float) -> tuple[bool, str]:
-    """Leaf by leaf, timing paths left out: (agrees, detail). Ours is the working tree's."""
+def compare_json(ours: bytes, theirs: bytes, atol: float, also: frozenset[str] = frozenset()) -> tuple[bool, str]:
+    """Leaf by leaf, timing paths (and those through a key in ``also``) left out: (agrees,
+    detail). Ours is the working tree's."""
     a, b = (dict(_leaves(json.loads(x))) for x in (ours, theirs))
-    ignored = sorted(set().union(*(_timing_names(p) for p in a.keys() | b.keys())))
-    keys = [k for k in dict.fromkeys([*b, *a]) if not _timing_names(k)]
+    ignored = sorted(set().union(*(_timing_names(p, also) for p in a.keys() | b.keys())))
+    keys = [k for k in dict.fromkeys([*b, *a]) if not _timing_names(k, also)]
     differing = [k for k in keys if k not in a or k not in b or not _same(a[k], b[k], atol)]
     differences = [f"{k}: {b.get(k, '(none)')!r} -> {a.get(k, '(none)')!r}" for k in differing]
     return _report(differences, [_gap(a.get(k), b.get(k)) for k in differing], len(keys), "values", ignored)
 
 
-def compare_csv(ours: bytes, theirs: bytes, atol: float) -> tuple[bool, str]:
-    """Cell by cell, timing columns left out: (agrees, detail). Ours is the working tree's."""
+def compare_csv(ours: bytes, theirs: bytes, atol: float, also: frozenset[str] = frozenset()) -> tuple[bool, str]:
+    """Cell by cell, timing columns (and those in ``also``) left out: (agrees, detail). Ours is
+    the working tree's."""
     a, b = (pd.read_csv(io.BytesIO(x)) for x in (ours, theirs))
-    ignored = sorted({c for c in [*a.columns, *b.columns] if is_timing(str(c))})
+    ignored = sorted({c for c in [*a.columns, *b.columns] if _left_out(str(c), also)})
     if list(a.columns) != list(b.columns):
         return False, f"columns differ: {list(b.columns)} -> {list(a.columns)}"
     if len(a) != len(b):
         return False, f"{len(b)} rows -> {len(a)}"
-    columns = [c for c in a.columns if not is_timing(str(c))]
+    columns = [c for c in a.columns if not _left_out(str(c), also)]
     differences, gaps = [], []
     for column in columns:
         for row, (x, y) in enumerate(zip(a[column].tolist(), b[column].tolist())):
@@ -178,9 +211,14 @@ def compare_csv(ours: bytes, theirs: bytes, atol: float) -> tuple[bool, str]:
     return _report(differences, gaps, len(a) * len(columns), "cells", ignored)
 
 
-def compare_results(root: Path, against: str = "HEAD", atol: float = 0.0) -> list[Finding]:
+def compare_results(root: Path, against: str = "HEAD", atol: float = 0.0,
+                    envelope: Mapping[str, float] | None = None) -> list[Finding]:
     """Every output of the working tree's ``dvc.lock`` in ``root`` against revision ``against``
-    (module docstring). CompareError when ``against`` has no ``dvc.lock``."""
+    (module docstring). CompareError when ``against`` has no ``dvc.lock``.
+
+    ``envelope`` (``--across-kernels``: :data:`ACROSS_KERNELS`): only the results it names
+    decide, each with its own tolerance and with the :data:`KERNEL_DEPENDENT` keys left out;
+    every other result is compared with ``atol`` and reported, not decided."""
     if atol < 0 or not math.isfinite(atol):
         raise CompareError(f"--atol must be a finite number >= 0, got {atol}")
     if not against or against.startswith("-"):  # git would read it as an option
@@ -212,7 +250,15 @@ def compare_results(root: Path, against: str = "HEAD", atol: float = 0.0) -> lis
             findings.append(Finding(path, "data", same, False, detail))
             continue
         for name in committed:  # the output's file, or each file of its folder
-            findings.append(_compare_result(root, name, _git(root, "show", f"{against}:{name}") or b"", atol))
+            theirs_bytes = _git(root, "show", f"{against}:{name}") or b""
+            if envelope is None:
+                findings.append(_compare_result(root, name, theirs_bytes, atol))
+            elif name in envelope:
+                findings.append(_compare_result(root, name, theirs_bytes, envelope[name], KERNEL_DEPENDENT))
+            else:
+                f = _compare_result(root, name, theirs_bytes, atol)
+                note = "" if f.agrees else " (not decided across kernels)"
+                findings.append(replace(f, decides=False, detail=f.detail + note))
         folder = root / path
         if folder.is_dir():
             for extra in sorted(str(f.relative_to(root).as_posix()) for f in folder.rglob("*") if f.is_file()):
@@ -222,7 +268,8 @@ def compare_results(root: Path, against: str = "HEAD", atol: float = 0.0) -> lis
     return findings
 
 
-def _compare_result(root: Path, path: str, committed: bytes, atol: float) -> Finding:
+def _compare_result(root: Path, path: str, committed: bytes, atol: float,
+                    also: frozenset[str] = frozenset()) -> Finding:
     """A git-kept output against its committed bytes."""
     current = root / path
     if not current.is_file():
@@ -231,7 +278,7 @@ def _compare_result(root: Path, path: str, committed: bytes, atol: float) -> Fin
     suffix = current.suffix.lower()
     if suffix in VALUED:
         try:
-            agrees, detail = (compare_csv if suffix == ".csv" else compare_json)(ours, committed, atol)
+            agrees, detail = (compare_csv if suffix == ".csv" else compare_json)(ours, committed, atol, also)
         except (ValueError, pd.errors.ParserError) as exc:  # json.JSONDecodeError is a ValueError
             return Finding(path, "result", False, True, f"unreadable: {one_line(exc)}")
         return Finding(path, "result", agrees, True, detail)
@@ -239,7 +286,7 @@ def _compare_result(root: Path, path: str, committed: bytes, atol: float) -> Fin
     return Finding(path, "result", same, False, "same bytes" if same else "bytes differ (not compared by value)")
 
 
-def findings_table(findings: list[Finding], against: str) -> str:
+def findings_table(findings: list[Finding], against: str, across_kernels: bool = False) -> str:
     """The findings as a plain-text table, the verdict last."""
     width = max([len(f.path) for f in findings] + [4])
     lines = [f"{'path':<{width}}  {'kind':<6}  {'':<8}  detail"]
@@ -248,8 +295,9 @@ def findings_table(findings: list[Finding], against: str) -> str:
         lines.append(f"{f.path:<{width}}  {f.kind:<6}  {mark:<8}  {f.detail}")
     deciding = [f for f in findings if f.decides]
     bad = [f.path for f in deciding if not f.agrees]
-    summary = (f"same results as {against}: {len(deciding)} result files agree" if not bad
-               else f"results differ from {against} in {len(bad)} of {len(deciding)} files: {', '.join(bad)}")
+    how = " within the envelope across BLAS kernels" if across_kernels else ""
+    summary = (f"same results as {against}{how}: {len(deciding)} result files agree" if not bad
+               else f"results differ from {against}{how} in {len(bad)} of {len(deciding)} files: {', '.join(bad)}")
     return "\n".join([*lines, "", summary])
 
 
