@@ -55,23 +55,22 @@ TIMING_NAME = re.compile(r"^((.*_)?seconds(_.*)?|.*_s)$")
 VALUED = (".csv", ".json")
 #: How many differing values a finding names (the rest are counted).
 SHOWN = 3
-#: ``--across-kernels``: the results that decide when the rerun ran on another BLAS kernel than
-#: the committed results (the Haswell and the AVX-512 kernels of OpenBLAS sum in other orders),
-#: each with the absolute tolerance of its numbers: ENVELOPE_MARGIN times the largest gap
-#: measured between the two kernels' fresh-clone ``make repro`` on one machine, same code and
-#: data (README, "Across BLAS kernels"), rounded up. They are the paper's tables and curves:
-#: means over folds. Per-fold and per-image results (a fold's accuracy moves by one test
-#: sample, an image's top-1 by a near tie) and the shipped model's digests are reported, not
-#: decided.
-ACROSS_KERNELS: dict[str, float] = {
-    # largest gap measured at e64df68 (percentage points), AVX-512 (SkylakeX) against Haswell
-    "metrics/table1.json": 0.08,  # 0.04: rgb's mean 74.71 -> 74.67
-    "metrics/detection.json": 2.0,  # 0.99: the std over folds of the top-1 metric 1.80 -> 2.79 (mean 54.43 -> 54.74)
-    "reports/plots/fig11_accuracy_vs_n_hidden.csv": 0.08,  # 0.0375: n_h 500's mean
-    "reports/plots/fig12_accuracy_vs_lambda.csv": 0.8,  # 0.369: lambda 100's std over folds (a mean: 0.300)
+#: The largest gap (percentage points) between the results of two fresh-clone ``make repro``
+#: at e64df68 on one machine, same code and data, OpenBLAS's AVX-512 (SkylakeX) kernel against
+#: its Haswell kernel (README, "Across BLAS kernels"), in the files that decide under
+#: ``--across-kernels``: the paper's tables and curves, means over folds. Per-fold and
+#: per-image results (a fold's accuracy moves by a test sample, an image's top-1 by a near tie)
+#: and the shipped model's digests are reported, not decided.
+KERNEL_GAPS: dict[str, float] = {
+    "metrics/table1.json": 0.04,  # rgb's mean 74.71 -> 74.67
+    "metrics/detection.json": 0.99,  # the std over folds of the top-1 metric 1.80 -> 2.79 (its mean 54.43 -> 54.74)
+    "reports/plots/fig11_accuracy_vs_n_hidden.csv": 0.0375,  # n_h 500's mean
+    "reports/plots/fig12_accuracy_vs_lambda.csv": 0.369,  # lambda 100's std over folds (a mean: 0.300)
 }
-#: How much wider than the one measured gap the tolerances of :data:`ACROSS_KERNELS` are.
+#: How much wider than the one measured gap the tolerance of each file is.
 ENVELOPE_MARGIN = 2.0
+#: ``--across-kernels``: each deciding file and the absolute tolerance of its numbers.
+ACROSS_KERNELS: dict[str, float] = {path: ENVELOPE_MARGIN * gap for path, gap in KERNEL_GAPS.items()}
 #: Keys that count the work that ran (how many solver iterations a layer took), which moves
 #: with the kernel's rounding: left out like timings under ``--across-kernels``.
 KERNEL_DEPENDENT = frozenset({"gflop"})
