@@ -185,7 +185,7 @@ detect:
   - 15
   - 30
   min_on_object: 0.25
-  cascade_keep: 100
+  cascade_keep: 300
   nms_iou: 0.25
 scorer:
   model: mm_delm

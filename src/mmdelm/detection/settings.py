@@ -91,7 +91,7 @@ class DetectionSettings:
     opening_step_px: int = 20
     plate_lengths_px: tuple[int, ...] = (15, 30)
     min_on_object: float = 0.25
-    cascade_keep: int = 100
+    cascade_keep: int = 300
     nms_iou: float = 0.25
 
     def __post_init__(self) -> None:
