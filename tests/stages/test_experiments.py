@@ -60,9 +60,10 @@ def test_stages_that_run_model_kernels_record_their_seconds_and_flops(repo):
     for name in ("cv", "sweep", "detection", "ship", "regime"):
         record = json.loads((repo / "metrics" / f"{name}.json").read_text())
         assert record[f"{name}_s"] > 0 and record["gflop"] > 0, (name, record)
-        # the ratio of the unrounded values; the seconds are recorded to 0.01 s (tiny stages here)
-        seconds = record[f"{name}_s"]
-        low, high = record["gflop"] / (seconds + 0.005), record["gflop"] / max(seconds - 0.005, 1e-9)
+        # the ratio of the unrounded values: the seconds are recorded to 0.01 s (tiny stages here:
+        # a few hundredths on a fast machine), the GFLOP to 0.001 and their ratio to 0.1
+        seconds, gflop = record[f"{name}_s"], record["gflop"]
+        low, high = (gflop - 0.0005) / (seconds + 0.005), (gflop + 0.0005) / max(seconds - 0.005, 1e-9)
         assert low - 0.05 <= record["gflop_per_s"] <= high + 0.05, (name, record)
 
 
