@@ -186,7 +186,7 @@ def test_across_kernels_only_the_enveloped_results_decide_each_within_its_tolera
     findings = by_path(compare_results(repo, envelope=envelope))
     assert verdict(findings.values())
     cv = findings["metrics/cv.json"]
-    assert cv.agrees and cv.decides and cv.detail == "all 3 values agree; timings left out: cv_s, gflop"
+    assert cv.agrees and cv.decides and cv.detail == "all 3 values agree; timings left out: cv_s; also left out: gflop"
     table = findings["metrics/table.csv"]
     assert (table.agrees, table.decides) == (False, False) and table.detail.endswith("(not decided across kernels)")
     # beyond its tolerance the enveloped result differs

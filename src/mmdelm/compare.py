@@ -144,7 +144,7 @@ def _left_out(name: str, also: frozenset[str]) -> bool:
     return is_timing(name) or name in also
 
 
-def _timing_names(path: str, also: frozenset[str] = frozenset()) -> set[str]:
+def _left_out_names(path: str, also: frozenset[str] = frozenset()) -> set[str]:
     """The components of a leaf path (``a.b[0].c``) that are left out (:func:`_left_out`)."""
     return {part for part in re.split(r"[.\[\]]+", path) if part and _left_out(part, also)}
 
@@ -171,7 +171,10 @@ def _report(differences: list[str], gaps: list[float], compared: int, what: str,
             ignored: list[str]) -> tuple[bool, str]:
     """(agrees, detail) from the differing values' descriptions and their :func:`_gap`; a
     detail with differences ends with the ``--atol`` that would let them agree, if one would."""
-    left_out = f"; timings left out: {', '.join(ignored)}" if ignored else ""
+    timings = [name for name in ignored if is_timing(name)]
+    others = [name for name in ignored if not is_timing(name)]  # (``also``: e.g. KERNEL_DEPENDENT)
+    left_out = (f"; timings left out: {', '.join(timings)}" if timings else "") + (
+        f"; also left out: {', '.join(others)}" if others else "")
     if not differences:
         return True, f"all {compared} {what} agree{left_out}"
     shown = "; ".join(differences[:SHOWN]) + (f"; and {len(differences) - SHOWN} more" if len(differences) > SHOWN else "")
@@ -184,8 +187,8 @@ def compare_json(ours: bytes, theirs: bytes, atol: float, also: frozenset[str] =
     """Leaf by leaf, timing paths (and those through a key in ``also``) left out: (agrees,
     detail). Ours is the working tree's."""
     a, b = (dict(_leaves(json.loads(x))) for x in (ours, theirs))
-    ignored = sorted(set().union(*(_timing_names(p, also) for p in a.keys() | b.keys())))
-    keys = [k for k in dict.fromkeys([*b, *a]) if not _timing_names(k, also)]
+    ignored = sorted(set().union(*(_left_out_names(p, also) for p in a.keys() | b.keys())))
+    keys = [k for k in dict.fromkeys([*b, *a]) if not _left_out_names(k, also)]
     differing = [k for k in keys if k not in a or k not in b or not _same(a[k], b[k], atol)]
     differences = [f"{k}: {b.get(k, '(none)')!r} -> {a.get(k, '(none)')!r}" for k in differing]
     return _report(differences, [_gap(a.get(k), b.get(k)) for k in differing], len(keys), "values", ignored)
