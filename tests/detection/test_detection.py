@@ -26,10 +26,17 @@ from mmdelm.detection import (
     rotate_views,
     score_candidates,
 )
-from mmdelm.detection.candidates import CandidatePatches, stack_patches
+from mmdelm.detection.candidates import Candidates, CandidatePatches, RotatedView, stack_patches
 from mmdelm.evaluation.detection import angle_difference_deg, grasp_match
 from mmdelm.features.dataset import PatchSet
-from mmdelm.features.patches import PatchSettings, crop_affine, extract_patch, rgb_to_yuv
+from mmdelm.features.patches import (
+    PatchSettings,
+    crop_affine,
+    extract_patch,
+    fit_to_square,
+    normalise_depth,
+    rgb_to_yuv,
+)
 from mmdelm.geometry import closing_angle_deg, rectangle_corners, rectangle_geometry, rectangle_problem
 from mmdelm.models.spec import model_input, model_specs
 from tests.helpers import ROOT, compose_conf
@@ -238,6 +245,66 @@ def test_cut_patches_computes_only_the_modalities_asked(real):
         cut_patches(views, candidates, PatchSettings(), ("ir",))
     with pytest.raises(ValueError, match="region is empty"):
         rotate_views(rgb_to_yuv(rgb), depth, np.zeros_like(region), settings)
+
+
+def _per_candidate_depth(views, candidates, settings: PatchSettings) -> tuple[np.ndarray, int]:
+    """Every candidate's depth row cut one by one with fit_to_square and normalise_depth (the way
+    extract_patch does), and how many of them drop outliers."""
+    rows, outlying = [], 0
+    for v, (x, y), (w, h) in zip(candidates.view, candidates.offset, candidates.size):
+        patch, mask = fit_to_square(views[v].depth[y : y + h, x : x + w], settings.size)
+        values = patch[mask]
+        outlying += bool((np.abs(values - values.mean()) > settings.depth_outlier_sigma * values.std()).any())
+        rows.append(normalise_depth(patch, mask, settings.depth_outlier_sigma, settings.depth_std_floor).reshape(-1))
+    return np.array(rows), outlying
+
+
+def test_batched_depth_equals_per_candidate_normalisation_on_real_pcd0100_with_spikes(real):
+    rgb, depth, _, region = real
+    # Depth spikes (3 x 3 px, 30 cm either way) on the object, so many patches drop outliers.
+    spiked = depth.copy()
+    rng = np.random.default_rng(0)
+    ys, xs = np.nonzero(region)
+    for k in rng.choice(ys.size, 40, replace=False):
+        spiked[ys[k] - 1 : ys[k] + 2, xs[k] - 1 : xs[k] + 2] += rng.choice([-0.3, 0.3])
+    settings = DetectionSettings()
+    views = rotate_views(rgb_to_yuv(rgb), spiked, region, settings)
+    candidates = find_candidates(views, settings, depth.shape)
+    expected, outlying = _per_candidate_depth(views, candidates, PatchSettings())
+    assert 500 < outlying < len(candidates) - 500  # both branches: 2899 of the 3531 candidates (2 unspiked)
+    batched = cut_patches(views, candidates, PatchSettings(), ("depth",))
+    # The same float32 reductions in the same order (measured: exactly equal).
+    assert np.abs(batched.x_depth - expected).max() <= 1e-6
+
+
+def test_batched_depth_hand_made():
+    # Three crops on one 24 x 60 canvas, two sizes, none scaled (the longer side is 24 px):
+    # A (24 x 12 at x 0): 1.00 / 1.02 m checkerboard with two 2 m spikes -> +-1, spikes 0;
+    # B (24 x 12 at x 24): 0.800 / 0.802 m checkerboard, std 1 mm below the 5 mm floor -> +-0.2;
+    # C (12 x 24 at x 48): rows of 0.90 / 0.94 m -> +-1.
+    checker = np.indices((12, 24)).sum(axis=0) % 2
+    canvas = np.full((24, 60), 1.5, np.float32)
+    canvas[:12, :24] = 1.0 + 0.02 * checker
+    canvas[0, 0] = canvas[11, 22] = 2.0  # one of each colour, so the inliers still balance
+    canvas[:12, 24:48] = 0.8 + 0.002 * checker
+    canvas[:, 48:] = (0.9 + 0.04 * (np.arange(24) % 2))[:, None]
+    view = RotatedView(0.0, np.eye(2, 3), np.zeros((24, 60, 3), np.float32), canvas, np.zeros((25, 61), np.int32))
+    n = 3
+    candidates = Candidates(
+        view=np.zeros(n, np.int32),
+        offset=np.array([[0, 0], [24, 0], [48, 0]], np.int32),
+        size=np.array([[24, 12], [24, 12], [12, 24]], np.int32),
+        angle_deg=np.zeros(n), centre=np.zeros((n, 2)), corners=np.zeros((n, 4, 2)), on_object=np.ones(n),
+    )
+    patches = cut_patches([view], candidates, PatchSettings(), ("depth",), rows=np.array([2, 0, 1]))
+    sign = 2.0 * checker - 1.0
+    a, b, c = (np.zeros((24, 24)) for _ in range(3))
+    a[6:18] = sign
+    a[6, 0] = a[17, 22] = 0.0
+    b[6:18] = 0.2 * sign
+    c[:, 6:18] = (2.0 * (np.arange(24) % 2) - 1.0)[:, None]
+    assert patches.rows.tolist() == [2, 0, 1] and patches.x_depth.dtype == np.float32
+    np.testing.assert_allclose(patches.x_depth, np.stack([c, a, b]).reshape(n, -1), atol=1e-4)
 
 
 # ---------------------------------------------------------------------------------------------

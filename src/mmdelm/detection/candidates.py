@@ -9,7 +9,8 @@ every rectangle of the orientation is axis-aligned, so:
   length, and their fraction of pixels on the object is read from the rotated mask's integral
   image in O(1) each (:func:`find_candidates`);
 - a candidate's crop is a slice of the canvas, which is then scaled to the patch square and
-  normalised by the functions of :mod:`mmdelm.features.patches` (:func:`cut_patches`).
+  normalised as :mod:`mmdelm.features.patches` does, all crops of one size at a time
+  (:func:`cut_patches`).
 
 Why the features equal :func:`~mmdelm.features.patches.extract_patch`'s for the same corners:
 the canvas is placed so that every crop starts at a whole canvas pixel and the rectangle's
@@ -34,8 +35,6 @@ from mmdelm.features.patches import (
     PatchSettings,
     SquarePlacement,
     crop_affine,
-    fit_to_square,
-    normalise_depth,
     square_placement,
 )
 from mmdelm.geometry import IMAGE_EDGE_TOLERANCE_PX, RectangleGeometry, rectangle_corners
@@ -271,6 +270,59 @@ def find_candidates(
     return Candidates(**{name: np.concatenate([p[name] for p in parts]) for name in parts[0]})
 
 
+def _size_groups(sizes: np.ndarray) -> list[tuple[int, int, np.ndarray]]:
+    """Each distinct crop size (w, h) of ``sizes`` (M, 2) int px, with the (n,) positions of its
+    rows in increasing order."""
+    # One int64 key per size: np.unique over rows (axis=0) costs ~10x more.
+    keys = (sizes[:, 0].astype(np.int64) << 32) | sizes[:, 1].astype(np.int64)
+    unique, inverse = np.unique(keys, return_inverse=True)
+    order = np.argsort(inverse, kind="stable")
+    members = np.split(order, np.cumsum(np.bincount(inverse, minlength=unique.size))[:-1])
+    return [(int(key >> 32), int(key & 0xFFFFFFFF), m) for key, m in zip(unique.tolist(), members)]
+
+
+def _normalise_depth_rows(values: np.ndarray, outlier_sigma: float, std_floor: float) -> np.ndarray:
+    """:func:`~mmdelm.features.patches.normalise_depth` of n patches that share one mask, at once.
+
+    ``values``: (n, k) float32 metres, C-contiguous, each row the k unmasked pixels of one patch
+    in row-major order (its ``depth[mask]``; k >= 1, as a placement is never empty).
+    Returns (n, k) float32, outliers 0.
+
+    Equal bit for bit to ``normalise_depth``: numpy reduces each row of a C-contiguous float32
+    array pairwise in the same order as the 1-D ``depth[mask]`` (a mean one float32 ulp off
+    would show as ~1e-5 after the division by the 5 mm floor).
+    """
+    mean = values.mean(axis=1, keepdims=True)
+    std = values.std(axis=1, keepdims=True)
+    centred = values - mean
+    bound = outlier_sigma * std
+    outlying = np.flatnonzero(np.abs(centred).max(axis=1) > bound[:, 0])
+    inlier = np.abs(centred[outlying]) <= bound[outlying]
+    kept = inlier.sum(axis=1)
+    # Rows with as many inliers compact to one (m, count) array, each row in its own order, so
+    # their inlier mean and std are those of normalise_depth's kept values.
+    for count in np.unique(kept).tolist():
+        group = kept == count
+        rows = outlying[group]
+        inliers = values[rows][inlier[group]].reshape(rows.size, count)
+        std[rows] = inliers.std(axis=1, keepdims=True)
+        centred[rows] = np.where(inlier[group], values[rows] - inliers.mean(axis=1, keepdims=True), 0.0)
+    return centred / np.maximum(std, std_floor)
+
+
+def _scaled_depth(
+    views: Sequence[RotatedView], view: np.ndarray, offset: np.ndarray, w: int, h: int, place: SquarePlacement
+) -> np.ndarray:
+    """(n, new_h * new_w) float32 metres: the (h, w) depth crops at ``offset`` (n, 2) canvas px of
+    the views ``view`` (n,), each scaled as :func:`~mmdelm.features.patches.fit_to_square` does
+    (``place``), written straight into one block."""
+    scaled = np.empty((len(view), place.new_h, place.new_w), np.float32)
+    size = (place.new_w, place.new_h)
+    for out, v, (x, y) in zip(scaled, view.tolist(), offset.tolist()):
+        cv2.resize(views[v].depth[y : y + h, x : x + w], size, dst=out, interpolation=place.interpolation)
+    return scaled.reshape(len(view), -1)
+
+
 def cut_patches(
     views: Sequence[RotatedView],
     candidates: Candidates,
@@ -281,34 +333,35 @@ def cut_patches(
     """Features of the candidates ``rows`` (default: all), for the ``modalities`` asked only.
 
     Each crop is a slice of its view's canvas; scaling and depth normalisation are those of
-    ``extract_patch`` (colour: the same ``cv2.resize`` at
-    :func:`~mmdelm.features.patches.square_placement`, written into the rows directly; depth:
-    :func:`~mmdelm.features.patches.fit_to_square` and
-    :func:`~mmdelm.features.patches.normalise_depth`), so the rows equal ``extract_patch``'s.
+    ``extract_patch``, done for all crops of one size at a time: the same ``cv2.resize`` at their
+    shared :func:`~mmdelm.features.patches.square_placement`, and
+    :func:`~mmdelm.features.patches.normalise_depth` over the whole group
+    (:func:`_normalise_depth_rows`), so the rows equal ``extract_patch``'s.
     """
     unknown = sorted(set(modalities) - set(MODALITIES))
     if unknown:
         raise ValueError(f"unknown modalities {unknown}; candidates have {', '.join(MODALITIES)}")
     rows = np.arange(len(candidates)) if rows is None else np.asarray(rows, dtype=np.int64)
     side = patch_settings.size
-    # The colour patches are scaled straight into one zeroed (M, s, s, 3) canvas, one placement per
-    # crop size: the per-candidate canvases and masks of fit_to_square cost more than the scaling.
+    # Zeroed (M, s, s[, 3]) canvases that the scaled crops are written into, one placement per crop
+    # size: the per-candidate canvases and masks of fit_to_square cost more than the scaling.
     colour = np.zeros((rows.size, side, side, 3), np.float32) if "rgb" in modalities else None
-    x_depth = np.empty((rows.size, feature_widths(side)["depth"]), np.float32) if "depth" in modalities else None
-    placements: dict[tuple[int, int], SquarePlacement] = {}
-    # Plain ints: indexing numpy arrays element by element costs more than the slicing itself.
-    places = zip(candidates.view[rows].tolist(), candidates.offset[rows].tolist(), candidates.size[rows].tolist())
-    for i, (v, (x, y), (w, h)) in enumerate(places):
-        view = views[v]
+    depth = np.zeros((rows.size, side, side), np.float32) if "depth" in modalities else None
+    view, offset = candidates.view[rows], candidates.offset[rows]
+    sigma, floor = patch_settings.depth_outlier_sigma, patch_settings.depth_std_floor
+    for w, h, members in _size_groups(candidates.size[rows]):
+        place = square_placement(h, w, side)
+        square = (slice(place.top, place.top + place.new_h), slice(place.left, place.left + place.new_w))
         if colour is not None:
-            place = placements.get((w, h)) or placements.setdefault((w, h), square_placement(h, w, side))
-            colour[i, place.top : place.top + place.new_h, place.left : place.left + place.new_w] = cv2.resize(
-                view.yuv[y : y + h, x : x + w], (place.new_w, place.new_h), interpolation=place.interpolation)
-        if x_depth is not None:
-            depth, mask = fit_to_square(view.depth[y : y + h, x : x + w], side)
-            x_depth[i] = normalise_depth(
-                depth, mask, patch_settings.depth_outlier_sigma, patch_settings.depth_std_floor
-            ).reshape(-1)
+            # Plain ints: indexing numpy arrays element by element costs more than the slicing.
+            for i, v, (x, y) in zip(members.tolist(), view[members].tolist(), offset[members].tolist()):
+                colour[(i, *square)] = cv2.resize(
+                    views[v].yuv[y : y + h, x : x + w], (place.new_w, place.new_h), interpolation=place.interpolation)
+        if depth is not None:
+            scaled = _scaled_depth(views, view[members], offset[members], w, h, place)
+            normalised = _normalise_depth_rows(scaled, sigma, floor)
+            depth[(members, *square)] = normalised.reshape(members.size, place.new_h, place.new_w)
     # Channel-major rows, as extract_patch lays out a colour patch.
     x_rgb = None if colour is None else colour.transpose(0, 3, 1, 2).reshape(rows.size, -1)
+    x_depth = None if depth is None else depth.reshape(rows.size, -1)
     return CandidatePatches(rows=rows, x_rgb=x_rgb, x_depth=x_depth)
