@@ -185,11 +185,11 @@ detect:
   - 15
   - 30
   min_on_object: 0.25
-  cascade_keep: 300
+  cascade_keep: 150
   nms_iou: 0.25
 scorer:
   model: mm_delm
-  prune: rgb
+  prune: mm_delm
   prune_n_hidden: 250
   ranker:
     n_hidden: 2000

@@ -59,7 +59,7 @@ def check_prediction(json_path: Path, model: Path, k: int = TOP_K) -> dict:
         np.testing.assert_allclose(np.hypot(*(corners[2] - corners[1])), g["plate_length_px"], rtol=1e-9)
         assert 0 <= g["angle_deg"] < 180
     assert document["model"]["file"] == str(model) and document["model"]["model"] == "mm_delm"
-    assert document["model"]["prune"]["model"] == "rgb" and document["model"]["data"]["rectangles"] == 160
+    assert document["model"]["prune"]["model"] == "mm_delm" and document["model"]["data"]["rectangles"] == 160
     assert document["model"]["ranker"]["file"] == "mm_delm.rank.npz" and document["model"]["ranker"]["weight"] == 0.5
     picture = cv2.imread(str(json_path.with_suffix(".png")))
     assert picture.shape == read_rgb(RGB).shape

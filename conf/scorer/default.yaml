@@ -1,8 +1,11 @@
 # Which models score detection candidates (issue 9): `model` ranks them, `prune` (a smaller
 # model of `models`, or null) first keeps its best `detect.cascade_keep` (Lenz et al.'s two-stage
 # cascade). Both are built from their `models.<name>` node; the pruner's n_h is `prune_n_hidden`.
+# The pruner mm_delm at 250 keeps the final model's own best candidate among its best 150 far more
+# often than rgb at 250 did (held-out training images, benchmarks/bench_pruner.py and
+# benchmarks/results_detection.md).
 model: mm_delm
-prune: rgb
+prune: mm_delm
 prune_n_hidden: 250
 # The ranker (mmdelm.detection.ranker, issue 18): `model` at `ranker.n_hidden` fitted on the
 # candidates detection proposes in training images, a candidate being positive when it overlaps

@@ -68,6 +68,9 @@ class DetectionSettings:
     Scoring (:mod:`mmdelm.detection.scoring`):
 
     cascade_keep : candidates the pruning model passes to the final model (when there is one).
+        150: the most whose model work (with the default models, 45 GFLOP per image) leaves
+        ``mmdelm predict`` within 0.3 s on a 2-core machine (issue 18); chosen on held-out
+        training images (benchmarks/results_detection.md), never on test images.
     nms_iou : a candidate overlapping a better-scored kept one by more than this IoU is dropped;
         0.25, the metric's own threshold, so no two outputs are the same grasp by that measure.
     """
@@ -91,7 +94,7 @@ class DetectionSettings:
     opening_step_px: int = 20
     plate_lengths_px: tuple[int, ...] = (15, 30)
     min_on_object: float = 0.25
-    cascade_keep: int = 300
+    cascade_keep: int = 150
     nms_iou: float = 0.25
 
     def __post_init__(self) -> None:
