@@ -310,17 +310,18 @@ def _normalise_depth_rows(values: np.ndarray, outlier_sigma: float, std_floor: f
     return centred / np.maximum(std, std_floor)
 
 
-def _scaled_depth(
-    views: Sequence[RotatedView], view: np.ndarray, offset: np.ndarray, w: int, h: int, place: SquarePlacement
+def _scaled_crops(
+    canvases: Sequence[np.ndarray], view: np.ndarray, offset: np.ndarray, w: int, h: int, place: SquarePlacement
 ) -> np.ndarray:
-    """(n, new_h * new_w) float32 metres: the (h, w) depth crops at ``offset`` (n, 2) canvas px of
-    the views ``view`` (n,), each scaled as :func:`~mmdelm.features.patches.fit_to_square` does
-    (``place``), written straight into one block."""
-    scaled = np.empty((len(view), place.new_h, place.new_w), np.float32)
+    """(n, new_h, new_w[, c]) float32: the (h, w) crops at ``offset`` (n, 2) canvas px of the
+    canvases ``canvases[view[i]]`` ((H, W[, c]) float32 each), each scaled as
+    :func:`~mmdelm.features.patches.fit_to_square` does (``place``), written straight into one block."""
+    scaled = np.empty((len(view), place.new_h, place.new_w) + canvases[0].shape[2:], np.float32)
     size = (place.new_w, place.new_h)
+    # Plain ints: indexing numpy arrays element by element costs more than the slicing itself.
     for out, v, (x, y) in zip(scaled, view.tolist(), offset.tolist()):
-        cv2.resize(views[v].depth[y : y + h, x : x + w], size, dst=out, interpolation=place.interpolation)
-    return scaled.reshape(len(view), -1)
+        cv2.resize(canvases[v][y : y + h, x : x + w], size, dst=out, interpolation=place.interpolation)
+    return scaled
 
 
 def cut_patches(
@@ -348,17 +349,15 @@ def cut_patches(
     colour = np.zeros((rows.size, side, side, 3), np.float32) if "rgb" in modalities else None
     depth = np.zeros((rows.size, side, side), np.float32) if "depth" in modalities else None
     view, offset = candidates.view[rows], candidates.offset[rows]
+    yuv, depths = [v.yuv for v in views], [v.depth for v in views]
     sigma, floor = patch_settings.depth_outlier_sigma, patch_settings.depth_std_floor
     for w, h, members in _size_groups(candidates.size[rows]):
         place = square_placement(h, w, side)
         square = (slice(place.top, place.top + place.new_h), slice(place.left, place.left + place.new_w))
         if colour is not None:
-            # Plain ints: indexing numpy arrays element by element costs more than the slicing.
-            for i, v, (x, y) in zip(members.tolist(), view[members].tolist(), offset[members].tolist()):
-                colour[(i, *square)] = cv2.resize(
-                    views[v].yuv[y : y + h, x : x + w], (place.new_w, place.new_h), interpolation=place.interpolation)
+            colour[(members, *square)] = _scaled_crops(yuv, view[members], offset[members], w, h, place)
         if depth is not None:
-            scaled = _scaled_depth(views, view[members], offset[members], w, h, place)
+            scaled = _scaled_crops(depths, view[members], offset[members], w, h, place).reshape(members.size, -1)
             normalised = _normalise_depth_rows(scaled, sigma, floor)
             depth[(members, *square)] = normalised.reshape(members.size, place.new_h, place.new_w)
     # Channel-major rows, as extract_patch lays out a colour patch.
