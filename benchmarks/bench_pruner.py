@@ -20,6 +20,9 @@ these images' rectangles too, which does not matter for this agreement).
 
     python benchmarks/bench_pruner.py [--split image] [--fold 0] [--images 150] [--seed 0]
         [--pruners rgb:250 depth:250 ...] [--keep 25 50 100 200 300] [--final PATH]
+
+A pruner can be a chain, ``depth:250/1000,mm_delm:250``: the first model ranks every candidate
+and keeps its best 1000, the next ranks those (a cascade with one more level).
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ from tqdm import tqdm  # noqa: E402
 
 from mmdelm import profiling  # noqa: E402
 from mmdelm.detection import DetectionSettings, ScoringModel  # noqa: E402
-from mmdelm.detection.candidates import MODALITIES, cut_patches  # noqa: E402
+from mmdelm.detection.candidates import MODALITIES, CandidatePatches, cut_patches  # noqa: E402
 from mmdelm.detection.detector import propose  # noqa: E402
 from mmdelm.detection.ranker import near_truth  # noqa: E402
 from mmdelm.detection.scoring import score_candidates  # noqa: E402
@@ -61,6 +64,24 @@ def matching(corners: np.ndarray, angles: np.ndarray, truths: np.ndarray) -> np.
         for k in np.flatnonzero(near_truth(corners, angles, truth, MAX_ANGLE_DEG) & ~out):
             out[k] = grasp_match(corners[k], truth[None])
     return out
+
+
+def chain_order(chain: list[tuple[ScoringModel, int | None]], features) -> np.ndarray:
+    """Candidate indices, best first, by the last model of ``chain`` among the rows the models
+    before it kept (each ``(model, keep)``: it keeps its best ``keep``); rows dropped on the way
+    are left out."""
+    rows = np.arange(len(features))
+    for model, keep in chain:
+        part = features if len(rows) == len(features) else stack_rows(features, rows)
+        scores = score_candidates(model.model, model.spec, part)
+        rows = rows[np.argsort(-scores, kind="stable")[:keep]]
+    return rows
+
+
+def stack_rows(features, rows: np.ndarray):
+    """The candidates ``rows`` of ``features`` (a :class:`CandidatePatches`)."""
+    return CandidatePatches(rows=features.rows[rows], x_rgb=None if features.x_rgb is None else features.x_rgb[rows],
+                            x_depth=None if features.x_depth is None else features.x_depth[rows])
 
 
 def main() -> None:
@@ -86,11 +107,17 @@ def main() -> None:
         DetectionSettings.from_config(OmegaConf.to_container(cfg.detect, resolve=True)), patches, inner)
 
     specs = model_specs(OmegaConf.to_container(cfg.models, resolve=True))
-    pruners: dict[str, ScoringModel] = {}
+    fitted: dict[str, ScoringModel] = {}
+    pruners: dict[str, list[tuple[ScoringModel, int | None]]] = {}
     for item in args.pruners:
-        name, n_hidden = item.split(":")
-        spec = specs[name].replace(n_hidden=int(n_hidden))
-        pruners[item] = detection_cv.pruning_model(spec, patches, inner)
+        pruners[item] = []
+        for level in item.split(","):
+            model, _, keep = level.partition("/")
+            if model not in fitted:
+                name, n_hidden = model.split(":")
+                spec = specs[name].replace(n_hidden=int(n_hidden))
+                fitted[model] = detection_cv.pruning_model(spec, patches, inner)
+            pruners[item].append((fitted[model], int(keep) if keep else None))
 
     final = None
     if args.final is not None:
@@ -116,13 +143,12 @@ def main() -> None:
             patch_seconds[modality] += time.perf_counter() - start
         both = cut_patches(proposal.views, candidates, patch_settings, MODALITIES)
         best = None if final is None else int(np.argmax(score_candidates(final.model, final.spec, both)))
-        for item, model in pruners.items():
+        for item, chain in pruners.items():
             start = time.perf_counter()
             with profiling.profile() as phases:
-                scores = score_candidates(model.model, model.spec, both)
+                order = chain_order(chain, both)
             seconds[item] += time.perf_counter() - start
             gflop[item] += profiling.executed_gflop(phases)
-            order = np.argsort(-scores, kind="stable")
             for k in args.keep:
                 found[item][k] += bool(matched[order[:k]].any())
                 agreed[item][k] += best is not None and best in order[:k]
