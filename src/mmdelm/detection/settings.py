@@ -68,9 +68,10 @@ class DetectionSettings:
     Scoring (:mod:`mmdelm.detection.scoring`):
 
     cascade_keep : candidates the pruning model passes to the final model (when there is one).
-        150: the most whose model work (with the default models, 45 GFLOP per image) leaves
-        ``mmdelm predict`` within 0.3 s on a 2-core machine (issue 18); chosen on held-out
-        training images (benchmarks/results_detection.md), never on test images.
+        150: by its FLOP count (with the default models, 45 GFLOP per image) the most that
+        should leave ``mmdelm predict`` within issue 18's 0.3 s on a 2-core machine (measured:
+        0.32 s with the Haswell BLAS kernel, 0.23 s with AVX-512); not chosen on test images
+        (benchmarks/results_detection.md).
     nms_iou : a candidate overlapping a better-scored kept one by more than this IoU is dropped;
         0.25, the metric's own threshold, so no two outputs are the same grasp by that measure.
     """
