@@ -66,19 +66,19 @@ def matching(corners: np.ndarray, angles: np.ndarray, truths: np.ndarray) -> np.
     return out
 
 
-def chain_order(chain: list[tuple[ScoringModel, int | None]], features) -> np.ndarray:
+def chain_order(chain: list[tuple[ScoringModel, int | None]], features: CandidatePatches) -> np.ndarray:
     """Candidate indices, best first, by the last model of ``chain`` among the rows the models
     before it kept (each ``(model, keep)``: it keeps its best ``keep``); rows dropped on the way
     are left out."""
     rows = np.arange(len(features))
     for model, keep in chain:
-        part = features if len(rows) == len(features) else stack_rows(features, rows)
+        part = features if len(rows) == len(features) else select_rows(features, rows)
         scores = score_candidates(model.model, model.spec, part)
         rows = rows[np.argsort(-scores, kind="stable")[:keep]]
     return rows
 
 
-def stack_rows(features, rows: np.ndarray):
+def select_rows(features: CandidatePatches, rows: np.ndarray) -> CandidatePatches:
     """The candidates ``rows`` of ``features`` (a :class:`CandidatePatches`)."""
     return CandidatePatches(rows=features.rows[rows], x_rgb=None if features.x_rgb is None else features.x_rgb[rows],
                             x_depth=None if features.x_depth is None else features.x_depth[rows])
