@@ -136,12 +136,12 @@ def main() -> None:
         candidates = proposal.candidates
         matched = matching(candidates.corners, candidates.angle_deg, images.positives(train, image_id))
         covered += bool(matched.any())
-        features = {}
-        for modality in MODALITIES:
+        cut = {}
+        for modality in MODALITIES:  # one modality at a time, to time each
             start = time.perf_counter()
-            features[modality] = cut_patches(proposal.views, candidates, patch_settings, (modality,))
+            cut[modality] = cut_patches(proposal.views, candidates, patch_settings, (modality,))
             patch_seconds[modality] += time.perf_counter() - start
-        both = cut_patches(proposal.views, candidates, patch_settings, MODALITIES)
+        both = CandidatePatches(rows=cut["rgb"].rows, x_rgb=cut["rgb"].x_rgb, x_depth=cut["depth"].x_depth)
         best = None if final is None else int(np.argmax(score_candidates(final.model, final.spec, both)))
         for item, chain in pruners.items():
             start = time.perf_counter()

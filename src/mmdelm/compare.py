@@ -63,7 +63,7 @@ SHOWN = 3
 #: and the shipped model's digests are reported, not decided.
 KERNEL_GAPS: dict[str, float] = {
     "metrics/table1.json": 0.04,  # rgb's mean 74.71 -> 74.67
-    "metrics/detection.json": 0.99,  # (cascade_keep 100) the std over folds of the top-1 metric 1.80 -> 2.79 (mean 54.43 -> 54.74)
+    "metrics/detection.json": 0.99,  # (RGB pruner, cascade_keep 100) the std over folds of the top-1 metric 1.80 -> 2.79 (mean 54.43 -> 54.74)
     "reports/plots/fig11_accuracy_vs_n_hidden.csv": 0.0375,  # n_h 500's mean
     "reports/plots/fig12_accuracy_vs_lambda.csv": 0.369,  # lambda 100's std over folds (a mean: 0.300)
 }
