@@ -28,9 +28,11 @@ and keeps its best 1000, the next ranks those (a cascade with one more level).
 from __future__ import annotations
 
 import argparse
+import re
 import platform
 import sys
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,6 +68,26 @@ def matching(corners: np.ndarray, angles: np.ndarray, truths: np.ndarray) -> np.
     return out
 
 
+PRUNER = re.compile(r"^([A-Za-z_][\w-]*):([1-9][0-9]*)(?:/([1-9][0-9]*))?$")
+
+
+def parse_pruner(item: str, names: Iterable[str]) -> list[tuple[str, int, int | None]]:
+    """``NAME:N_HIDDEN[/KEEP],...`` -> [(model name, n_h, keep or None)], one per level; ValueError
+    (one line, naming the item) for a bad level, an unknown model, or a KEEP on the last level."""
+    levels = []
+    for level in item.split(","):
+        match = PRUNER.match(level)
+        if match is None:
+            raise ValueError(f"--pruners {item!r}: {level!r} is not NAME:N_HIDDEN or NAME:N_HIDDEN/KEEP")
+        name, n_hidden, keep = match.groups()
+        if name not in names:
+            raise ValueError(f"--pruners {item!r}: {name!r} is not a model of params.yaml ({', '.join(names)})")
+        levels.append((name, int(n_hidden), None if keep is None else int(keep)))
+    if any(keep is None for _, _, keep in levels[:-1]) or levels[-1][2] is not None:
+        raise ValueError(f"--pruners {item!r}: every level but the last keeps /KEEP candidates, the last none")
+    return levels
+
+
 def chain_order(chain: list[tuple[ScoringModel, int | None]], features: CandidatePatches) -> np.ndarray:
     """Candidate indices, best first, by the last model of ``chain`` among the rows the models
     before it kept (each ``(model, keep)``: it keeps its best ``keep``); rows dropped on the way
@@ -96,6 +118,10 @@ def main() -> None:
     args = parser.parse_args()
 
     cfg = OmegaConf.load(ROOT / "params.yaml")
+    try:
+        chains = {item: parse_pruner(item, list(cfg.models)) for item in args.pruners}
+    except ValueError as exc:
+        parser.error(str(exc))
     patches = PatchSet.load(ROOT / cfg.paths.patches)
     train, _ = fold_indices(load_splits(ROOT / cfg.paths.splits)[args.split], args.fold)
     patch_settings = PatchSettings.from_config(cfg.patches)
@@ -109,15 +135,13 @@ def main() -> None:
     specs = model_specs(OmegaConf.to_container(cfg.models, resolve=True))
     fitted: dict[str, ScoringModel] = {}
     pruners: dict[str, list[tuple[ScoringModel, int | None]]] = {}
-    for item in args.pruners:
+    for item, levels in chains.items():
         pruners[item] = []
-        for level in item.split(","):
-            model, _, keep = level.partition("/")
-            if model not in fitted:
-                name, n_hidden = model.split(":")
-                spec = specs[name].replace(n_hidden=int(n_hidden))
-                fitted[model] = detection_cv.pruning_model(spec, patches, inner)
-            pruners[item].append((fitted[model], int(keep) if keep else None))
+        for name, n_hidden, keep in levels:
+            key = f"{name}:{n_hidden}"
+            if key not in fitted:
+                fitted[key] = detection_cv.pruning_model(specs[name].replace(n_hidden=n_hidden), patches, inner)
+            pruners[item].append((fitted[key], keep))
 
     final = None
     if args.final is not None:
