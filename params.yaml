@@ -185,10 +185,13 @@ detect:
   - 15
   - 30
   min_on_object: 0.25
+  prefilter_keep: 1000
   cascade_keep: 150
   nms_iou: 0.25
 scorer:
   model: mm_delm
+  prefilter: depth
+  prefilter_n_hidden: 250
   prune: mm_delm
   prune_n_hidden: 250
   ranker:

@@ -86,13 +86,14 @@ def main() -> None:
     train, test = fold_indices(load_splits(ROOT / cfg.paths.splits)[args.split], args.fold)
     raw = ROOT / cfg.paths.raw
     images = detection_cv.LabelledImages.from_folder(patches, raw, PatchSettings.from_config(cfg.patches))
-    final_spec, prune_spec = scorer_models(cfg.models, cfg.scorer)
+    final_spec, prune_spec, prefilter_spec = scorer_models(cfg.models, cfg.scorer)
     final = ScoringModel(fold_model(cfg, patches, train, test, args.model), final_spec)
     ranker = ranker_settings(OmegaConf.to_container(cfg.scorer, resolve=True))
     settings = detection_cv.fold_settings(
         DetectionSettings.from_config(OmegaConf.to_container(cfg.detect, resolve=True)), patches, train)
     start = time.perf_counter()
-    scorer = detection_cv.fold_scorer(final, prune_spec, ranker, images, train, settings)
+    scorer = detection_cv.fold_scorer(final, prune_spec, ranker, images, train, settings,
+                                      prefilter_spec=prefilter_spec)
     fit_seconds = time.perf_counter() - start
     with_positives = np.unique(patches.image_id[test][patches.label[test] == 1])
     chosen = np.random.default_rng(args.seed).choice(with_positives, size=args.images, replace=False)
@@ -109,7 +110,7 @@ def main() -> None:
     changed = [f"--{k} {v}" for k, v in (("scorer", args.scorer), ("detect", args.detect)) if v]
     print(f"{args.split}-wise fold {args.fold}, {n} test images (seed {args.seed}), {cfg.scorer.model} scoring"
           f"{'' if ranker is None else f' with its ranker (n_h {ranker.n_hidden}, {ranker.images} images)'}, "
-          f"{cfg.scorer.prune} pruning; openings {list(settings.openings_px)} px, min_on_object "
+          f"{cfg.scorer.prune} pruning after a {cfg.scorer.prefilter} prefilter; openings {list(settings.openings_px)} px, min_on_object "
           f"{settings.min_on_object:g}{'; ' + ', '.join(changed) if changed else ''}; {platform.node()}; "
           f"pruning model and ranker fitted in {fit_seconds:.0f} s; detection ({args.batch_images} images per "
           f"final product): wall {wall:.0f} s, {gflop:.0f} GFLOP, {gflop / wall:.1f} GFLOP/s = "

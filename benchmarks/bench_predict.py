@@ -108,13 +108,14 @@ def main() -> None:
         f"**{peak:.0f} GFLOP/s**; load average before: {os.getloadavg()[0]:.2f}",
         f"- BLAS: {blas_kernel()}",
         f"- model: {args.model} ({shipped.metadata['model']}, n_h = {shipped.metadata['model_config']['n_hidden']}), "
+        f"prefilter: {shipped.metadata['prefilter']['model'] if shipped.metadata['prefilter'] else 'none'}, "
         f"pruning: {shipped.metadata['prune']['model'] if shipped.metadata['prune'] else 'none'}, "
         f"ranker: {ranker['model'] + ' at weight ' + str(scorer.ranker_weight) if ranker else 'none'}; "
-        f"cascade_keep = {shipped.settings.cascade_keep}", "",
+        f"prefilter_keep = {shipped.settings.prefilter_keep}, cascade_keep = {shipped.settings.cascade_keep}", "",
     ]
     lines += table("Default: the shipped cascade", run(scorer, shipped.settings, pictures, args.repeats), peak)
     if not args.no_comparison:
-        alone = dataclasses.replace(scorer, prune=None)
+        alone = dataclasses.replace(scorer, prune=None, prefilter=None)
         few = [p for p in pictures if p[0] == "real"] + [p for p in pictures if p[0] == "data"][:3]
         lines += table("For comparison: the final model alone on every candidate (no cascade)",
                        run(alone, shipped.settings, few, 1), peak)

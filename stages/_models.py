@@ -44,15 +44,19 @@ def one_model(models: DictConfig, name: Any, key: str) -> ModelSpec:
         _refuse(str(exc))
 
 
-def scorer_models(models: DictConfig, scorer: DictConfig) -> tuple[ModelSpec, ModelSpec | None]:
-    """The detection's final scoring model ``scorer.model`` and its pruning model
-    ``scorer.prune`` at ``scorer.prune_n_hidden`` (None for ``scorer.prune = null``), checked
-    with every model of ``models``."""
+def scorer_models(models: DictConfig, scorer: DictConfig) -> tuple[ModelSpec, ModelSpec | None, ModelSpec | None]:
+    """The detection's final scoring model ``scorer.model``, its pruning model ``scorer.prune``
+    at ``scorer.prune_n_hidden`` and its prefilter ``scorer.prefilter`` at
+    ``scorer.prefilter_n_hidden`` (None for null), checked with every model of ``models``."""
     specs = all_models(models)
-    for key in ("model", "prune"):
+    for key in ("model", "prune", "prefilter"):
         name = scorer[key]
-        if not (name in specs or (key == "prune" and name is None)):
+        if not (name in specs or (key != "model" and name is None)):
             _refuse(f"scorer.{key} = {name}: expected a model of `models` ({', '.join(specs)})"
                     + ("" if key == "model" else " or null"))
-    prune = None if scorer.prune is None else specs[scorer.prune].replace(n_hidden=int(scorer.prune_n_hidden))
-    return specs[scorer.model], prune
+
+    def level(key: str) -> ModelSpec | None:
+        name = scorer[key]
+        return None if name is None else specs[name].replace(n_hidden=int(scorer[f"{key}_n_hidden"]))
+
+    return specs[scorer.model], level("prune"), level("prefilter")

@@ -1,7 +1,7 @@
 """Stage: grasp detection on the test images of every fold -> Table 2 (rectangle metric).
 
 Reuses each fold's scorer.model saved by the cv stage (fitted on the training folds only), fits
-the cascade's small pruning model (scorer.prune at scorer.prune_n_hidden) on the same rows and,
+the cascade's small models (scorer.prefilter and scorer.prune at their n_hidden) on the same rows and,
 unless scorer.ranker is null, the ranker on the candidates of the training images
 (:mod:`mmdelm.detection.ranker`); on synthetic data the generator's own rule also judges every
 top-1 grasp.
@@ -54,7 +54,7 @@ def oracle(raw: Path) -> Callable[[int, np.ndarray], bool]:
 
 
 def run(cfg: DictConfig) -> None:
-    final_spec, prune_spec = scorer_models(cfg.models, cfg.scorer)
+    final_spec, prune_spec, prefilter_spec = scorer_models(cfg.models, cfg.scorer)
     ranker = checked(lambda: ranker_settings(to_dict(cfg.scorer)))
     settings = checked(lambda: DetectionSettings.from_config(to_dict(cfg.detect)))
     patches = PatchSet.load(cfg.paths.patches)
@@ -73,7 +73,8 @@ def run(cfg: DictConfig) -> None:
                 searched = fold_settings(settings, patches, train)
                 scorer = fold_scorer(
                     final, prune_spec, ranker, images, train, searched,
-                    progress=lambda ids: tqdm(ids, desc=f"mine ({split}-wise fold {f})", unit="image"))
+                    progress=lambda ids: tqdm(ids, desc=f"mine ({split}-wise fold {f})", unit="image"),
+                    prefilter_spec=prefilter_spec)
                 results += detect_fold(
                     split, f, scorer, images, test, searched, judge,
                     progress=lambda ids: tqdm(ids, desc=f"detect ({split}-wise fold {f})", unit="image"),
@@ -94,7 +95,7 @@ def run(cfg: DictConfig) -> None:
     write_text(Path(cfg.paths.reports) / "table2.md", table2_markdown(
         summary, f"Table 2: grasp detection ({cfg.data.source} data, {len(images.samples)} images, "
                  f"{cfg.scorer.model} scoring{'' if ranker is None else ' with its ranker'}, "
-                 f"{cfg.scorer.prune or 'no'} pruning)"))
+                 f"{cfg.scorer.prune or 'no'} pruning{f' after a {cfg.scorer.prefilter} prefilter' if cfg.scorer.prefilter else ''})"))
     for split, s in summary.items():
         log.info("%s-wise detection: %.2f +- %.2f %% over %d images (median %.3f s/image)", split,
                  s["accuracy"]["mean"], s["accuracy"]["std"], s["images"], s["median_seconds"])

@@ -54,7 +54,7 @@ def small_patches(n: int = 160, seed: int = 0) -> PatchSet:
 
 #: A tiny model config: the tests fit in well under a second.
 TINY = ["common.n_hidden=24", "common.lam=10", "models.mm_delm.k1=1", "models.mm_delm.k2=1", "common.n_layers=2",
-        "scorer.prune_n_hidden=16", "scorer.ranker.n_hidden=16",
+        "scorer.prune_n_hidden=16", "scorer.prefilter_n_hidden=16", "scorer.ranker.n_hidden=16",
         "detect.cascade_keep=1000"]  # (the tiny pruning model ranks at random: the ranker needs positives)
 #: ... and without the ranker, for tests of the ship stage that have no images to mine.
 NO_RANKER = "scorer.ranker=null"

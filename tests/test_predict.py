@@ -60,6 +60,7 @@ def check_prediction(json_path: Path, model: Path, k: int = TOP_K) -> dict:
         assert 0 <= g["angle_deg"] < 180
     assert document["model"]["file"] == str(model) and document["model"]["model"] == "mm_delm"
     assert document["model"]["prune"]["model"] == "mm_delm" and document["model"]["data"]["rectangles"] == 160
+    assert document["model"]["prefilter"]["file"] == "mm_delm.prefilter.npz"
     assert document["model"]["ranker"]["file"] == "mm_delm.rank.npz" and document["model"]["ranker"]["weight"] == 0.5
     picture = cv2.imread(str(json_path.with_suffix(".png")))
     assert picture.shape == read_rgb(RGB).shape
@@ -291,6 +292,13 @@ def _changed_ranker(tmp: Path, model: Path) -> tuple[list, Path, str]:
             tmp / "changed" / "mm_delm.rank.npz", "not the ranker")
 
 
+def _changed_prefilter(tmp: Path, model: Path) -> tuple[list, Path, str]:
+    shutil.copytree(model.parent, tmp / "changed")
+    tiny_model(small_patches()).save(tmp / "changed" / "mm_delm.prefilter.npz")
+    return (["--rgb", RGB, "--depth", DEPTH, "--model", tmp / "changed" / model.name],
+            tmp / "changed" / "mm_delm.prefilter.npz", "not the prefilter")
+
+
 def _changed_prune(tmp: Path, model: Path) -> tuple[list, Path, str]:
     shutil.copytree(model.parent, tmp / "changed")
     tiny_model(small_patches()).save(tmp / "changed" / "mm_delm.prune.npz")
@@ -319,6 +327,7 @@ BAD_INPUTS = {
     "model not the one its metadata describes": _not_the_described_model,
     "pruning model missing": _missing_prune,
     "pruning model changed": _changed_prune,
+    "prefilter changed": _changed_prefilter,
     "ranker changed": _changed_ranker,
     "missing folder": lambda tmp, model: (["--folder", tmp / "nowhere", "--model", model], tmp / "nowhere",
                                           "no such folder"),
@@ -449,11 +458,14 @@ CANNOT_BUILD = "model_config cannot build 'mm_delm' (models.mm_delm."
 HOSTILE_METADATA = {  # case -> (edit, the problem the message names)
     "an old ship/1 file": (lambda doc, a: doc["metadata"].update(schema="mmdelm.ship/1",
                                                                  model_config=SHIP1_MODEL_CONFIG),
-                           "a MMDELM with shipping metadata 'mmdelm.ship/1', not 'mmdelm.ship/3'; "
+                           "a MMDELM with shipping metadata 'mmdelm.ship/1', not 'mmdelm.ship/4'; "
                            "ship one with `python -m stages.ship`"),
     "a ship/2 file (no ranker entry)": (lambda doc, a: [doc["metadata"].update(schema="mmdelm.ship/2"),
                                                         doc["metadata"].pop("ranker")],
-                                        "a MMDELM with shipping metadata 'mmdelm.ship/2', not 'mmdelm.ship/3'"),
+                                        "a MMDELM with shipping metadata 'mmdelm.ship/2', not 'mmdelm.ship/4'"),
+    "a ship/3 file (no prefilter entry)": (lambda doc, a: [doc["metadata"].update(schema="mmdelm.ship/3"),
+                                                           doc["metadata"].pop("prefilter")],
+                                           "a MMDELM with shipping metadata 'mmdelm.ship/3', not 'mmdelm.ship/4'"),
     "a _target_ outside the models": (_model_config("_target_", "os.system"),
                                       f"{CANNOT_BUILD}_target_ = 'os.system': expected the dotted name of a model "
                                       "class in mmdelm.models"),

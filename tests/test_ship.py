@@ -86,7 +86,7 @@ def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
     alone = spec.build().fit(model_inputs(spec, patches, rows), patches.label)
     np.testing.assert_array_equal(model.decision_function(model_inputs(spec, patches, rows)),
                                   alone.decision_function(model_inputs(spec, patches, rows)))
-    assert metadata["schema"] == SHIP_SCHEMA == "mmdelm.ship/3" and metadata["model"] == "mm_delm"
+    assert metadata["schema"] == SHIP_SCHEMA == "mmdelm.ship/4" and metadata["model"] == "mm_delm"
     assert metadata["model_config"] == spec.config() == node
     assert metadata["patches"] == dict(cfg.patches)
     # (small_patches' rectangles have no width: the openings are one step)
@@ -97,17 +97,21 @@ def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
         "images": 40, "patches_file": cfg.paths.patches, "patches_sha256": sha256_file(cfg.paths.patches),
     }
     assert metadata["mmdelm_version"] == mmdelm.__version__
-    # The cascade's pruning model beside it, pinned by its hash, at scorer.prune_n_hidden nodes.
-    prune_path = path.parent / metadata["prune"]["file"]
-    assert metadata["prune"] == {"file": "mm_delm.prune.npz", "model": cfg.scorer.prune, "sha256": sha256_file(prune_path)}
-    prune, prune_metadata = load_model_with_metadata(prune_path)
-    assert prune_metadata["model"] == cfg.scorer.prune
-    assert prune_metadata["model_config"] == {**to_dict(cfg.models[cfg.scorer.prune]), "n_hidden": 16}
-    assert prune_metadata["prune"] is None and prune_metadata["ranker"] is None and metadata["ranker"] is None
-    prune_spec = model_spec(cfg.scorer.prune, prune_metadata["model_config"])
-    expected = prune_spec.build().fit(model_inputs(prune_spec, patches, rows), patches.label)
-    np.testing.assert_array_equal(prune.decision_function(model_inputs(prune_spec, patches, rows)),
-                                  expected.decision_function(model_inputs(prune_spec, patches, rows)))
+    assert metadata["ranker"] is None
+    # The cascade's pruning model and prefilter beside it, pinned by their hashes, at their n_hidden.
+    for key, suffix in (("prune", "prune"), ("prefilter", "prefilter")):
+        name = cfg.scorer[key]
+        level_path = path.parent / metadata[key]["file"]
+        assert metadata[key] == {"file": f"mm_delm.{suffix}.npz", "model": name, "sha256": sha256_file(level_path)}
+        level, level_metadata = load_model_with_metadata(level_path)
+        assert level_metadata["model"] == name
+        assert level_metadata["model_config"] == {**to_dict(cfg.models[name]), "n_hidden": 16}
+        assert all(level_metadata[k] is None for k in ("prune", "prefilter", "ranker"))
+        level_spec = model_spec(name, level_metadata["model_config"])
+        expected = level_spec.build().fit(model_inputs(level_spec, patches, rows), patches.label)
+        np.testing.assert_array_equal(level.decision_function(model_inputs(level_spec, patches, rows)),
+                                      expected.decision_function(model_inputs(level_spec, patches, rows)))
+    assert (cfg.scorer.prune, cfg.scorer.prefilter) == ("mm_delm", "depth")
 
 
 def test_ship_records_openings_that_cover_every_labelled_positive(tmp_path):
@@ -133,9 +137,10 @@ def test_ship_without_cascade_replaces_the_whole_folder(tmp_path):
     cfg = compose_cfg(tmp_path)
     ship_inputs(cfg, tmp_path, images=True)
     ship.run(cfg)
-    path = ship.run(compose_cfg(tmp_path, ["scorer.prune=null", "scorer.model=depth", NO_RANKER]))
+    path = ship.run(compose_cfg(tmp_path, ["scorer.prune=null", "scorer.prefilter=null", "scorer.model=depth",
+                                           NO_RANKER]))
     assert sorted(p.name for p in path.parent.iterdir()) == ["depth.npz"]  # nothing of the last run lingers
-    assert load_model_with_metadata(path)[1]["prune"] is None
+    assert load_model_with_metadata(path)[1]["prune"] is None is load_model_with_metadata(path)[1]["prefilter"]
 
 
 def test_ship_refuses_a_patch_artifact_of_another_size(tmp_path):
@@ -160,19 +165,26 @@ def test_ship_mines_the_ranker_from_the_images_and_pins_it(tmp_path):
                                   "weight": cfg.scorer.ranker.weight}
     ranker, rank_metadata = load_model_with_metadata(rank_path)
     assert rank_metadata["model_config"] == {**to_dict(cfg.models.mm_delm), "n_hidden": cfg.scorer.ranker.n_hidden}
-    assert rank_metadata["prune"] is None and rank_metadata["ranker"] is None
+    assert all(rank_metadata[k] is None for k in ("prune", "prefilter", "ranker"))
     # The same model as fitted by hand on the candidates of pcd0100, labelled by its rectangles.
     from mmdelm.data.cornell import load_sample, find_samples
     from mmdelm.detection import ScoringModel
     from mmdelm.detection.ranker import RankerSettings, fit_ranker, mine_image
+    from mmdelm.detection.scoring import cascade_levels
     from mmdelm.features.patches import PatchSettings
 
     settings = DetectionSettings.from_config(metadata["detect"])
-    prune, prune_metadata = load_model_with_metadata(path.parent / metadata["prune"]["file"])
+
+    def level(key):  # the shipped level, read back as saved
+        model, level_metadata = load_model_with_metadata(path.parent / metadata[key]["file"])
+        return ScoringModel(model, model_spec(cfg.scorer[key], level_metadata["model_config"]))
+
+    cascade = cascade_levels(level("prefilter"), level("prune"), settings)
+    assert [(c.name, c.keep) for c in cascade] == [("prefilter", settings.prefilter_keep),
+                                                    ("prune", settings.cascade_keep)]
     sample = load_sample(find_samples(cfg.paths.raw)[0], require_depth=True)
     ranking = RankerSettings.from_config(to_dict(cfg.scorer.ranker))
-    mined = mine_image(sample.rgb, sample.depth, patches.corners[patches.label == 1],
-                       ScoringModel(prune, model_spec("rgb", prune_metadata["model_config"])), settings,
+    mined = mine_image(sample.rgb, sample.depth, patches.corners[patches.label == 1], cascade, settings,
                        PatchSettings.from_config(cfg.patches), ranking)
     assert set(mined.labels.tolist()) == {0, 1}
     expected = fit_ranker(model_spec("mm_delm", to_dict(cfg.models.mm_delm)), [mined], ranking)

@@ -22,5 +22,6 @@ opening_step_px: 20             # spacing (px) of those openings
 plate_lengths_px: [15, 30]      # |p1p2| (px)
 min_on_object: 0.25        # least fraction of a candidate's pixels on the object region (plates lie off it)
 # Scoring.
+prefilter_keep: 1000       # candidates the prefilter (scorer.prefilter, when set) passes to the pruning model
 cascade_keep: 150          # candidates the pruning model passes to the final model (150: by FLOP count, issue 18's 0.3 s per image; benchmarks/results_detection.md)
 nms_iou: 0.25              # overlap (IoU) above which the lower-scored rectangle is suppressed

@@ -4,7 +4,11 @@
 # The pruner mm_delm at 250 keeps the final model's own best candidate among its best 150 far more
 # often than rgb at 250 did (held-out training images, benchmarks/bench_pruner.py and
 # benchmarks/results_detection.md).
+# `prefilter` (a model of `models`, or null) ranks every candidate before the pruner, which then
+# sees only its best `detect.prefilter_keep`: depth at 250 needs only the cheap depth patches.
 model: mm_delm
+prefilter: depth
+prefilter_n_hidden: 250
 prune: mm_delm
 prune_n_hidden: 250
 # The ranker (mmdelm.detection.ranker, issue 18): `model` at `ranker.n_hidden` fitted on the

@@ -144,6 +144,7 @@ RULES: dict[str, Rule] = {
     "regime.fraction": FRACTION,
     "regime.seed": integer(0),
     "scorer.prune_n_hidden": N_HIDDEN,
+    "scorer.prefilter_n_hidden": N_HIDDEN,
     "report.n_verdict_images": integer(1),
     "report.n_detection_images": integer(1),
     "report.predict_real_ids": list_of(integer(0)),

@@ -102,7 +102,7 @@ class ShippedModel:
 
     def summary(self) -> dict[str, Any]:
         """What a prediction records about the model that made it."""
-        keys = ("model", "model_config", "prune", "ranker", "data", "mmdelm_version")
+        keys = ("model", "model_config", "prune", "prefilter", "ranker", "data", "mmdelm_version")
         return {"file": str(self.path), **{k: self.metadata[k] for k in keys}}
 
 
@@ -173,7 +173,7 @@ def _check_usable(path: Path, scoring: ScoringModel, patches: PatchSettings) -> 
 
 def _companion_model(path: Path, reference: dict[str, Any], recorded: dict[str, Any], patches: PatchSettings,
                      role: str, keys: Mapping[str, type]) -> ScoringModel:
-    """The model (``role``: "pruning model" or "ranker") that ``reference``, an entry of the
+    """The model (``role``: "pruning model", "prefilter" or "ranker") that ``reference``, an entry of the
     final model's metadata with the ``keys``, points to: a file beside ``path``, of that sha256,
     cut with the same patch settings (``recorded`` in the final model's metadata, parsed as
     ``patches``)."""
@@ -193,22 +193,22 @@ def _companion_model(path: Path, reference: dict[str, Any], recorded: dict[str, 
 
 
 def load_shipped(path: str | Path) -> ShippedModel:
-    """The shipped model at ``path`` with its pruning model and ranker, where it has them;
-    InputError otherwise."""
+    """The shipped model at ``path`` with its pruning model, prefilter and ranker, where it has
+    them; InputError otherwise."""
     path = Path(path)
     final, metadata = _scoring_model(path)
     patches = _patch_settings(path, metadata["patches"])
     _check_usable(path, final, patches)
     recorded = metadata["patches"]
-    prune = None
-    if metadata["prune"]:
-        prune = _companion_model(path, metadata["prune"], recorded, patches, "pruning model", PRUNE_KEYS)
+    prune, prefilter = (_companion_model(path, metadata[key], recorded, patches, role, PRUNE_KEYS)
+                        if metadata[key] else None
+                        for key, role in (("prune", "pruning model"), ("prefilter", "prefilter")))
     try:
         settings = DetectionSettings.from_config(metadata["detect"])
-        scorer = Scorer(final=final, prune=prune, patches=patches)
+        scorer = Scorer(final=final, prune=prune, patches=patches, prefilter=prefilter)
         if metadata["ranker"]:
             ranker = _companion_model(path, metadata["ranker"], recorded, patches, "ranker", RANKER_KEYS)
-            scorer = Scorer(final, prune, patches, ranker, metadata["ranker"]["weight"])
+            scorer = dataclasses.replace(scorer, ranker=ranker, ranker_weight=metadata["ranker"]["weight"])
     except (TypeError, ValueError) as exc:
         raise InputError(f"{path}: {one_line(exc)}", "model file") from None
     return ShippedModel(path, metadata, scorer, settings)

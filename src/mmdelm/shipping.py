@@ -20,10 +20,12 @@ A shipped model is a model file of :mod:`mmdelm.models` (one npz) whose metadata
   ``rectangles``, ``positives``, ``images``, ``patches_file`` and ``patches_sha256``;
 - ``mmdelm_version``;
 - ``prune``: the cascade's pruning model, ``{"file": name beside this file, "model": its
-  name, "sha256": of that file}``, or null (the pruning model's own file has null here);
+  name, "sha256": of that file}``, or null (the companion models' own files have null here);
+- ``prefilter``: the cascade's prefilter, ``{"file", "model", "sha256"}`` as ``prune``, or null
+  (null in the companion models' own files);
 - ``ranker``: the ranker (:mod:`mmdelm.detection.ranker`), ``{"file", "model", "sha256"}`` as
-  ``prune`` and ``"weight"``, its share of a candidate's score, or null (null in its own file
-  and in the pruning model's).
+  ``prune`` and ``"weight"``, its share of a candidate's score, or null (null in the companion
+  models' own files).
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ import numpy as np
 
 from mmdelm import __version__
 from mmdelm.detection import DetectionSettings, ScoringModel
+from mmdelm.detection.scoring import cascade_levels
 from mmdelm.detection.ranker import RankerSettings
 from mmdelm.evaluation.crossval import model_inputs
 from mmdelm.evaluation.detection_cv import LabelledImages, fold_settings, ranking_model
@@ -51,19 +54,20 @@ from mmdelm.models.spec import ModelSpec
 log = logging.getLogger(__name__)
 
 #: Identifier of the metadata layout of a shipped model (the module docstring).
-SHIP_SCHEMA = "mmdelm.ship/3"  # /2 had no ranker; /1: model_config was the old shared `model` config group
+SHIP_SCHEMA = "mmdelm.ship/4"  # /3 had no prefilter; /2 no ranker; /1: model_config was the old shared `model` group
 #: Key -> JSON type of a shipped model's metadata (the module docstring), but ``schema``.
 SHIP_KEYS: dict[str, type | tuple[type, ...]] = {
     "model": str, "model_config": dict, "patches": dict, "detect": dict, "data": dict, "mmdelm_version": str,
-    "prune": (dict, type(None)), "ranker": (dict, type(None)),
+    "prune": (dict, type(None)), "prefilter": (dict, type(None)), "ranker": (dict, type(None)),
 }
-#: Key -> JSON type of its ``prune`` entry ...
+#: Key -> JSON type of its ``prune`` and ``prefilter`` entries ...
 PRUNE_KEYS: dict[str, type] = {"file": str, "model": str, "sha256": str}
 #: ... and of its ``ranker`` entry.
 RANKER_KEYS: dict[str, type] = {**PRUNE_KEYS, "weight": float}
-#: File names of the pruning model and the ranker beside the chosen one: ``<model>.prune.npz``,
-#: ``<model>.rank.npz``.
+#: File names of the pruning model, the prefilter and the ranker beside the chosen one:
+#: ``<model>.prune.npz``, ``<model>.prefilter.npz``, ``<model>.rank.npz``.
 PRUNE_SUFFIX = ".prune.npz"
+PREFILTER_SUFFIX = ".prefilter.npz"
 RANKER_SUFFIX = ".rank.npz"
 
 
@@ -102,11 +106,11 @@ def check_patch_size(patches_path: Path, patches: PatchSet, size: int) -> None:
 def ship(
     out: Path, final: ModelSpec, prune: ModelSpec | None, patches_path: Path,
     patches_config: Mapping[str, Any], settings: DetectionSettings, download: Mapping[str, Any],
-    ranker: RankerSettings | None = None, raw: Path | None = None,
+    ranker: RankerSettings | None = None, raw: Path | None = None, prefilter: ModelSpec | None = None,
 ) -> Path:
     """Fit the scoring models on every rectangle of the artifact ``patches_path`` and write the
-    folder ``out`` (replaced whole): ``<name>.npz``, with ``prune`` ``<name>.prune.npz`` and with
-    ``ranker`` ``<name>.rank.npz`` (fitted on the candidates of the images of the data set at
+    folder ``out`` (replaced whole): ``<name>.npz``, with ``prune`` ``<name>.prune.npz``, with
+    ``prefilter`` ``<name>.prefilter.npz`` and with ``ranker`` ``<name>.rank.npz`` (fitted on the candidates of the images of the data set at
     ``raw``, :func:`mmdelm.evaluation.detection_cv.ranking_model`), with :data:`SHIP_SCHEMA`
     metadata. Returns the chosen model's file."""
     if ranker is not None and raw is None:
@@ -119,11 +123,11 @@ def ship(
     # fold's from its training rows: predict has no training rectangles to derive them from.
     settings = fold_settings(settings, patches, rows)
 
-    def metadata(spec: ModelSpec, pruner: dict[str, Any] | None = None,
-                 ranking: dict[str, Any] | None = None) -> dict[str, Any]:
+    def metadata(spec: ModelSpec, companions: Mapping[str, dict[str, Any] | None] | None = None) -> dict[str, Any]:
         return {"schema": SHIP_SCHEMA, "model": spec.name, "model_config": spec.config(),
                 "patches": dict(patches_config), "detect": dataclasses.asdict(settings), "data": data,
-                "mmdelm_version": __version__, "prune": pruner, "ranker": ranking}
+                "mmdelm_version": __version__, "prune": None, "prefilter": None, "ranker": None,
+                **(companions or {})}
 
     def reference(spec: ModelSpec, file: str, saved: Path) -> dict[str, Any]:
         return {"file": file, "model": spec.name, "sha256": sha256_file(saved)}
@@ -131,20 +135,21 @@ def ship(
     name = f"{final.name}.npz"
     # One folder, replaced whole: no file of an earlier scoring, pruning or ranking model lingers.
     with atomic_dir(out) as tmp:
-        pruner, pruning = None, None
-        if prune is not None:
-            pruning = ScoringModel(fit_on_all(prune, patches), prune)
-            pruner = reference(prune, final.name + PRUNE_SUFFIX,
-                               pruning.model.save(tmp / (final.name + PRUNE_SUFFIX), metadata(prune)))
-        ranking = None
+        companions: dict[str, dict[str, Any] | None] = {}
+        fitted: dict[str, ScoringModel | None] = {}
+        for key, spec, suffix in (("prune", prune, PRUNE_SUFFIX), ("prefilter", prefilter, PREFILTER_SUFFIX)):
+            fitted[key] = None if spec is None else ScoringModel(fit_on_all(spec, patches), spec)
+            companions[key] = None if spec is None else reference(
+                spec, final.name + suffix, fitted[key].model.save(tmp / (final.name + suffix), metadata(spec)))
         if ranker is not None:
             assert raw is not None
             start = time.perf_counter()
             images = LabelledImages.from_folder(patches, raw, PatchSettings.from_config(patches_config))
-            rank = ranking_model(final, pruning, images, rows, settings, ranker)
+            cascade = cascade_levels(fitted["prefilter"], fitted["prune"], settings)
+            rank = ranking_model(final, cascade, images, rows, settings, ranker)
             log.info("ranker fitted in %.1f s", time.perf_counter() - start)
-            ranking = {**reference(rank.spec, final.name + RANKER_SUFFIX,
-                                   rank.model.save(tmp / (final.name + RANKER_SUFFIX), metadata(rank.spec))),
-                       "weight": float(ranker.weight)}
-        fit_on_all(final, patches).save(tmp / name, metadata(final, pruner, ranking))
+            companions["ranker"] = {**reference(rank.spec, final.name + RANKER_SUFFIX,
+                                                rank.model.save(tmp / (final.name + RANKER_SUFFIX), metadata(rank.spec))),
+                                    "weight": float(ranker.weight)}
+        fit_on_all(final, patches).save(tmp / name, metadata(final, companions))
     return out / name

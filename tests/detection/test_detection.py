@@ -27,6 +27,7 @@ from mmdelm.detection import (
     score_candidates,
 )
 from mmdelm.detection.candidates import Candidates, CandidatePatches, RotatedView, stack_patches
+from mmdelm.detection.detector import final_rows, propose
 from mmdelm.evaluation.detection import angle_difference_deg, grasp_match
 from mmdelm.features.dataset import PatchSet
 from mmdelm.features.patches import (
@@ -112,6 +113,8 @@ def test_settings_errors_name_the_problem():
         DetectionSettings(openings_px=(20.5,))
     with pytest.raises(ValueError, match="min_on_object"):
         DetectionSettings(min_on_object=0.0)
+    with pytest.raises(ValueError, match=r"prefilter_keep \(100\) must be >= cascade_keep \(150\)"):
+        DetectionSettings(prefilter_keep=100, cascade_keep=150)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -413,7 +416,8 @@ def test_detect_on_real_pcd0100(real, tiny_models):
 
 def test_cascade_keeping_everything_equals_the_final_model_alone(real, tiny_models):
     rgb, depth, _, _ = real
-    settings = dataclasses.replace(DetectionSettings(), angles_deg=(0.0, 90.0), cascade_keep=10_000)
+    settings = dataclasses.replace(DetectionSettings(), angles_deg=(0.0, 90.0), prefilter_keep=10_000,
+                                   cascade_keep=10_000)
     alone = detect(rgb, depth, Scorer(tiny_models["mm_delm"]), settings, top_k=3)
     cascade = detect(rgb, depth, Scorer(tiny_models["mm_delm"], prune=tiny_models["depth"]), settings, top_k=3)
     assert [g.to_dict() for g in alone.grasps] == [g.to_dict() for g in cascade.grasps]
@@ -421,6 +425,38 @@ def test_cascade_keeping_everything_equals_the_final_model_alone(real, tiny_mode
     pruned = dataclasses.replace(settings, cascade_keep=5)
     five = detect(rgb, depth, Scorer(tiny_models["mm_delm"], prune=tiny_models["depth"]), pruned, top_k=10)
     assert 1 <= len(five.grasps) <= 5
+
+
+def test_the_prefilter_passes_its_best_to_the_pruning_model_which_passes_its_best_on(real, tiny_models):
+    rgb, depth, _, _ = real
+    settings = dataclasses.replace(DetectionSettings(), angles_deg=(0.0, 60.0, 120.0), prefilter_keep=300,
+                                   cascade_keep=40)
+    proposal = propose(rgb, depth, settings)
+    candidates = proposal.candidates
+    # By hand: the depth model's 300 best of all candidates, then the rgb model's 40 best of those.
+    everything = cut_patches(proposal.views, candidates, PatchSettings())
+    first = score_candidates(tiny_models["depth"].model, tiny_models["depth"].spec, everything)
+    passed = np.argsort(-first, kind="stable")[:300]
+    second = score_candidates(tiny_models["rgb"].model, tiny_models["rgb"].spec,
+                              cut_patches(proposal.views, candidates, PatchSettings(), rows=np.sort(passed)))
+    expected = np.sort(np.sort(passed)[np.argsort(-second, kind="stable")[:40]])
+    scorer = Scorer(tiny_models["mm_delm"], prune=tiny_models["rgb"], prefilter=tiny_models["depth"])
+    levels = scorer.cascade(settings)
+    assert [(level.name, level.keep) for level in levels] == [("prefilter", 300), ("prune", 40)]
+    timings: dict[str, float] = {}
+    rows = final_rows(proposal, levels, PatchSettings(), timings)
+    np.testing.assert_array_equal(rows, expected)
+    assert set(timings) == {"patches_prefilter", "score_prefilter", "patches_prune", "score_prune"}
+    # Without a pruning model the prefilter passes cascade_keep to the final model itself.
+    alone = Scorer(tiny_models["mm_delm"], prefilter=tiny_models["depth"]).cascade(settings)
+    assert [(level.name, level.keep) for level in alone] == [("prefilter", 40)]
+    np.testing.assert_array_equal(final_rows(proposal, alone, PatchSettings()), np.sort(passed[:40]))
+    # A prefilter that passes every candidate changes nothing.
+    everything_passes = dataclasses.replace(settings, prefilter_keep=len(candidates))
+    with_it = detect(rgb, depth, scorer, everything_passes, top_k=3)
+    without = detect(rgb, depth, Scorer(tiny_models["mm_delm"], prune=tiny_models["rgb"]), everything_passes, top_k=3)
+    assert [g.to_dict() for g in with_it.grasps] == [g.to_dict() for g in without.grasps]
+    assert {"patches_prefilter", "score_prefilter"} <= set(with_it.timings)
 
 
 def test_detect_images_scores_them_together_as_detect_scores_each(real, real_dir, tiny_models):

@@ -101,11 +101,11 @@ def test_mining_labels_what_the_final_model_would_score_by_the_labelled_rectangl
     rgb, depth, positives = pcd0100
     ranker = RankerSettings(positive_iou=0.4)
     patch_settings = PatchSettings()
-    mined = mine_image(rgb, depth, positives, None, COARSE, patch_settings, ranker)
+    mined = mine_image(rgb, depth, positives, [], COARSE, patch_settings, ranker)
     # Independently: the detector's candidates, each labelled by brute force over the positives.
     proposal = propose(rgb, depth, COARSE)
     candidates = proposal.candidates
-    rows = final_rows(proposal, None, patch_settings, COARSE.cascade_keep)
+    rows = final_rows(proposal, [], patch_settings)
     iou = np.array([max((rectangle_iou(candidates.corners[k], t) for t in positives
                          if grasp_match(candidates.corners[k], t[None], min_iou=0.0)), default=0.0) for k in rows])
     expected = np.where(iou > 0.4, 1, np.where(iou <= 0.25, 0, -1))
@@ -117,7 +117,7 @@ def test_mining_labels_what_the_final_model_would_score_by_the_labelled_rectangl
 def test_mining_an_image_without_a_region_gives_nothing(pcd0100):
     rgb, depth, positives = pcd0100
     flat = np.full_like(depth, 0.7)
-    mined = mine_image(rgb, flat, positives, None, COARSE, PatchSettings(), RankerSettings())
+    mined = mine_image(rgb, flat, positives, [], COARSE, PatchSettings(), RankerSettings())
     assert len(mined) == 0 and mined.features == {}
 
 

@@ -21,7 +21,7 @@ from mmdelm.detection.candidates import (
     stack_patches,
 )
 from mmdelm.detection.region import object_region
-from mmdelm.detection.scoring import Grasp, Scorer, ScoringModel, grasps_of, non_maximum_suppression, score_candidates
+from mmdelm.detection.scoring import CascadeLevel, Grasp, Scorer, grasps_of, non_maximum_suppression, score_candidates
 from mmdelm.detection.settings import DetectionSettings
 from mmdelm.features.patches import PatchSettings, rgb_to_yuv
 
@@ -44,7 +44,7 @@ class Detection:
     reason : why there are no grasps (:data:`NO_REGION`, :data:`NO_CANDIDATE`), ``""`` when there are
     timings : seconds per step, in order: ``region``, ``rotate`` (one warp set per orientation),
         ``candidates`` (grid and on-object filter), then per scoring stage ``patches_<stage>``
-        and ``score_<stage>`` (stages ``prune``, ``final``), ``nms`` and ``total``
+        and ``score_<stage>`` (stages ``prefilter``, ``prune``, ``final``), ``nms`` and ``total``
     """
 
     grasps: list[Grasp]
@@ -124,25 +124,26 @@ def propose(
 
 def final_rows(
     proposal: Proposal,
-    prune: ScoringModel | None,
+    cascade: Sequence[CascadeLevel],
     patch_settings: PatchSettings,
-    keep: int,
     timings: dict[str, float] | None = None,
 ) -> np.ndarray:
     """The candidates of ``proposal`` that the final model scores, in candidate order: all of
-    them without a pruning model, else the ``keep`` best by ``prune`` (``timings`` gains
-    ``patches_prune`` and ``score_prune``). Candidate order makes the final model's ties break
-    as without the cascade."""
+    them without a cascade (:meth:`~mmdelm.detection.scoring.Scorer.cascade`), else what is
+    left after each level in turn has kept its ``keep`` best of those it scored (``timings``
+    gains ``patches_<level>`` and ``score_<level>``; each level cuts the patches of its own
+    modalities for its own candidates only). Candidate order makes the final model's ties
+    break as without the cascade."""
     assert proposal.candidates is not None, "no candidates to choose from"
     rows = np.arange(len(proposal.candidates))
-    if prune is None:
-        return rows
     timings = {} if timings is None else timings
-    with _timed(timings, "patches_prune"):
-        features = cut_patches(proposal.views, proposal.candidates, patch_settings, prune.spec.inputs)
-    with _timed(timings, "score_prune"):
-        scores = score_candidates(prune.model, prune.spec, features)
-    return np.sort(np.argsort(-scores, kind="stable")[:keep])
+    for level in cascade:
+        with _timed(timings, f"patches_{level.name}"):
+            features = cut_patches(proposal.views, proposal.candidates, patch_settings, level.model.spec.inputs, rows)
+        with _timed(timings, f"score_{level.name}"):
+            scores = score_candidates(level.model.model, level.model.spec, features)
+        rows = np.sort(rows[np.argsort(-scores, kind="stable")[:level.keep]])
+    return rows
 
 
 @dataclass(frozen=True, eq=False)
@@ -171,7 +172,7 @@ def _prepare(rgb: np.ndarray, depth: np.ndarray, scorer: Scorer, settings: Detec
         return _Scoring(proposal.region, proposal.candidates, proposal.reason, None, None, timings,
                         time.perf_counter() - start)
     assert proposal.candidates is not None
-    rows = final_rows(proposal, scorer.prune, scorer.patches, settings.cascade_keep, timings)
+    rows = final_rows(proposal, scorer.cascade(settings), scorer.patches, timings)
     with _timed(timings, "patches_final"):
         features = cut_patches(proposal.views, proposal.candidates, scorer.patches, scorer.final_inputs(), rows)
     return _Scoring(proposal.region, proposal.candidates, "", rows, features, timings, time.perf_counter() - start)
@@ -239,8 +240,9 @@ def detect(
     ``rgb``: (H, W, 3) uint8; ``depth``: (H, W) float32 metres without missing pixels;
     ``background``: optional (H, W, 3) uint8 image of the empty scene (see
     :mod:`mmdelm.detection.region`). Each scoring stage cuts the patches of the candidates it
-    scores, of the modalities its model takes: every candidate for the first stage, the best
-    ``settings.cascade_keep`` for the final model after a pruning one (:func:`final_rows`).
+    scores, of the modalities its model takes: every candidate for the first stage, then those
+    the stage before kept (:func:`final_rows`): ``settings.prefilter_keep`` after the prefilter,
+    ``settings.cascade_keep`` after the pruning model.
     Many images at once: :func:`detect_images`.
     """
     return detect_images([(rgb, depth, background)], scorer, settings, top_k)[0]

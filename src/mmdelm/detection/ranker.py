@@ -30,7 +30,7 @@ import numpy as np
 from mmdelm.checks import check_int, check_keys, check_real
 from mmdelm.detection.candidates import MODALITIES, cut_patches
 from mmdelm.detection.detector import final_rows, propose
-from mmdelm.detection.scoring import LABELS, ScoringModel
+from mmdelm.detection.scoring import LABELS, CascadeLevel, ScoringModel
 from mmdelm.detection.settings import DetectionSettings
 from mmdelm.features.patches import PatchSettings
 from mmdelm.geometry import closing_angle_deg, rectangle_iou
@@ -142,14 +142,14 @@ def mine_image(
     rgb: np.ndarray,
     depth: np.ndarray,
     positives: np.ndarray,
-    prune: ScoringModel | None,
+    cascade: Sequence[CascadeLevel],
     settings: DetectionSettings,
     patch_settings: PatchSettings,
     ranker: RankerSettings,
     background: np.ndarray | None = None,
 ) -> MinedCandidates:
-    """The labelled candidates of one training image: those the final model would score
-    (:func:`~mmdelm.detection.detector.final_rows`), positives and negatives by
+    """The labelled candidates of one training image: those the final model would score after
+    the levels ``cascade`` (:func:`~mmdelm.detection.detector.final_rows`), positives and negatives by
     :func:`candidate_labels` against its labelled positive rectangles ``positives`` (R, 4, 2).
     Images as :func:`~mmdelm.detection.detect` takes them; none when nothing is proposed."""
     proposal = propose(rgb, depth, settings, background)
@@ -157,7 +157,7 @@ def mine_image(
         return MinedCandidates({}, np.zeros(0, dtype=np.int64))
     candidates = proposal.candidates
     assert candidates is not None
-    rows = final_rows(proposal, prune, patch_settings, settings.cascade_keep)
+    rows = final_rows(proposal, cascade, patch_settings)
     overlap = best_overlap(candidates.corners[rows], candidates.angle_deg[rows], positives, ranker.max_angle_deg)
     labels = candidate_labels(overlap, ranker)
     chosen = rows[labels >= 0]
@@ -204,7 +204,7 @@ def mine(
     image_ids: Sequence[int],
     load: Callable[[int], tuple[np.ndarray, np.ndarray, np.ndarray | None]],
     positives: Callable[[int], np.ndarray],
-    prune: ScoringModel | None,
+    cascade: Sequence[CascadeLevel],
     settings: DetectionSettings,
     patch_settings: PatchSettings,
     ranker: RankerSettings,
@@ -215,5 +215,5 @@ def mine(
     out = []
     for image_id in progress(mined_images(image_ids, ranker)):
         rgb, depth, background = load(image_id)
-        out.append(mine_image(rgb, depth, positives(image_id), prune, settings, patch_settings, ranker, background))
+        out.append(mine_image(rgb, depth, positives(image_id), cascade, settings, patch_settings, ranker, background))
     return out

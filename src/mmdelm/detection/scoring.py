@@ -5,7 +5,8 @@ Any fitted model of the config (:class:`~mmdelm.models.spec.ModelSpec`) scores c
 column 1 of its ``decision_function`` is the graspable class's score. A :class:`Scorer` is the
 chosen model, optionally preceded by a small pruning model (the cascade of Lenz et al. 2015: the
 small model ranks every candidate, the chosen one re-ranks the best
-``DetectionSettings.cascade_keep``).
+``DetectionSettings.cascade_keep``) and, before that, by a prefilter that passes the pruning
+model its best ``DetectionSettings.prefilter_keep`` (:meth:`Scorer.cascade`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from mmdelm.detection.candidates import MODALITIES, CandidatePatches, Candidates
+from mmdelm.detection.settings import DetectionSettings
 from mmdelm.features.patches import PatchSettings
 from mmdelm.geometry import rectangle_iou
 from mmdelm.models import BaseModel
@@ -35,16 +37,44 @@ class ScoringModel:
 
 
 @dataclass(frozen=True, eq=False)
+class CascadeLevel:
+    """One level of the cascade before the final model: ``name`` (its steps' timings are
+    ``patches_<name>`` and ``score_<name>``), its ``model`` and how many of the candidates it
+    scores it passes on (``keep``, its best)."""
+
+    name: str
+    model: ScoringModel
+    keep: int
+
+
+def cascade_levels(prefilter: ScoringModel | None, prune: ScoringModel | None,
+                   settings: DetectionSettings) -> list[CascadeLevel]:
+    """The levels before the final model, in order: the prefilter (keeping
+    ``settings.prefilter_keep``) and the pruning model (``settings.cascade_keep``), where there
+    are; without a pruning model the prefilter passes its best ``settings.cascade_keep`` to the
+    final model itself."""
+    levels = []
+    if prefilter is not None:
+        levels.append(CascadeLevel("prefilter", prefilter,
+                                   settings.prefilter_keep if prune is not None else settings.cascade_keep))
+    if prune is not None:
+        levels.append(CascadeLevel("prune", prune, settings.cascade_keep))
+    return levels
+
+
+@dataclass(frozen=True, eq=False)
 class Scorer:
     """How :func:`mmdelm.detection.detect` scores candidates.
 
     final : the model whose scores rank the output
-    prune : optional small model that ranks every candidate first; only its best
+    prune : optional small model that ranks the candidates first; only its best
         ``DetectionSettings.cascade_keep`` reach ``final``
     patches : the patch settings the models were trained with (size, depth normalisation)
     ranker : optional model fitted on detection's candidates (:mod:`mmdelm.detection.ranker`);
         with it, a candidate's score is ``(1 - ranker_weight)`` times the final model's plus
         ``ranker_weight`` times the ranker's
+    prefilter : optional model that ranks every candidate before ``prune``, which then scores
+        only its best ``DetectionSettings.prefilter_keep`` (:meth:`cascade`)
     """
 
     final: ScoringModel
@@ -52,10 +82,15 @@ class Scorer:
     patches: PatchSettings = PatchSettings()
     ranker: ScoringModel | None = None
     ranker_weight: float = 0.5
+    prefilter: ScoringModel | None = None
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.ranker_weight <= 1.0:
             raise ValueError(f"ranker_weight must be in [0, 1], got {self.ranker_weight}")
+
+    def cascade(self, settings: DetectionSettings) -> list[CascadeLevel]:
+        """The levels that choose the candidates ``final`` scores (:func:`cascade_levels`)."""
+        return cascade_levels(self.prefilter, self.prune, settings)
 
     def ranking_models(self) -> list[tuple[ScoringModel, float]]:
         """(model, weight) of the models whose weighted scores rank the final candidates; a

@@ -67,6 +67,11 @@ class DetectionSettings:
 
     Scoring (:mod:`mmdelm.detection.scoring`):
 
+    prefilter_keep : candidates the prefilter (``scorer.prefilter``, the cascade's first level,
+        when there is one) passes to the pruning model. 1000 of the ~6000 of an image: the
+        depth-only prefilter's best 1000 hold the pruning model's best 150 about as often as all
+        candidates do (held-out training images, benchmarks/results_detection.md), and colour
+        patches are then cut for 1000 candidates, not all of them.
     cascade_keep : candidates the pruning model passes to the final model (when there is one).
         150: by its FLOP count (with the default models, 45 GFLOP per image) the most that
         should leave ``mmdelm predict`` within issue 18's 0.3 s on a 2-core machine (measured:
@@ -95,13 +100,14 @@ class DetectionSettings:
     opening_step_px: int = 20
     plate_lengths_px: tuple[int, ...] = (15, 30)
     min_on_object: float = 0.25
+    prefilter_keep: int = 1000
     cascade_keep: int = 150
     nms_iou: float = 0.25
 
     def __post_init__(self) -> None:
         problems = []
-        for name in ("surface_sample_px", "ransac_iterations", "stride_px", "max_components", "cascade_keep",
-                     "opening_step_px"):
+        for name in ("surface_sample_px", "ransac_iterations", "stride_px", "max_components", "prefilter_keep",
+                     "cascade_keep", "opening_step_px"):
             if int(getattr(self, name)) < 1:
                 problems.append(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 1 <= self.surface_degree <= 5:
@@ -118,6 +124,9 @@ class DetectionSettings:
                 problems.append(f"{name} must be non-empty whole pixels >= {MIN_SIDE_PX:g}, got {list(sizes)}")
         if not 0 < self.min_on_object <= 1:
             problems.append(f"min_on_object must be in (0, 1], got {self.min_on_object}")
+        if self.prefilter_keep < self.cascade_keep:
+            problems.append(f"prefilter_keep ({self.prefilter_keep}) must be >= cascade_keep ({self.cascade_keep}): "
+                            "the pruning model chooses cascade_keep of the prefilter's best")
         if not 0 <= self.nms_iou <= 1:
             problems.append(f"nms_iou must be in [0, 1], got {self.nms_iou}")
         if problems:

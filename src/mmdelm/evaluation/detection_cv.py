@@ -13,6 +13,7 @@ hit@5 (one of the 5 best grasps after non-maximum suppression matches), the cand
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -23,6 +24,7 @@ import numpy as np
 
 from mmdelm.data.cornell import SampleFiles, find_samples, load_sample, read_background_mapping, read_rgb
 from mmdelm.detection import Candidates, DetectionSettings, Scorer, ScoringModel, detect_images
+from mmdelm.detection.scoring import CascadeLevel
 from mmdelm.detection.ranker import RankerSettings, fit_ranker, mine, near_truth
 from mmdelm.evaluation.detection import MAX_ANGLE_DEG, grasp_match
 from mmdelm.evaluation.crossval import model_inputs, patch_data
@@ -135,8 +137,9 @@ def any_match(candidates: Candidates | None, truths: np.ndarray) -> bool:
 
 
 def pruning_model(spec: ModelSpec | None, patches: PatchSet, train: np.ndarray) -> ScoringModel | None:
-    """The cascade's first stage (``spec``: ``scorer.prune`` at ``scorer.prune_n_hidden``, None
-    for none) fitted on the rows ``train``."""
+    """A level of the cascade before the final model (``spec``: ``scorer.prune`` at
+    ``scorer.prune_n_hidden`` or ``scorer.prefilter`` at ``scorer.prefilter_n_hidden``, None for
+    none) fitted on the rows ``train``."""
     if spec is None:
         return None
     return ScoringModel(spec.build().fit(model_inputs(spec, patches, train), patches.label[train]), spec)
@@ -144,18 +147,19 @@ def pruning_model(spec: ModelSpec | None, patches: PatchSet, train: np.ndarray) 
 
 def ranking_model(
     spec: ModelSpec,
-    prune: ScoringModel | None,
+    cascade: Sequence[CascadeLevel],
     images: LabelledImages,
     train: np.ndarray,
     settings: DetectionSettings,
     ranker: RankerSettings,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
 ) -> ScoringModel:
-    """The ranker (:mod:`mmdelm.detection.ranker`) of ``spec`` fitted on the candidates of the
-    images of the rows ``train`` that have a labelled positive, labelled by those rows alone."""
+    """The ranker (:mod:`mmdelm.detection.ranker`) of ``spec`` fitted on the candidates that the
+    levels ``cascade`` pass to the final model in the images of the rows ``train`` that have a
+    labelled positive, labelled by those rows alone."""
     patches = images.patches
     with_positive = np.unique(patches.image_id[train[patches.label[train] == 1]]).tolist()
-    mined = mine(with_positive, images.load, lambda image_id: images.positives(train, image_id), prune, settings,
+    mined = mine(with_positive, images.load, lambda image_id: images.positives(train, image_id), cascade, settings,
                  images.patch_settings, ranker, progress)
     labelled = None
     if ranker.labelled:
@@ -171,15 +175,18 @@ def fold_scorer(
     train: np.ndarray,
     settings: DetectionSettings,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
+    prefilter_spec: ModelSpec | None = None,
 ) -> Scorer:
     """A fold's :class:`~mmdelm.detection.Scorer`: its recognition model ``final`` (fitted on the
-    rows ``train``), the pruning model of ``prune_spec`` and, unless ``ranker`` is None, the
-    ranker (:func:`ranking_model`; ``progress`` wraps its images), all fitted on ``train``."""
-    prune = pruning_model(prune_spec, images.patches, train)
+    rows ``train``), the pruning model of ``prune_spec``, the prefilter of ``prefilter_spec``
+    and, unless ``ranker`` is None, the ranker (:func:`ranking_model`; ``progress`` wraps its
+    images), all fitted on ``train``."""
+    scorer = Scorer(final, pruning_model(prune_spec, images.patches, train), images.patch_settings,
+                    prefilter=pruning_model(prefilter_spec, images.patches, train))
     if ranker is None:
-        return Scorer(final, prune, images.patch_settings)
-    rank = ranking_model(final.spec, prune, images, train, settings, ranker, progress)
-    return Scorer(final, prune, images.patch_settings, rank, ranker.weight)
+        return scorer
+    rank = ranking_model(final.spec, scorer.cascade(settings), images, train, settings, ranker, progress)
+    return dataclasses.replace(scorer, ranker=rank, ranker_weight=ranker.weight)
 
 
 def detect_fold(
