@@ -186,7 +186,7 @@ detect:
   - 30
   min_on_object: 0.25
   prefilter_keep: 1000
-  cascade_keep: 150
+  cascade_keep: 170
   nms_iou: 0.25
 scorer:
   model: mm_delm

@@ -23,5 +23,5 @@ plate_lengths_px: [15, 30]      # |p1p2| (px)
 min_on_object: 0.25        # least fraction of a candidate's pixels on the object region (plates lie off it)
 # Scoring.
 prefilter_keep: 1000       # candidates the prefilter (scorer.prefilter, when set) passes to the pruning model
-cascade_keep: 150          # candidates the pruning model passes to the final model (150: by FLOP count, issue 18's 0.3 s per image; benchmarks/results_detection.md)
+cascade_keep: 170          # candidates the pruning model passes to the final model (170: by the measured time, issue 18's 0.3 s per image; benchmarks/results_predict.md)
 nms_iou: 0.25              # overlap (IoU) above which the lower-scored rectangle is suppressed

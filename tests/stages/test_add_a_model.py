@@ -116,7 +116,7 @@ def test_a_new_model_is_one_module_and_one_config_file(tmp_path):
 
     # shipped as the scoring model and its ranker, and loaded by `mmdelm predict` (predict_real)
     assert {p.name for p in (repo / "data" / "model").iterdir()} == {
-        "gain_elm.npz", "gain_elm.prune.npz", "gain_elm.rank.npz"}
+        "gain_elm.npz", "gain_elm.prune.npz", "gain_elm.prefilter.npz", "gain_elm.rank.npz"}
     prediction = json.loads((repo / "reports" / "predict" / "pcd0100r.json").read_text())
     assert prediction["model"]["model"] == "gain_elm" and prediction["model"]["ranker"]["model"] == "gain_elm"
     assert prediction["model"]["model_config"]["_target_"] == "mmdelm.models.gain_elm.GainELM"

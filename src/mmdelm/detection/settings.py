@@ -73,10 +73,10 @@ class DetectionSettings:
         candidates do (held-out training images, benchmarks/results_detection.md), and colour
         patches are then cut for 1000 candidates, not all of them.
     cascade_keep : candidates the pruning model passes to the final model (when there is one).
-        150: by its FLOP count (with the default models, 45 GFLOP per image) the most that
-        should leave ``mmdelm predict`` within issue 18's 0.3 s on a 2-core machine (measured:
-        0.32 s with the Haswell BLAS kernel, 0.23 s with AVX-512); not chosen on test images
-        (benchmarks/results_detection.md).
+        170: the most, in steps of 10, that the measured ``mmdelm predict`` times say leave it
+        within issue 18's 0.3 s per image on a 2-core machine with the Haswell BLAS kernel and
+        the prefilter (0.26 s at 150, ~1.1 ms more per candidate: ~0.28 s at 170, a margin for
+        the machines' noise); not chosen on test images (benchmarks/results_predict.md).
     nms_iou : a candidate overlapping a better-scored kept one by more than this IoU is dropped;
         0.25, the metric's own threshold, so no two outputs are the same grasp by that measure.
     """
@@ -101,7 +101,7 @@ class DetectionSettings:
     plate_lengths_px: tuple[int, ...] = (15, 30)
     min_on_object: float = 0.25
     prefilter_keep: int = 1000
-    cascade_keep: int = 150
+    cascade_keep: int = 170
     nms_iou: float = 0.25
 
     def __post_init__(self) -> None:
