@@ -49,7 +49,7 @@ from mmdelm.features.patches import PatchSettings  # noqa: E402
 from mmdelm.models import load_model  # noqa: E402
 from mmdelm.models.spec import model_specs  # noqa: E402
 from mmdelm import profiling  # noqa: E402
-from benchmarks.blas import sgemm_peak  # noqa: E402
+from mmdelm.profiling import sgemm_peak  # noqa: E402
 from stages._models import scorer_models  # noqa: E402
 from stages.detection import oracle  # noqa: E402
 

@@ -38,7 +38,8 @@ from mmdelm.detection import Scorer, detect  # noqa: E402
 from mmdelm.predict import DEFAULT_MODEL, load_shipped  # noqa: E402
 from mmdelm.profiling import executed_gflop, profile  # noqa: E402
 
-from benchmarks.blas import blas_kernel, sgemm_peak  # noqa: E402
+from benchmarks.blas import blas_kernel  # noqa: E402
+from mmdelm.profiling import sgemm_peak  # noqa: E402
 
 TARGET_S = 0.3  # issue 18: median seconds per image
 

@@ -8,10 +8,7 @@ variable set) gets. Tests and CI keep the variables as they are; benchmarks repo
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping
-
-import numpy as np
 
 #: The variables these machines set and a user's machine does not.
 FORCED = ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")
@@ -35,15 +32,3 @@ def blas_kernel() -> str:
     libraries = [f"{i['internal_api']} {i['version']} ({i.get('prefix')}): {i.get('architecture')} kernel, "
                  f"{i['num_threads']} threads" for i in threadpool_info() if i.get("user_api") == "blas"]
     return f"{'; '.join(libraries) or 'no BLAS library loaded'}; {forced}"
-
-
-def sgemm_peak(n: int = 2000, repeats: int = 3) -> float:
-    """Best float32 GFLOP/s of an ``n`` x ``n`` matrix product in this process: the anchor a
-    benchmark's own GFLOP/s are read against (these shared machines' peak moves by 20 %)."""
-    a = np.random.default_rng(0).standard_normal((n, n)).astype(np.float32)
-    best = np.inf
-    for _ in range(repeats):
-        start = time.perf_counter()
-        a @ a
-        best = min(best, time.perf_counter() - start)
-    return 2 * n**3 / best / 1e9

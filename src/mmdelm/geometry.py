@@ -170,6 +170,11 @@ def rectangle_corners(
     ])
 
 
+#: Each corner's successor around a rectangle (np.roll's result, at a fraction of its cost:
+#: rectangle_iou runs on every candidate near a labelled grasp).
+_NEXT_CORNER = np.array([1, 2, 3, 0])
+
+
 def _polygon(corners: np.ndarray, name: str) -> np.ndarray:
     """(4, 2) float32 corners of a rectangle, checked: finite, and in polygon order.
 
@@ -182,8 +187,9 @@ def _polygon(corners: np.ndarray, name: str) -> np.ndarray:
         raise ValueError(f"{name}: expected (4, 2) corners, got shape {polygon.shape}")
     if not np.isfinite(polygon).all():
         raise ValueError(f"{name}: non-finite corner coordinates {polygon.tolist()}")
-    edges = np.roll(polygon, -1, axis=0) - polygon
-    turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    edges = polygon[_NEXT_CORNER] - polygon
+    following = edges[_NEXT_CORNER]
+    turns = edges[:, 0] * following[:, 1] - edges[:, 1] * following[:, 0]
     # Turns of a nearly degenerate rectangle are float noise around 0: only clear signs count.
     tolerance = 1e-9 * float(np.abs(turns).max(initial=0.0))
     if (turns > tolerance).any() and (turns < -tolerance).any():

@@ -11,7 +11,7 @@ import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 
-__all__ = ["profile", "executed_gflop", "tic", "toc"]
+__all__ = ["profile", "executed_gflop", "sgemm_peak", "tic", "toc"]
 
 _PROFILE: dict[str, list[float]] | None = None
 
@@ -53,3 +53,18 @@ def toc(phase: str, t0: float, flops: float) -> None:
         rec[0] += time.perf_counter() - t0
         rec[1] += flops
         rec[2] += 1
+
+
+def sgemm_peak(n: int = 2000, repeats: int = 3) -> float:
+    """Best float32 GFLOP/s of an ``n`` x ``n`` matrix product in this process: the anchor that
+    the stages' and benchmarks' own GFLOP/s are read against (these shared machines' peak moves
+    by 20 %, and with the BLAS kernel chosen)."""
+    import numpy as np  # (here: the kernels' tic/toc must not pay for an import)
+
+    a = np.random.default_rng(0).standard_normal((n, n)).astype(np.float32)
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        a @ a
+        best = min(best, time.perf_counter() - start)
+    return 2 * n**3 / best / 1e9

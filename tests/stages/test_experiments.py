@@ -65,6 +65,7 @@ def test_stages_that_run_model_kernels_record_their_seconds_and_flops(repo):
         seconds, gflop = record[f"{name}_s"], record["gflop"]
         low, high = (gflop - 0.0005) / (seconds + 0.005), (gflop + 0.0005) / max(seconds - 0.005, 1e-9)
         assert low - 0.05 <= record["gflop_per_s"] <= high + 0.05, (name, record)
+        assert record["sgemm_peak_gflop_per_s"] > 0, (name, record)  # the anchor, measured in the same process
 
 
 def run_queue(repo: Path, timeout: float = 600) -> dict[str, str]:
