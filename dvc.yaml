@@ -327,7 +327,7 @@ stages:
       - patches.size
       - patches.depth_outlier_sigma
       - patches.depth_std_floor
-      - models   # scorer.prune may be null, which DVC cannot template into models.${scorer.prune}
+      - models   # scorer.prune and scorer.prefilter may be null, which DVC cannot template into models.${...}
     outs:
       - ${paths.metrics}/detection_images.csv:
           cache: false

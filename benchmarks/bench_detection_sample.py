@@ -110,7 +110,8 @@ def main() -> None:
     changed = [f"--{k} {v}" for k, v in (("scorer", args.scorer), ("detect", args.detect)) if v]
     print(f"{args.split}-wise fold {args.fold}, {n} test images (seed {args.seed}), {cfg.scorer.model} scoring"
           f"{'' if ranker is None else f' with its ranker (n_h {ranker.n_hidden}, {ranker.images} images)'}, "
-          f"{cfg.scorer.prune} pruning after a {cfg.scorer.prefilter} prefilter; openings {list(settings.openings_px)} px, min_on_object "
+          f"{cfg.scorer.prune} pruning after a {cfg.scorer.prefilter or 'no'} prefilter; openings "
+          f"{list(settings.openings_px)} px, min_on_object "
           f"{settings.min_on_object:g}{'; ' + ', '.join(changed) if changed else ''}; {platform.node()}; "
           f"pruning model and ranker fitted in {fit_seconds:.0f} s; detection ({args.batch_images} images per "
           f"final product): wall {wall:.0f} s, {gflop:.0f} GFLOP, {gflop / wall:.1f} GFLOP/s = "

@@ -167,8 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     inputs.add_argument("--folder", type=Path, metavar="DIR", help="a Cornell-layout folder: predict every image in it")
     predict.add_argument("--depth", type=Path, metavar="TIFF|PCD", help="the depth of --rgb (see above)")
     predict.add_argument("--model", type=Path, default=DEFAULT_MODEL, metavar="NPZ",
-                         help="shipped model file, written by `dvc repro ship`; its pruning model, if it has one, "
-                              "is read from beside it (default: %(default)s, relative to the working directory)")
+                         help="shipped model file, written by `dvc repro ship`; its pruning model, prefilter and ranker, "
+                              "where it has them, are read from beside it (default: %(default)s, relative to the working directory)")
     predict.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
                          help="output folder, created if needed (default: %(default)s)")
     predict.add_argument("--top-k", type=positive_int, default=DEFAULT_TOP_K, metavar="K",

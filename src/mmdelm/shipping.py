@@ -110,7 +110,8 @@ def ship(
 ) -> Path:
     """Fit the scoring models on every rectangle of the artifact ``patches_path`` and write the
     folder ``out`` (replaced whole): ``<name>.npz``, with ``prune`` ``<name>.prune.npz``, with
-    ``prefilter`` ``<name>.prefilter.npz`` and with ``ranker`` ``<name>.rank.npz`` (fitted on the candidates of the images of the data set at
+    ``prefilter`` ``<name>.prefilter.npz`` and with ``ranker`` ``<name>.rank.npz`` (fitted on the
+    candidates of the images of the data set at
     ``raw``, :func:`mmdelm.evaluation.detection_cv.ranking_model`), with :data:`SHIP_SCHEMA`
     metadata. Returns the chosen model's file."""
     if ranker is not None and raw is None:
@@ -138,9 +139,11 @@ def ship(
         companions: dict[str, dict[str, Any] | None] = {}
         fitted: dict[str, ScoringModel | None] = {}
         for key, spec, suffix in (("prune", prune, PRUNE_SUFFIX), ("prefilter", prefilter, PREFILTER_SUFFIX)):
-            fitted[key] = None if spec is None else ScoringModel(fit_on_all(spec, patches), spec)
-            companions[key] = None if spec is None else reference(
-                spec, final.name + suffix, fitted[key].model.save(tmp / (final.name + suffix), metadata(spec)))
+            fitted[key] = companions[key] = None
+            if spec is not None:
+                level = fitted[key] = ScoringModel(fit_on_all(spec, patches), spec)
+                companions[key] = reference(spec, final.name + suffix,
+                                            level.model.save(tmp / (final.name + suffix), metadata(spec)))
         if ranker is not None:
             assert raw is not None
             start = time.perf_counter()
