@@ -92,10 +92,11 @@ def run(cfg: DictConfig) -> None:
     })
     with atomic_path(metrics / "detection_images.csv") as tmp:
         pd.DataFrame([r.row() for r in results]).to_csv(tmp, index=False)
+    prefilter = f" after a {cfg.scorer.prefilter} prefilter" if cfg.scorer.prefilter else ""
     write_text(Path(cfg.paths.reports) / "table2.md", table2_markdown(
         summary, f"Table 2: grasp detection ({cfg.data.source} data, {len(images.samples)} images, "
                  f"{cfg.scorer.model} scoring{'' if ranker is None else ' with its ranker'}, "
-                 f"{cfg.scorer.prune or 'no'} pruning{f' after a {cfg.scorer.prefilter} prefilter' if cfg.scorer.prefilter else ''})"))
+                 f"{cfg.scorer.prune or 'no'} pruning{prefilter})"))
     for split, s in summary.items():
         log.info("%s-wise detection: %.2f +- %.2f %% over %d images (median %.3f s/image)", split,
                  s["accuracy"]["mean"], s["accuracy"]["std"], s["images"], s["median_seconds"])

@@ -68,10 +68,11 @@ class DetectionSettings:
     Scoring (:mod:`mmdelm.detection.scoring`):
 
     prefilter_keep : candidates the prefilter (``scorer.prefilter``, the cascade's first level,
-        when there is one) passes to the pruning model. 1000 of the ~6000 of an image: the
-        depth-only prefilter's best 1000 hold the pruning model's best 150 about as often as all
-        candidates do (held-out training images, benchmarks/results_detection.md), and colour
-        patches are then cut for 1000 candidates, not all of them.
+        when there is one) passes to the pruning model. 1000 of the ~6000 of an image: after the
+        depth prefilter keeping 1000, the final model's own best candidate was among the pruning
+        model's best 150 about as often as without it (76.7 against 78.3 % of 60 held-out
+        training images, benchmarks/results_detection.md), and colour patches are then cut for
+        1000 candidates, not all of them.
     cascade_keep : candidates the pruning model passes to the final model (when there is one).
         170: the most, in steps of 10, that the measured ``mmdelm predict`` times say leave it
         within issue 18's 0.3 s per image on a 2-core machine with the Haswell BLAS kernel and
