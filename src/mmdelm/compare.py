@@ -56,14 +56,14 @@ VALUED = (".csv", ".json")
 #: How many differing values a finding names (the rest are counted).
 SHOWN = 3
 #: The largest gap (percentage points) between the results of two fresh-clone ``make repro``
-#: at e64df68 on one machine, same code and data, OpenBLAS's AVX-512 (SkylakeX) kernel against
+#: at e64df68 (Table 2: at 095aba3) on one machine, same code and data, OpenBLAS's AVX-512 (SkylakeX) kernel against
 #: its Haswell kernel (README, "Across BLAS kernels"), in the files that decide under
 #: ``--across-kernels``: the paper's tables and curves, means over folds. Per-fold and
 #: per-image results (a fold's accuracy moves by a test sample, an image's top-1 by a near tie)
 #: and the shipped model's digests are reported, not decided.
 KERNEL_GAPS: dict[str, float] = {
     "metrics/table1.json": 0.04,  # rgb's mean 74.71 -> 74.67
-    "metrics/detection.json": 0.99,  # (RGB pruner, cascade_keep 100) the std over folds of the top-1 metric 1.80 -> 2.79 (mean 54.43 -> 54.74)
+    "metrics/detection.json": 1.49,  # (the prefilter cascade, 095aba3) top-1 graspable by the rule 85.97 -> 84.48
     "reports/plots/fig11_accuracy_vs_n_hidden.csv": 0.0375,  # n_h 500's mean
     "reports/plots/fig12_accuracy_vs_lambda.csv": 0.369,  # lambda 100's std over folds (a mean: 0.300)
 }
