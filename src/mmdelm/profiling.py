@@ -11,6 +11,8 @@ import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 
+import numpy as np
+
 __all__ = ["profile", "executed_gflop", "sgemm_peak", "tic", "toc"]
 
 _PROFILE: dict[str, list[float]] | None = None
@@ -59,8 +61,6 @@ def sgemm_peak(n: int = 2000, repeats: int = 3) -> float:
     """Best float32 GFLOP/s of an ``n`` x ``n`` matrix product in this process: the anchor that
     the stages' and benchmarks' own GFLOP/s are read against (these shared machines' peak moves
     by 20 %, and with the BLAS kernel chosen)."""
-    import numpy as np  # (here: the kernels' tic/toc must not pay for an import)
-
     a = np.random.default_rng(0).standard_normal((n, n)).astype(np.float32)
     best = float("inf")
     for _ in range(repeats):
