@@ -10,6 +10,7 @@ top-1 grasp.
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -71,14 +72,21 @@ def run(cfg: DictConfig) -> None:
                 train, test = fold_indices(folds, f)
                 final = ScoringModel(load_model(fold_model_path(cfg.paths.fold_models, split, f)), final_spec)
                 searched = fold_settings(settings, patches, train)
+                start = time.perf_counter()
                 scorer = fold_scorer(
                     final, prune_spec, ranker, images, train, searched,
                     progress=lambda ids: tqdm(ids, desc=f"mine ({split}-wise fold {f})", unit="image"),
                     prefilter_spec=prefilter_spec)
-                results += detect_fold(
+                fitted = time.perf_counter()
+                found = detect_fold(
                     split, f, scorer, images, test, searched, judge,
                     progress=lambda ids: tqdm(ids, desc=f"detect ({split}-wise fold {f})", unit="image"),
                 )
+                results += found
+                # Where a fold's time goes: the cascade's fits, mining and the ranker's fit,
+                # against the test images' detection (the stage's share of the peak is read from both).
+                log.info("%s-wise fold %d: scorer fitted in %.1f s (mining included), %d test images detected in %.1f s",
+                         split, f, fitted - start, len(found), time.perf_counter() - fitted)
     summary = summarise_detection(results)
     metrics = Path(cfg.paths.metrics)
     write_json(metrics / "detection.json", {

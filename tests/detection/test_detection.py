@@ -545,6 +545,23 @@ def test_detect_fold_judges_the_top_1_of_each_image_whatever_the_batch(real, rea
         detect_fold("image", 3, scorer, images, test, settings, judge, batch_images=0)
 
 
+def test_backgrounds_are_decoded_once_read_only_and_none_where_missing(tmp_path):
+    from mmdelm.evaluation.detection_cv import backgrounds
+
+    (tmp_path / "backgrounds").mkdir()
+    image = np.random.default_rng(0).integers(0, 256, (6, 8, 3), dtype=np.uint8)
+    assert cv2.imwrite(str(tmp_path / "backgrounds" / "pcdb_0000r.png"), image[..., ::-1])  # OpenCV writes BGR
+    (tmp_path / "backgroundMapping.txt").write_text(
+        "pcd0000r.png pcdb_0000r.png\npcd0001r.png pcdb_0000r.png\npcd0002r.png pcdb_0001r.png\n")
+    lookup = backgrounds(tmp_path)
+    first, second = lookup(0), lookup(1)
+    np.testing.assert_array_equal(first, image)
+    assert second is first and not first.flags.writeable  # one decode, shared, safe to share
+    assert lookup(2) is None  # mapped to a file that does not exist
+    assert lookup(3) is None  # not in the mapping
+    assert backgrounds(tmp_path / "nowhere")(0) is None  # no mapping file: no backgrounds
+
+
 def test_stack_patches_joins_the_parts_in_turn():
     rng = np.random.default_rng(3)
     parts = [CandidatePatches(rows=np.arange(n), x_rgb=rng.random((n, 12), dtype=np.float32), x_depth=None)

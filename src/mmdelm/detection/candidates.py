@@ -24,6 +24,7 @@ test measures the largest difference (0 on pcd0100) and allows 1e-6 (float32 rou
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -207,6 +208,16 @@ def _grid(low: int, high: int, stride: int) -> np.ndarray:
     return np.arange(-(-low // stride) * stride, high + 1, stride)
 
 
+@functools.lru_cache(maxsize=4096)
+def _template(angle_deg: float, opening: int, plate: int) -> np.ndarray:
+    """(4, 2) float64 corners of the rectangle of that orientation (degrees) and size (px)
+    centred on the origin, read-only; cached: every image searches the same few (12 angles x
+    ~12 sizes), and the reproducible sine and cosine cost more than the rest of a view's grid."""
+    template = rectangle_corners((0.0, 0.0), float(np.radians(angle_deg)), float(opening), float(plate))
+    template.setflags(write=False)
+    return template
+
+
 def _view_candidates(
     index: int, view: RotatedView, opening: int, plate: int, settings: DetectionSettings, image_size: tuple[int, int]
 ) -> dict[str, np.ndarray]:
@@ -229,8 +240,7 @@ def _view_candidates(
     canvas_centre = np.stack([ox + (opening - 1) / 2.0, oy + (plate - 1) / 2.0], axis=1)
     r, t = view.affine[:, :2], view.affine[:, 2]
     centre = (canvas_centre - t) @ r  # r is orthonormal: its inverse is its transpose
-    template = rectangle_corners((0.0, 0.0), float(np.radians(view.angle_deg)), float(opening), float(plate))
-    corners = centre[:, None, :] + template[None]
+    corners = centre[:, None, :] + _template(view.angle_deg, opening, plate)[None]
     inside = _inside_image(corners, image_size)
     n = int(inside.sum())
     return dict(

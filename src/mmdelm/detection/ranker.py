@@ -21,7 +21,7 @@ synthetic scene. ``labelled`` adds the labelled rectangles themselves (positives
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -43,7 +43,9 @@ class RankerSettings:
     """How the ranker is fitted (config ``scorer.ranker``).
 
     n_hidden : the ranker's hidden units (``scorer.model`` at this n_h)
-    images : training images whose candidates are mined (a seeded sample; None: all)
+    images : training images whose candidates are mined (a seeded sample; None: all. All of them
+        moved Table 2's graspable top-1 by -1.7 points image-wise and +2.3 object-wise, inside
+        the kernel churn, at twice the stage's time: benchmarks/results_detection.md)
     positive_iou, negative_iou : the labelling rule of the module docstring
     max_angle_deg : closing edges this close (degrees, modulo 180) can overlap a labelled grasp
     labelled : also fit on the labelled rectangles themselves
@@ -183,7 +185,8 @@ def fit_ranker(
 ) -> ScoringModel:
     """``spec`` at ``ranker.n_hidden`` fitted on the candidates ``mined`` (and, when
     ``ranker.labelled``, on ``labelled``: features per modality and 0/1 labels of the labelled
-    rectangles). ValueError unless both classes occur."""
+    rectangles). ValueError unless both classes occur. Given :func:`mine`'s iterator, the
+    per-image arrays are let go once joined: the fit holds one copy of the candidates."""
     parts = [part for part in mined if len(part)]  # (an image with nothing proposed has no features)
     if ranker.labelled:
         if labelled is None:
@@ -195,6 +198,7 @@ def fit_ranker(
         raise ValueError(f"the ranker's training candidates lack the classes {missing} ({len(labels)} candidates): "
                          "mine more images (scorer.ranker.images) or loosen positive_iou / negative_iou")
     features = {name: np.concatenate([p.features[name] for p in parts]) for name in spec.inputs}
+    del parts  # every training image's candidates: about a GB per fold when all are mined
     ranking = spec.replace(n_hidden=ranker.n_hidden)
     model: BaseModel = ranking.build().fit(model_input(spec.inputs, features), labels)
     return ScoringModel(model, ranking)
@@ -209,11 +213,10 @@ def mine(
     patch_settings: PatchSettings,
     ranker: RankerSettings,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
-) -> list[MinedCandidates]:
-    """:func:`mine_image` of each of :func:`mined_images` of ``image_ids``: ``load(id)`` gives
-    (rgb, depth, background or None), ``positives(id)`` its labelled positives (R, 4, 2)."""
-    out = []
+) -> Iterator[MinedCandidates]:
+    """:func:`mine_image` of each of :func:`mined_images` of ``image_ids``, one at a time
+    (an iterator, for :func:`fit_ranker`): ``load(id)`` gives (rgb, depth, background or None),
+    ``positives(id)`` its labelled positives (R, 4, 2)."""
     for image_id in progress(mined_images(image_ids, ranker)):
         rgb, depth, background = load(image_id)
-        out.append(mine_image(rgb, depth, positives(image_id), cascade, settings, patch_settings, ranker, background))
-    return out
+        yield mine_image(rgb, depth, positives(image_id), cascade, settings, patch_settings, ranker, background)

@@ -75,14 +75,24 @@ class ImageResult:
 
 def backgrounds(raw: Path) -> Callable[[int], np.ndarray | None]:
     """image id -> its empty-scene image (H, W, 3) uint8 from ``backgroundMapping.txt`` and
-    ``backgrounds/``, or None where the data set has none."""
+    ``backgrounds/``, or None where the data set has none. Each background is decoded once
+    and returned read-only: many images share one (Cornell: 12 for ~1000 images), and the
+    detection stage loads each image in several folds."""
     mapping_file = raw / "backgroundMapping.txt"
     mapping = read_background_mapping(mapping_file) if mapping_file.exists() else {}
+    decoded: dict[str, np.ndarray | None] = {}
 
     def lookup(image_id: int) -> np.ndarray | None:
         name = mapping.get(image_id)
-        path = raw / "backgrounds" / f"{name}r.png" if name else None
-        return read_rgb(path) if path is not None and path.exists() else None
+        if not name:
+            return None
+        if name not in decoded:
+            path = raw / "backgrounds" / f"{name}r.png"
+            image = read_rgb(path) if path.exists() else None
+            if image is not None:
+                image.setflags(write=False)
+            decoded[name] = image
+        return decoded[name]
 
     return lookup
 
@@ -159,12 +169,11 @@ def ranking_model(
     labelled positive, labelled by those rows alone."""
     patches = images.patches
     with_positive = np.unique(patches.image_id[train[patches.label[train] == 1]]).tolist()
-    mined = mine(with_positive, images.load, lambda image_id: images.positives(train, image_id), cascade, settings,
-                 images.patch_settings, ranker, progress)
     labelled = None
     if ranker.labelled:
         labelled = ({name: data[train] for name, data in patch_data(patches).items()}, patches.label[train])
-    return fit_ranker(spec, mined, ranker, labelled)
+    return fit_ranker(spec, mine(with_positive, images.load, lambda image_id: images.positives(train, image_id),
+                                 cascade, settings, images.patch_settings, ranker, progress), ranker, labelled)
 
 
 def fold_scorer(
