@@ -194,6 +194,7 @@ scorer:
   prefilter_n_hidden: 250
   prune: mm_delm
   prune_n_hidden: 250
+  prune_weight: 0.2
   ranker:
     n_hidden: 2000
     images: 300

@@ -93,7 +93,7 @@ def main() -> None:
         DetectionSettings.from_config(OmegaConf.to_container(cfg.detect, resolve=True)), patches, train)
     start = time.perf_counter()
     scorer = detection_cv.fold_scorer(final, prune_spec, ranker, images, train, settings,
-                                      prefilter_spec=prefilter_spec)
+                                      prefilter_spec=prefilter_spec, prune_weight=float(cfg.scorer.prune_weight))
     fit_seconds = time.perf_counter() - start
     with_positives = np.unique(patches.image_id[test][patches.label[test] == 1])
     chosen = np.random.default_rng(args.seed).choice(with_positives, size=args.images, replace=False)

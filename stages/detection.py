@@ -76,7 +76,7 @@ def run(cfg: DictConfig) -> None:
                 scorer = fold_scorer(
                     final, prune_spec, ranker, images, train, searched,
                     progress=lambda ids: tqdm(ids, desc=f"mine ({split}-wise fold {f})", unit="image"),
-                    prefilter_spec=prefilter_spec)
+                    prefilter_spec=prefilter_spec, prune_weight=float(cfg.scorer.prune_weight))
                 fitted = time.perf_counter()
                 found = detect_fold(
                     split, f, scorer, images, test, searched, judge,

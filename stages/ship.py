@@ -43,7 +43,8 @@ def run(cfg: DictConfig) -> Path:
         raise FileNotFoundError(f"{download_path}: no such file (run the download stage first)")
     with compute_record("ship") as record:
         path = ship(Path(cfg.paths.model), final, prune, Path(cfg.paths.patches), to_dict(cfg.patches), settings,
-                    json.loads(download_path.read_text(encoding="utf-8")), ranker, Path(cfg.paths.raw), prefilter)
+                    json.loads(download_path.read_text(encoding="utf-8")), ranker, Path(cfg.paths.raw), prefilter,
+                    float(cfg.scorer.prune_weight))
     write_json(Path(cfg.paths.metrics) / "ship.json", record)
     log.info("shipped %s%s%s%s -> %s", final.name, f" with pruning model {prune.name}" if prune else "",
              f", prefilter {prefilter.name}" if prefilter else "",

@@ -99,6 +99,8 @@ def default(_hydra):
         ("patches.depth_source", "kinect", "config: patches.depth_source = kinect: expected one of auto, tiff, pcd"),
         ("splits.n_folds", 1, "config: splits.n_folds = 1: expected an integer >= 2"),
         ("regime.fraction", 0, "config: regime.fraction = 0: expected a number in (0, 1]"),
+        ("scorer.prune_weight", 1.0, "config: scorer.prune_weight = 1.0: expected a number in [0, 1)"),
+        ("scorer.prune_weight", "0.2", "config: scorer.prune_weight = 0.2: expected a number in [0, 1)"),
         ("data.source", "local", "config: data.path is not set: data=local needs the path of an archive or a folder"),
     ],
 )

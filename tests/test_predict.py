@@ -405,6 +405,10 @@ MODEL_FILES = {  # case -> (edit, the problem the message names)
                                    "ranker_weight must be in [0, 1], got 1.5"),
     "ranker entry without its weight": (lambda doc, a: doc["metadata"]["ranker"].pop("weight"),
                                         "incomplete shipping metadata (missing weight)"),
+    "pruning model's weight out of range": (lambda doc, a: _set(doc["metadata"]["prune"], "weight", 1.0),
+                                            "prune_weight must be in [0, 1), got 1.0"),
+    "pruning model's entry without its weight": (lambda doc, a: doc["metadata"]["prune"].pop("weight"),
+                                                 "incomplete shipping metadata (missing weight)"),
     "patch settings of the wrong type": (lambda doc, a: _set(doc["metadata"]["patches"], "size", "24"),
                                          "the metadata's patches have size of the wrong type"),
 }
@@ -416,7 +420,7 @@ def test_a_crafted_model_file_is_refused_by_name(tmp_path, model, capsys, case):
     shutil.copytree(model.parent, tmp_path / "ship")  # with its pruning model
     crafted = tmp_path / "ship" / model.name
     craft(model, crafted, edit)
-    if not any(word in problem for word in ("metadata", "pruning", "patches", "ranker")):  # the model file itself
+    if not any(word in problem for word in ("metadata", "pruning", "prune_weight", "patches", "ranker")):  # the model file itself
         with pytest.raises(ModelFileError, match=f"^{crafted}: ") as info:
             load_model_with_metadata(crafted)
         assert problem in str(info.value) and "\n" not in str(info.value)
@@ -458,14 +462,17 @@ CANNOT_BUILD = "model_config cannot build 'mm_delm' (models.mm_delm."
 HOSTILE_METADATA = {  # case -> (edit, the problem the message names)
     "an old ship/1 file": (lambda doc, a: doc["metadata"].update(schema="mmdelm.ship/1",
                                                                  model_config=SHIP1_MODEL_CONFIG),
-                           "a MMDELM with shipping metadata 'mmdelm.ship/1', not 'mmdelm.ship/4'; "
+                           "a MMDELM with shipping metadata 'mmdelm.ship/1', not 'mmdelm.ship/5'; "
                            "ship one with `python -m stages.ship`"),
     "a ship/2 file (no ranker entry)": (lambda doc, a: [doc["metadata"].update(schema="mmdelm.ship/2"),
                                                         doc["metadata"].pop("ranker")],
-                                        "a MMDELM with shipping metadata 'mmdelm.ship/2', not 'mmdelm.ship/4'"),
+                                        "a MMDELM with shipping metadata 'mmdelm.ship/2', not 'mmdelm.ship/5'"),
     "a ship/3 file (no prefilter entry)": (lambda doc, a: [doc["metadata"].update(schema="mmdelm.ship/3"),
                                                            doc["metadata"].pop("prefilter")],
-                                           "a MMDELM with shipping metadata 'mmdelm.ship/3', not 'mmdelm.ship/4'"),
+                                           "a MMDELM with shipping metadata 'mmdelm.ship/3', not 'mmdelm.ship/5'"),
+    "a ship/4 file (no prune weight)": (lambda doc, a: [doc["metadata"].update(schema="mmdelm.ship/4"),
+                                                        doc["metadata"]["prune"].pop("weight")],
+                                        "a MMDELM with shipping metadata 'mmdelm.ship/4', not 'mmdelm.ship/5'"),
     "a _target_ outside the models": (_model_config("_target_", "os.system"),
                                       f"{CANNOT_BUILD}_target_ = 'os.system': expected the dotted name of a model "
                                       "class in mmdelm.models"),

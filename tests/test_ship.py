@@ -86,7 +86,7 @@ def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
     alone = spec.build().fit(model_inputs(spec, patches, rows), patches.label)
     np.testing.assert_array_equal(model.decision_function(model_inputs(spec, patches, rows)),
                                   alone.decision_function(model_inputs(spec, patches, rows)))
-    assert metadata["schema"] == SHIP_SCHEMA == "mmdelm.ship/4" and metadata["model"] == "mm_delm"
+    assert metadata["schema"] == SHIP_SCHEMA == "mmdelm.ship/5" and metadata["model"] == "mm_delm"
     assert metadata["model_config"] == spec.config() == node
     assert metadata["patches"] == dict(cfg.patches)
     # (small_patches' rectangles have no width: the openings are one step)
@@ -102,7 +102,9 @@ def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
     for key, suffix in (("prune", "prune"), ("prefilter", "prefilter")):
         name = cfg.scorer[key]
         level_path = path.parent / metadata[key]["file"]
-        assert metadata[key] == {"file": f"mm_delm.{suffix}.npz", "model": name, "sha256": sha256_file(level_path)}
+        weight = {"weight": cfg.scorer.prune_weight} if key == "prune" else {}  # the pruner's share of the score
+        assert metadata[key] == {"file": f"mm_delm.{suffix}.npz", "model": name, "sha256": sha256_file(level_path),
+                                 **weight}
         level, level_metadata = load_model_with_metadata(level_path)
         assert level_metadata["model"] == name
         assert level_metadata["model_config"] == {**to_dict(cfg.models[name]), "n_hidden": 16}

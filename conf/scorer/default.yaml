@@ -11,6 +11,11 @@ prefilter: depth
 prefilter_n_hidden: 250
 prune: mm_delm
 prune_n_hidden: 250
+# The pruning model's share of a final candidate's score (the final model's and the ranker's
+# scale by 1 - prune_weight; 0: it only chooses the candidates; ignored when prune is null): a
+# third, independently drawn model of the labelled rectangles. 0.2 (0.4 / 0.4 / 0.2): chosen on
+# dumps of image-wise folds 0 and 1 among five re-rankings (benchmarks/results_detection.md).
+prune_weight: 0.2
 # The ranker (mmdelm.detection.ranker, issue 18): `model` at `ranker.n_hidden` fitted on the
 # candidates detection proposes in training images, a candidate being positive when it overlaps
 # a labelled positive by IoU > positive_iou (closing edges within max_angle_deg) and negative at

@@ -145,6 +145,7 @@ RULES: dict[str, Rule] = {
     "regime.seed": integer(0),
     "scorer.prune_n_hidden": N_HIDDEN,
     "scorer.prefilter_n_hidden": N_HIDDEN,
+    "scorer.prune_weight": Rule("a number in [0, 1)", lambda v: _real(v) and 0 <= v < 1),
     "report.n_verdict_images": integer(1),
     "report.n_detection_images": integer(1),
     "report.predict_real_ids": list_of(integer(0)),

@@ -55,7 +55,7 @@ from mmdelm.geometry import draw_rectangle
 from mmdelm.io import atomic_path, fsync_path, sha256_file
 from mmdelm.models import load_model_with_metadata
 from mmdelm.models.spec import model_spec
-from mmdelm.shipping import PRUNE_KEYS, RANKER_KEYS, SHIP_KEYS, SHIP_SCHEMA
+from mmdelm.shipping import PREFILTER_KEYS, SHIP_KEYS, SHIP_SCHEMA, WEIGHED_KEYS
 
 #: Where the ship stage writes the model with the default config (relative to the checkout).
 DEFAULT_MODEL = Path("data/model/mm_delm.npz")
@@ -200,14 +200,16 @@ def load_shipped(path: str | Path) -> ShippedModel:
     patches = _patch_settings(path, metadata["patches"])
     _check_usable(path, final, patches)
     recorded = metadata["patches"]
-    prune, prefilter = (_companion_model(path, metadata[key], recorded, patches, role, PRUNE_KEYS)
+    prune, prefilter = (_companion_model(path, metadata[key], recorded, patches, role, keys)
                         if metadata[key] else None
-                        for key, role in (("prune", "pruning model"), ("prefilter", "prefilter")))
+                        for key, role, keys in (("prune", "pruning model", WEIGHED_KEYS),
+                                                ("prefilter", "prefilter", PREFILTER_KEYS)))
     try:
         settings = DetectionSettings.from_config(metadata["detect"])
-        scorer = Scorer(final=final, prune=prune, patches=patches, prefilter=prefilter)
+        scorer = Scorer(final=final, prune=prune, patches=patches, prefilter=prefilter,
+                        prune_weight=metadata["prune"]["weight"] if metadata["prune"] else 0.0)
         if metadata["ranker"]:
-            ranker = _companion_model(path, metadata["ranker"], recorded, patches, "ranker", RANKER_KEYS)
+            ranker = _companion_model(path, metadata["ranker"], recorded, patches, "ranker", WEIGHED_KEYS)
             scorer = dataclasses.replace(scorer, ranker=ranker, ranker_weight=metadata["ranker"]["weight"])
     except (TypeError, ValueError) as exc:
         raise InputError(f"{path}: {one_line(exc)}", "model file") from None

@@ -20,8 +20,9 @@ A shipped model is a model file of :mod:`mmdelm.models` (one npz) whose metadata
   ``rectangles``, ``positives``, ``images``, ``patches_file`` and ``patches_sha256``;
 - ``mmdelm_version``;
 - ``prune``: the cascade's pruning model, ``{"file": name beside this file, "model": its
-  name, "sha256": of that file}``, or null (the companion models' own files have null here);
-- ``prefilter``: the cascade's prefilter, ``{"file", "model", "sha256"}`` as ``prune``, or null
+  name, "sha256": of that file, "weight": its share of a final candidate's score
+  (``scorer.prune_weight``)}``, or null (the companion models' own files have null here);
+- ``prefilter``: the cascade's prefilter, ``{"file", "model", "sha256"}``, or null
   (null in the companion models' own files);
 - ``ranker``: the ranker (:mod:`mmdelm.detection.ranker`), ``{"file", "model", "sha256"}`` as
   ``prune`` and ``"weight"``, its share of a candidate's score, or null (null in the companion
@@ -54,16 +55,16 @@ from mmdelm.models.spec import ModelSpec
 log = logging.getLogger(__name__)
 
 #: Identifier of the metadata layout of a shipped model (the module docstring).
-SHIP_SCHEMA = "mmdelm.ship/4"  # /3 had no prefilter; /2 no ranker; /1: model_config was the old shared `model` group
+SHIP_SCHEMA = "mmdelm.ship/5"  # /4 had no prune weight; /3 no prefilter; /2 no ranker; /1: model_config was the old shared `model` group
 #: Key -> JSON type of a shipped model's metadata (the module docstring), but ``schema``.
 SHIP_KEYS: dict[str, type | tuple[type, ...]] = {
     "model": str, "model_config": dict, "patches": dict, "detect": dict, "data": dict, "mmdelm_version": str,
     "prune": (dict, type(None)), "prefilter": (dict, type(None)), "ranker": (dict, type(None)),
 }
-#: Key -> JSON type of its ``prune`` and ``prefilter`` entries ...
-PRUNE_KEYS: dict[str, type] = {"file": str, "model": str, "sha256": str}
-#: ... and of its ``ranker`` entry.
-RANKER_KEYS: dict[str, type] = {**PRUNE_KEYS, "weight": float}
+#: Key -> JSON type of its ``prefilter`` entry ...
+PREFILTER_KEYS: dict[str, type] = {"file": str, "model": str, "sha256": str}
+#: ... and of its ``prune`` and ``ranker`` entries (a model whose score weighs in).
+WEIGHED_KEYS: dict[str, type] = {**PREFILTER_KEYS, "weight": float}
 #: File names of the pruning model, the prefilter and the ranker beside the chosen one:
 #: ``<model>.prune.npz``, ``<model>.prefilter.npz``, ``<model>.rank.npz``.
 PRUNE_SUFFIX = ".prune.npz"
@@ -107,13 +108,15 @@ def ship(
     out: Path, final: ModelSpec, prune: ModelSpec | None, patches_path: Path,
     patches_config: Mapping[str, Any], settings: DetectionSettings, download: Mapping[str, Any],
     ranker: RankerSettings | None = None, raw: Path | None = None, prefilter: ModelSpec | None = None,
+    prune_weight: float = 0.0,
 ) -> Path:
     """Fit the scoring models on every rectangle of the artifact ``patches_path`` and write the
     folder ``out`` (replaced whole): ``<name>.npz``, with ``prune`` ``<name>.prune.npz``, with
     ``prefilter`` ``<name>.prefilter.npz`` and with ``ranker`` ``<name>.rank.npz`` (fitted on the
     candidates of the images of the data set at
     ``raw``, :func:`mmdelm.evaluation.detection_cv.ranking_model`), with :data:`SHIP_SCHEMA`
-    metadata. Returns the chosen model's file."""
+    metadata (``prune_weight``: the pruning model's share of a final candidate's score).
+    Returns the chosen model's file."""
     if ranker is not None and raw is None:
         raise ValueError("a ranker is mined from the images: ship(..., raw=the data set's folder)")
     patches = PatchSet.load(patches_path)
@@ -144,6 +147,8 @@ def ship(
                 level = fitted[key] = ScoringModel(fit_on_all(spec, patches), spec)
                 companions[key] = reference(spec, final.name + suffix,
                                             level.model.save(tmp / (final.name + suffix), metadata(spec)))
+        if companions["prune"] is not None:
+            companions["prune"]["weight"] = float(prune_weight)
         if ranker is not None:
             assert raw is not None
             start = time.perf_counter()

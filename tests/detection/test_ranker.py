@@ -162,6 +162,29 @@ def test_the_ranker_weighs_in_beside_the_recognition_model(pcd0100):
         Scorer(final, ranker=ranker, ranker_weight=-0.5)
 
 
+def test_the_pruning_model_weighs_in_with_its_share():
+    patches = small_patches()
+    spec = model_spec("depth", DEPTH_ELM)
+    final, ranker, prune = (ScoringModel(spec.replace(random_state=seed).build().fit(patches.x_depth, patches.label),
+                                         spec.replace(random_state=seed)) for seed in (0, 1, 2))
+    features = CandidatePatches(np.arange(len(patches)), None, patches.x_depth)
+    scores = [m.model.decision_function(patches.x_depth)[:, 1].astype(np.float64) for m in (final, ranker, prune)]
+    three = Scorer(final, prune=prune, ranker=ranker, ranker_weight=0.5, prune_weight=0.2)
+    assert [w for _, w in three.ranking_models()] == pytest.approx([0.4, 0.4, 0.2], abs=1e-15)
+    np.testing.assert_allclose(three.rank(features), 0.4 * scores[0] + 0.4 * scores[1] + 0.2 * scores[2], rtol=1e-12)
+    two = Scorer(final, prune=prune, prune_weight=0.25)  # no ranker: the final model keeps the rest
+    np.testing.assert_allclose(two.rank(features), 0.75 * scores[0] + 0.25 * scores[2], rtol=1e-12)
+    # Weight 0: the pruning model only chooses the candidates, the ranking is the two models' alone.
+    np.testing.assert_array_equal(Scorer(final, prune=prune, ranker=ranker).rank(features),
+                                  Scorer(final, ranker=ranker).rank(features))
+    for weight, message in ((1.0, r"prune_weight must be in \[0, 1\), got 1.0"),
+                            (-0.1, r"prune_weight must be in \[0, 1\), got -0.1")):
+        with pytest.raises(ValueError, match=message):
+            Scorer(final, prune=prune, prune_weight=weight)
+    with pytest.raises(ValueError, match="no pruning model to weigh in"):
+        Scorer(final, prune_weight=0.2)
+
+
 def test_a_model_of_weight_zero_is_not_evaluated():
     patches = small_patches()
     depth, rgb = model_spec("depth", DEPTH_ELM), model_spec("rgb", {**DEPTH_ELM, "inputs": ["rgb"]})

@@ -75,6 +75,9 @@ class Scorer:
         ``ranker_weight`` times the ranker's
     prefilter : optional model that ranks every candidate before ``prune``, which then scores
         only its best ``DetectionSettings.prefilter_keep`` (:meth:`cascade`)
+    prune_weight : the pruning model's share of a final candidate's score, beside the others
+        (whose weights scale by ``1 - prune_weight``): a third, independently drawn model of
+        the labelled rectangles in the mix. 0: the pruning model only chooses the candidates.
     """
 
     final: ScoringModel
@@ -83,21 +86,32 @@ class Scorer:
     ranker: ScoringModel | None = None
     ranker_weight: float = 0.5
     prefilter: ScoringModel | None = None
+    prune_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.ranker_weight <= 1.0:
             raise ValueError(f"ranker_weight must be in [0, 1], got {self.ranker_weight}")
+        if not 0.0 <= self.prune_weight < 1.0:
+            raise ValueError(f"prune_weight must be in [0, 1), got {self.prune_weight}")
+        if self.prune_weight > 0.0 and self.prune is None:
+            raise ValueError(f"prune_weight is {self.prune_weight} but there is no pruning model to weigh in")
 
     def cascade(self, settings: DetectionSettings) -> list[CascadeLevel]:
         """The levels that choose the candidates ``final`` scores (:func:`cascade_levels`)."""
         return cascade_levels(self.prefilter, self.prune, settings)
 
     def ranking_models(self) -> list[tuple[ScoringModel, float]]:
-        """(model, weight) of the models whose weighted scores rank the final candidates; a
-        model of weight 0 is left out (not evaluated)."""
+        """(model, weight) of the models whose weighted scores rank the final candidates: the
+        final model and the ranker (``1 - ranker_weight``, ``ranker_weight``), both scaled by
+        ``1 - prune_weight`` where the pruning model has that share. A model of weight 0 is
+        left out (not evaluated)."""
         if self.ranker is None:
-            return [(self.final, 1.0)]
-        weighed = [(self.final, 1.0 - self.ranker_weight), (self.ranker, self.ranker_weight)]
+            weighed = [(self.final, 1.0)]
+        else:
+            weighed = [(self.final, 1.0 - self.ranker_weight), (self.ranker, self.ranker_weight)]
+        if self.prune is not None and self.prune_weight > 0.0:
+            weighed = [(model, weight * (1.0 - self.prune_weight)) for model, weight in weighed]
+            weighed.append((self.prune, self.prune_weight))
         return [(model, weight) for model, weight in weighed if weight > 0.0]
 
     def final_inputs(self) -> tuple[str, ...]:

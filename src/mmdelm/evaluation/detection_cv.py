@@ -185,13 +185,17 @@ def fold_scorer(
     settings: DetectionSettings,
     progress: Callable[[Iterable], Iterable] = lambda it: it,
     prefilter_spec: ModelSpec | None = None,
+    prune_weight: float = 0.0,
 ) -> Scorer:
     """A fold's :class:`~mmdelm.detection.Scorer`: its recognition model ``final`` (fitted on the
-    rows ``train``), the pruning model of ``prune_spec``, the prefilter of ``prefilter_spec``
-    and, unless ``ranker`` is None, the ranker (:func:`ranking_model`; ``progress`` wraps its
-    images), all fitted on ``train``."""
-    scorer = Scorer(final, pruning_model(prune_spec, images.patches, train), images.patch_settings,
-                    prefilter=pruning_model(prefilter_spec, images.patches, train))
+    rows ``train``), the pruning model of ``prune_spec`` (with ``prune_weight``, its share of
+    the final score; ignored without one), the prefilter of ``prefilter_spec`` and, unless
+    ``ranker`` is None, the ranker (:func:`ranking_model`; ``progress`` wraps its images), all
+    fitted on ``train``."""
+    prune = pruning_model(prune_spec, images.patches, train)
+    scorer = Scorer(final, prune, images.patch_settings,
+                    prefilter=pruning_model(prefilter_spec, images.patches, train),
+                    prune_weight=prune_weight if prune is not None else 0.0)
     if ranker is None:
         return scorer
     rank = ranking_model(final.spec, scorer.cascade(settings), images, train, settings, ranker, progress)
