@@ -20,7 +20,7 @@ from mmdelm.io import sha256_file
 from mmdelm.models import RidgeReadout
 from mmdelm.models._base import ModelFileError, load_model_with_metadata
 from mmdelm.predict import InputError, load_shipped
-from tests.helpers import REAL_DIR, ROOT, compose_cfg, rewrite_meta, ship_inputs, small_patches, tiny_model
+from tests.helpers import REAL_DIR, ROOT, compose_cfg, compose_conf, rewrite_meta, ship_inputs, small_patches, tiny_model
 
 RGB = REAL_DIR / "pcd0100r.png"
 DEPTH = REAL_DIR / "pcd0100d.tiff"
@@ -428,6 +428,16 @@ def test_a_crafted_model_file_is_refused_by_name(tmp_path, model, capsys, case):
     assert status == 2
     assert len(err) == 1 and err[0].startswith(f"mmdelm predict: error: {crafted}: ") and problem in err[0], err
     assert not (tmp_path / "out").exists()
+
+
+def test_the_shipped_scorer_weighs_its_models_as_configured(model):
+    """The loaded scorer mixes the final model, the ranker and the pruning model with the
+    shares the ship stage recorded: the config's scorer.ranker.weight and scorer.prune_weight."""
+    cfg = compose_conf()["scorer"]
+    scorer = load_shipped(model).scorer
+    assert (scorer.ranker_weight, scorer.prune_weight) == (cfg["ranker"]["weight"], cfg["prune_weight"]) == (0.5, 0.2)
+    models, weights = zip(*scorer.ranking_models())
+    assert models == (scorer.final, scorer.ranker, scorer.prune) and weights == pytest.approx((0.4, 0.4, 0.2))
 
 
 @pytest.mark.parametrize("part", ["final", "ranker"])
