@@ -187,6 +187,7 @@ detect:
   min_on_object: 0.25
   prefilter_keep: 1000
   cascade_keep: 170
+  smooth_weight: 0.5
   nms_iou: 0.25
 scorer:
   model: mm_delm

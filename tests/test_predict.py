@@ -472,17 +472,20 @@ CANNOT_BUILD = "model_config cannot build 'mm_delm' (models.mm_delm."
 HOSTILE_METADATA = {  # case -> (edit, the problem the message names)
     "an old ship/1 file": (lambda doc, a: doc["metadata"].update(schema="mmdelm.ship/1",
                                                                  model_config=SHIP1_MODEL_CONFIG),
-                           "a MMDELM with shipping metadata 'mmdelm.ship/1', not 'mmdelm.ship/5'; "
+                           "a MMDELM with shipping metadata 'mmdelm.ship/1', not 'mmdelm.ship/6'; "
                            "ship one with `python -m stages.ship`"),
     "a ship/2 file (no ranker entry)": (lambda doc, a: [doc["metadata"].update(schema="mmdelm.ship/2"),
                                                         doc["metadata"].pop("ranker")],
-                                        "a MMDELM with shipping metadata 'mmdelm.ship/2', not 'mmdelm.ship/5'"),
+                                        "a MMDELM with shipping metadata 'mmdelm.ship/2', not 'mmdelm.ship/6'"),
     "a ship/3 file (no prefilter entry)": (lambda doc, a: [doc["metadata"].update(schema="mmdelm.ship/3"),
                                                            doc["metadata"].pop("prefilter")],
-                                           "a MMDELM with shipping metadata 'mmdelm.ship/3', not 'mmdelm.ship/5'"),
+                                           "a MMDELM with shipping metadata 'mmdelm.ship/3', not 'mmdelm.ship/6'"),
     "a ship/4 file (no prune weight)": (lambda doc, a: [doc["metadata"].update(schema="mmdelm.ship/4"),
                                                         doc["metadata"]["prune"].pop("weight")],
-                                        "a MMDELM with shipping metadata 'mmdelm.ship/4', not 'mmdelm.ship/5'"),
+                                        "a MMDELM with shipping metadata 'mmdelm.ship/4', not 'mmdelm.ship/6'"),
+    "a ship/5 file (detects without smoothing)": (lambda doc, a: [doc["metadata"].update(schema="mmdelm.ship/5"),
+                                                                  doc["metadata"]["detect"].pop("smooth_weight")],
+                                                  "a MMDELM with shipping metadata 'mmdelm.ship/5', not 'mmdelm.ship/6'"),
     "a _target_ outside the models": (_model_config("_target_", "os.system"),
                                       f"{CANNOT_BUILD}_target_ = 'os.system': expected the dotted name of a model "
                                       "class in mmdelm.models"),

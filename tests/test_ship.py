@@ -86,7 +86,7 @@ def test_ship_fits_on_every_rectangle_and_records_what_predict_needs(tmp_path):
     alone = spec.build().fit(model_inputs(spec, patches, rows), patches.label)
     np.testing.assert_array_equal(model.decision_function(model_inputs(spec, patches, rows)),
                                   alone.decision_function(model_inputs(spec, patches, rows)))
-    assert metadata["schema"] == SHIP_SCHEMA == "mmdelm.ship/5" and metadata["model"] == "mm_delm"
+    assert metadata["schema"] == SHIP_SCHEMA == "mmdelm.ship/6" and metadata["model"] == "mm_delm"
     assert metadata["model_config"] == spec.config() == node
     assert metadata["patches"] == dict(cfg.patches)
     # (small_patches' rectangles have no width: the openings are one step)

@@ -24,4 +24,5 @@ min_on_object: 0.25        # least fraction of a candidate's pixels on the objec
 # Scoring.
 prefilter_keep: 1000       # candidates the prefilter (scorer.prefilter, when set) passes to the pruning model
 cascade_keep: 170          # candidates the pruning model passes to the final model (170: by the measured time, issue 18's 0.3 s per image; benchmarks/results_predict.md)
+smooth_weight: 0.5         # share of the mean score of a candidate's one-step lattice neighbours in its score (0: none; 0.5 chosen on held-out training objects, benchmarks/select_smoothing.py)
 nms_iou: 0.25              # overlap (IoU) above which the lower-scored rectangle is suppressed

@@ -24,9 +24,9 @@ A shipped model is a model file of :mod:`mmdelm.models` (one npz) whose metadata
   (``scorer.prune_weight``)}``, or null (the companion models' own files have null here);
 - ``prefilter``: the cascade's prefilter, ``{"file", "model", "sha256"}``, or null
   (null in the companion models' own files);
-- ``ranker``: the ranker (:mod:`mmdelm.detection.ranker`), ``{"file", "model", "sha256"}`` as
-  ``prune`` and ``"weight"``, its share of a candidate's score, or null (null in the companion
-  models' own files).
+- ``ranker``: the ranker (:mod:`mmdelm.detection.ranker`), ``{"file", "model", "sha256",
+  "weight"}`` as ``prune`` (``"weight"``: ``scorer.ranker.weight``), or null (null in the
+  companion models' own files).
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ from mmdelm.models.spec import ModelSpec
 log = logging.getLogger(__name__)
 
 #: Identifier of the metadata layout of a shipped model (the module docstring).
-SHIP_SCHEMA = "mmdelm.ship/5"  # /4 had no prune weight; /3 no prefilter; /2 no ranker; /1: model_config was the old shared `model` group
+SHIP_SCHEMA = "mmdelm.ship/6"  # /5 detected without smoothing (no detect.smooth_weight); /4 had no prune weight; /3 no prefilter; /2 no ranker; /1: model_config was the old shared `model` group
 #: Key -> JSON type of a shipped model's metadata (the module docstring), but ``schema``.
 SHIP_KEYS: dict[str, type | tuple[type, ...]] = {
     "model": str, "model_config": dict, "patches": dict, "detect": dict, "data": dict, "mmdelm_version": str,

@@ -28,6 +28,7 @@ from mmdelm.detection import (
 )
 from mmdelm.detection.candidates import Candidates, CandidatePatches, RotatedView, stack_patches
 from mmdelm.detection.detector import final_rows, propose
+from mmdelm.detection.scoring import lattice_neighbours, smoothed_scores
 from mmdelm.evaluation.detection import angle_difference_deg, grasp_match
 from mmdelm.features.dataset import PatchSet
 from mmdelm.features.patches import (
@@ -381,6 +382,66 @@ def test_non_maximum_suppression_hand_made():
     assert non_maximum_suppression(corners, np.array([0.1, 0.8, 0.5]), 0.25, 5).tolist() == [1, 2]
     assert non_maximum_suppression(corners, np.array([0.9, 0.8, 0.5]), 0.8, 5).tolist() == [0, 1, 2]
     assert non_maximum_suppression(corners, np.array([0.9, 0.8, 0.5]), 0.8, 2).tolist() == [0, 1]
+
+
+def _candidates(angles, centres, sizes) -> Candidates:
+    """Candidates of these closing-edge angles (degrees), centres (x, y) and (opening, plate) sizes."""
+    n = len(angles)
+    corners = np.stack([rectangle_corners(c, np.radians(a), *s) for a, c, s in zip(angles, centres, sizes)])
+    return Candidates(view=np.zeros(n, np.int32), offset=np.zeros((n, 2), np.int32), size=np.asarray(sizes, np.int32),
+                      angle_deg=np.asarray(angles, float), centre=np.asarray(centres, float), corners=corners,
+                      on_object=np.ones(n))
+
+
+def test_lattice_neighbours_are_one_search_step_apart_in_every_dimension():
+    # The default lattice: angles 15 degrees apart, stride 12 px (centres within 18), openings
+    # 20 px apart, plates 15 px apart.
+    candidates = _candidates(
+        angles=[0.0, 15.0, 165.0, 30.0, 0.0, 0.0],
+        centres=[(100, 100), (110, 105), (100, 100), (100, 100), (119, 100), (100, 100)],
+        sizes=[(40, 15), (60, 15), (40, 30), (40, 15), (40, 15), (80, 15)],
+    )
+    near = lattice_neighbours(candidates, np.arange(6), DetectionSettings())
+    expected = np.eye(6, dtype=bool)
+    for a, b in ((0, 1), (0, 2), (1, 3), (1, 5), (1, 4)):
+        # 1: one orientation, 11 px and an opening step from 0; 2: 165 is 15 degrees from 0 (modulo
+        # 180) with the next plate; 3 and 5 one step from 1; 4 is 19 px from 0 but 10 from 1
+        expected[a, b] = expected[b, a] = True
+    np.testing.assert_array_equal(near, expected)
+    # Only the rows asked, in their order; a coarser lattice reaches farther.
+    np.testing.assert_array_equal(lattice_neighbours(candidates, np.array([3, 0]), DetectionSettings()), np.eye(2, dtype=bool))
+    coarse = dataclasses.replace(DetectionSettings(), angles_deg=(0.0, 30.0, 60.0, 90.0, 120.0, 150.0))
+    assert lattice_neighbours(candidates, np.array([3, 0]), coarse)[0, 1]
+
+
+def test_smoothed_scores_mix_each_score_with_its_neighbours_mean():
+    scores = np.array([1.0, 2.0, 4.0])
+    near = np.array([[1, 1, 0], [1, 1, 1], [0, 1, 1]], dtype=bool)
+    np.testing.assert_allclose(smoothed_scores(scores, near, 0.5), [0.5 + 0.75, 1.0 + 7 / 6, 2.0 + 1.5], rtol=1e-12)
+    np.testing.assert_array_equal(smoothed_scores(scores, near, 0.0), scores)
+    np.testing.assert_allclose(smoothed_scores(scores, np.eye(3, dtype=bool), 0.7), scores, rtol=1e-12)  # isolated
+    # A peak with weak neighbours falls behind a slightly lower grasp whose neighbours hold up.
+    assert np.argmax(scores) == 2 and np.argmax(smoothed_scores(np.array([3.0, 2.9, 0.0, 2.8]),
+                                                                np.array([[1, 0, 1, 0], [0, 1, 0, 1],
+                                                                          [1, 0, 1, 0], [0, 1, 0, 1]], bool), 0.5)) == 1
+
+
+def test_detect_ranks_by_the_smoothed_scores(real, tiny_models):
+    rgb, depth, _, _ = real
+    settings = dataclasses.replace(DetectionSettings(), angles_deg=(0.0, 30.0, 60.0, 90.0, 120.0, 150.0), cascade_keep=60)
+    scorer = Scorer(tiny_models["mm_delm"], prune=tiny_models["rgb"])
+    proposal = propose(rgb, depth, settings)
+    rows = final_rows(proposal, scorer.cascade(settings), PatchSettings())
+    raw = scorer.rank(cut_patches(proposal.views, proposal.candidates, PatchSettings(), scorer.final_inputs(), rows))
+    for weight in (0.0, 0.5, 1.0):
+        found = detect(rgb, depth, scorer, dataclasses.replace(settings, smooth_weight=weight), top_k=3)
+        by_hand = smoothed_scores(raw, lattice_neighbours(proposal.candidates, rows, settings), weight)
+        best = int(np.argmax(by_hand))
+        np.testing.assert_array_equal(found.grasps[0].corners, proposal.candidates.corners[rows[best]])
+        assert found.grasps[0].score == pytest.approx(by_hand[best], rel=1e-6)
+        assert (weight == 0.0) == np.array_equal(by_hand, raw)  # the candidates do have neighbours
+    with pytest.raises(ValueError, match=r"smooth_weight must be in \[0, 1\], got 1.5"):
+        dataclasses.replace(settings, smooth_weight=1.5)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -21,7 +21,16 @@ from mmdelm.detection.candidates import (
     stack_patches,
 )
 from mmdelm.detection.region import object_region
-from mmdelm.detection.scoring import CascadeLevel, Grasp, Scorer, grasps_of, non_maximum_suppression, score_candidates
+from mmdelm.detection.scoring import (
+    CascadeLevel,
+    Grasp,
+    Scorer,
+    grasps_of,
+    lattice_neighbours,
+    non_maximum_suppression,
+    score_candidates,
+    smoothed_scores,
+)
 from mmdelm.detection.settings import DetectionSettings
 from mmdelm.features.patches import PatchSettings, rgb_to_yuv
 
@@ -44,7 +53,8 @@ class Detection:
     reason : why there are no grasps (:data:`NO_REGION`, :data:`NO_CANDIDATE`), ``""`` when there are
     timings : seconds per step, in order: ``region``, ``rotate`` (one warp set per orientation),
         ``candidates`` (grid and on-object filter), then per scoring stage ``patches_<stage>``
-        and ``score_<stage>`` (stages ``prefilter``, ``prune``, ``final``), ``nms`` and ``total``
+        and ``score_<stage>`` (stages ``prefilter``, ``prune``, ``final``), ``nms`` (the smoothing
+        over lattice neighbours and the suppression) and ``total``
     """
 
     grasps: list[Grasp]
@@ -178,9 +188,11 @@ def _prepare(rgb: np.ndarray, depth: np.ndarray, scorer: Scorer, settings: Detec
     return _Scoring(proposal.region, proposal.candidates, "", rows, features, timings, time.perf_counter() - start)
 
 
-def _finish(scoring: _Scoring, scores: np.ndarray, score_seconds: float, nms_iou: float, top_k: int) -> Detection:
+def _finish(scoring: _Scoring, scores: np.ndarray, score_seconds: float, settings: DetectionSettings,
+            top_k: int) -> Detection:
     """The detection of one image from its final ``scores`` (those of ``scoring.rows``), which
-    took ``score_seconds`` (its share when scored with other images): NMS, top-k, the total."""
+    took ``score_seconds`` (its share when scored with other images): the scores smoothed over
+    lattice neighbours (``settings.smooth_weight``), NMS, top-k, the total."""
     timings, candidates, rows = scoring.timings, scoring.candidates, scoring.rows
     start = time.perf_counter()
     if scoring.reason:
@@ -189,7 +201,9 @@ def _finish(scoring: _Scoring, scores: np.ndarray, score_seconds: float, nms_iou
     assert candidates is not None and rows is not None
     timings["score_final"] = score_seconds
     with _timed(timings, "nms"):
-        kept = non_maximum_suppression(candidates.corners[rows], scores, nms_iou, top_k)
+        if settings.smooth_weight > 0.0:
+            scores = smoothed_scores(scores, lattice_neighbours(candidates, rows, settings), settings.smooth_weight)
+        kept = non_maximum_suppression(candidates.corners[rows], scores, settings.nms_iou, top_k)
         grasps = grasps_of(candidates, rows[kept], scores[kept])
     timings["total"] = scoring.own_seconds + score_seconds + time.perf_counter() - start
     breakdown = ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in timings.items())
@@ -222,7 +236,7 @@ def detect_images(
     detections, offset = [], 0
     for p in prepared:
         n = 0 if p.features is None else len(p.features)
-        detections.append(_finish(p, scores[offset:offset + n], seconds * n / total_rows, settings.nms_iou, top_k))
+        detections.append(_finish(p, scores[offset:offset + n], seconds * n / total_rows, settings, top_k))
         offset += n
     return detections
 

@@ -11,6 +11,7 @@ model its best ``DetectionSettings.prefilter_keep`` (:meth:`Scorer.cascade`).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -145,6 +146,45 @@ def score_candidates(model: BaseModel, spec: ModelSpec, features: CandidatePatch
     return scores[:, 1].astype(np.float64)
 
 
+def _largest_gap(values: Sequence[float], period: float | None = None) -> float:
+    """The largest spacing between consecutive distinct ``values`` (sorted; with ``period``,
+    around the circle of that period too); 0 for a single value."""
+    ordered = np.unique(np.asarray(values, dtype=np.float64))
+    gaps = np.diff(ordered)
+    if period is not None and ordered.size > 1:
+        gaps = np.append(gaps, ordered[0] + period - ordered[-1])
+    return float(gaps.max()) if gaps.size else 0.0
+
+
+def lattice_neighbours(candidates: Candidates, rows: np.ndarray, settings: DetectionSettings) -> np.ndarray:
+    """(M, M) bool: which of the candidates ``rows`` (M,) lie within one step of each other on
+    the search lattice in every dimension at once (each its own neighbour): closing edges
+    within the largest spacing of ``settings.angles_deg`` (modulo 180), centres within 1.5
+    ``stride_px`` (a diagonal grid step), openings and plate lengths within the largest spacing
+    of the searched ones (``openings_px``, ``plate_lengths_px``)."""
+    angle = candidates.angle_deg[rows]
+    turn = np.abs(angle[:, None] - angle[None, :]) % 180.0
+    size = candidates.size[rows].astype(np.float64)
+    centre = candidates.centre[rows]
+    return (
+        (np.minimum(turn, 180.0 - turn) <= _largest_gap(settings.angles_deg, 180.0))
+        & (np.linalg.norm(centre[:, None] - centre[None, :], axis=2) <= 1.5 * settings.stride_px)
+        & (np.abs(size[:, None, 0] - size[None, :, 0]) <= _largest_gap(settings.openings_px))
+        & (np.abs(size[:, None, 1] - size[None, :, 1]) <= _largest_gap(settings.plate_lengths_px))
+    )
+
+
+def smoothed_scores(scores: np.ndarray, neighbours: np.ndarray, weight: float) -> np.ndarray:
+    """(M,) float64 ``(1 - weight) s_k + weight mean_{j ~ k} s_j``: each score mixed with the
+    mean over its ``neighbours`` (M, M) bool (:func:`lattice_neighbours`, each candidate its
+    own), so a grasp whose one-step perturbations also score well ranks above an isolated
+    peak. ``weight`` 0: the scores unchanged."""
+    scores = np.asarray(scores, dtype=np.float64)
+    if weight == 0.0 or scores.size == 0:
+        return scores
+    return (1.0 - weight) * scores + weight * (neighbours @ scores) / neighbours.sum(axis=1)
+
+
 def non_maximum_suppression(corners: np.ndarray, scores: np.ndarray, max_iou: float, limit: int) -> np.ndarray:
     """Indices of at most ``limit`` rectangles, best score first, none overlapping a better
     kept one by an IoU above ``max_iou``. ``corners``: (N, 4, 2); ``scores``: (N,)."""
@@ -164,7 +204,8 @@ class Grasp:
 
     centre : (x, y) pixels; angle_deg : orientation of the closing edge p0->p1, degrees in
     [0, 180), image axes (y down, so positive angles turn clockwise on screen);
-    opening_px : |p0p1|; plate_length_px : |p1p2|; score : the final model's graspable score;
+    opening_px : |p0p1|; plate_length_px : |p1p2|; score : the ranking's graspable score (the final
+    models' weighted scores, smoothed over lattice neighbours: ``DetectionSettings.smooth_weight``);
     corners : (4, 2) float64 pixels p0..p3 in the Cornell order.
     """
 

@@ -78,6 +78,14 @@ class DetectionSettings:
         within issue 18's 0.3 s per image on a 2-core machine with the Haswell BLAS kernel and
         the prefilter (0.26 s at 150, ~1.1 ms more per candidate: ~0.28 s at 170, a margin for
         the machines' noise); not chosen on test images (benchmarks/results_predict.md).
+    smooth_weight : each final candidate's score becomes ``(1 - smooth_weight)`` times its own
+        plus ``smooth_weight`` times the mean over its neighbours one step away on the search
+        lattice (:func:`~mmdelm.detection.scoring.lattice_neighbours`, itself included) before
+        the ranking: a robot wants a grasp that still works a grid step or an orientation off,
+        not an isolated peak of the score. 0.5, the plain mean of the two: chosen among 0, 0.25,
+        0.5 and 0.75 on held-out training objects of the five image-wise folds, no test image
+        seen (84.68 -> 85.78 % graspable top-1 by the rule, 61.03 -> 61.40 % by the metric;
+        benchmarks/select_smoothing.py, benchmarks/results_detection.md). 0: the scores as they are.
     nms_iou : a candidate overlapping a better-scored kept one by more than this IoU is dropped;
         0.25, the metric's own threshold, so no two outputs are the same grasp by that measure.
     """
@@ -103,6 +111,7 @@ class DetectionSettings:
     min_on_object: float = 0.25
     prefilter_keep: int = 1000
     cascade_keep: int = 170
+    smooth_weight: float = 0.5
     nms_iou: float = 0.25
 
     def __post_init__(self) -> None:
@@ -128,6 +137,8 @@ class DetectionSettings:
         if self.prefilter_keep < self.cascade_keep:
             problems.append(f"prefilter_keep ({self.prefilter_keep}) must be >= cascade_keep ({self.cascade_keep}): "
                             "the pruning model chooses cascade_keep of the prefilter's best")
+        if not 0 <= self.smooth_weight <= 1:
+            problems.append(f"smooth_weight must be in [0, 1], got {self.smooth_weight}")
         if not 0 <= self.nms_iou <= 1:
             problems.append(f"nms_iou must be in [0, 1], got {self.nms_iou}")
         if problems:
