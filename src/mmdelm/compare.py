@@ -63,7 +63,8 @@ SHOWN = 3
 #: and the shipped model's digests are reported, not decided.
 KERNEL_GAPS: dict[str, float] = {
     "metrics/table1.json": 0.04,  # rgb's mean 74.71 -> 74.67
-    # (the pruner's share of the score, ca112fd) top-1 by the metric 59.12 -> 61.01 (the rule 87.56 -> 85.87)
+    # (the pruner's share of the score, ca112fd) top-1 by the metric 59.12 -> 61.01 (the rule 87.56 -> 85.87);
+    # with the smoothing (255138b) 61.10 -> 62.50 (the rule 88.46 -> 87.56): the larger gap is kept
     "metrics/detection.json": 1.89,
     "reports/plots/fig11_accuracy_vs_n_hidden.csv": 0.0375,  # n_h 500's mean
     "reports/plots/fig12_accuracy_vs_lambda.csv": 0.369,  # lambda 100's std over folds (a mean: 0.300)
