@@ -49,8 +49,8 @@ from mmdelm.evaluation.detection import grasp_match  # noqa: E402
 from mmdelm.evaluation.splits import fold_indices, load_splits  # noqa: E402
 from mmdelm.features.dataset import PatchSet  # noqa: E402
 from mmdelm.features.patches import PatchSettings  # noqa: E402
-from mmdelm.models.spec import model_specs  # noqa: E402
 from mmdelm.synthetic.oracle import load_scene, judge  # noqa: E402
+from stages._models import scorer_models  # noqa: E402
 
 
 def held_out_rows(patches: PatchSet, train: np.ndarray, share: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -75,13 +75,7 @@ def main() -> None:
 
     cfg = OmegaConf.load(ROOT / "params.yaml")
     scorer_cfg = OmegaConf.to_container(cfg.scorer, resolve=True)
-    specs = model_specs(OmegaConf.to_container(cfg.models, resolve=True))
-    final_spec = specs[cfg.scorer.model]
-
-    def level(key: str):
-        name = cfg.scorer[key]
-        return None if name is None else specs[name].replace(n_hidden=int(cfg.scorer[f"{key}_n_hidden"]))
-
+    final_spec, prune_spec, prefilter_spec = scorer_models(cfg.models, cfg.scorer)
     patches = PatchSet.load(ROOT / cfg.paths.patches)
     raw = ROOT / cfg.paths.raw
     images = detection_cv.LabelledImages.from_folder(patches, raw, PatchSettings.from_config(cfg.patches))
@@ -97,9 +91,9 @@ def main() -> None:
         final = ScoringModel(final_spec.build().fit(model_inputs(final_spec, patches, inner), patches.label[inner]),
                              final_spec)
         scorer = detection_cv.fold_scorer(
-            final, level("prune"), ranker_settings(scorer_cfg), images, inner, settings,
+            final, prune_spec, ranker_settings(scorer_cfg), images, inner, settings,
             progress=lambda ids: tqdm(ids, desc=f"mine (fold {fold}, inner)", unit="image"),
-            prefilter_spec=level("prefilter"), prune_weight=float(cfg.scorer.prune_weight))
+            prefilter_spec=prefilter_spec, prune_weight=float(cfg.scorer.prune_weight))
         held_images = np.unique(patches.image_id[held[patches.label[held] == 1]]).tolist()
         for image_id in tqdm(held_images, desc=f"held-out training images (fold {fold})", unit="image"):
             truths = images.positives(held, image_id)
