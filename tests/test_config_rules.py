@@ -220,6 +220,8 @@ def _run_in_process(module: str, overrides: list[str], monkeypatch) -> int | str
     ("stages.detection", "scorer.prefilter=nope", "config: scorer.prefilter = nope: expected a model of `models`"),
     ("stages.ship", "detect.prefilter_keep=100",
      "config: invalid detection settings: prefilter_keep (100) must be >= cascade_keep (170)"),
+    ("stages.detection", "detect.smooth_weight=1.5",
+     "config: invalid detection settings: smooth_weight must be in [0, 1], got 1.5"),
     ("stages.regime", "regime.model=nope", "config: regime.model = nope: expected a model of `models`"),
     ("stages.cv", "models.mm_delm._target_=os.system",
      "config: models.mm_delm._target_ = 'os.system': expected the dotted name of a model class in mmdelm.models"),
