@@ -421,9 +421,9 @@ def test_smoothed_scores_mix_each_score_with_its_neighbours_mean():
     np.testing.assert_array_equal(smoothed_scores(scores, near, 0.0), scores)
     np.testing.assert_allclose(smoothed_scores(scores, np.eye(3, dtype=bool), 0.7), scores, rtol=1e-12)  # isolated
     # A peak with weak neighbours falls behind a slightly lower grasp whose neighbours hold up.
-    assert np.argmax(scores) == 2 and np.argmax(smoothed_scores(np.array([3.0, 2.9, 0.0, 2.8]),
-                                                                np.array([[1, 0, 1, 0], [0, 1, 0, 1],
-                                                                          [1, 0, 1, 0], [0, 1, 0, 1]], bool), 0.5)) == 1
+    peaked = np.array([3.0, 2.9, 0.0, 2.8])  # 0 the peak, its neighbour 2 weak; 1's neighbour 3 strong
+    pairs = np.array([[1, 0, 1, 0], [0, 1, 0, 1], [1, 0, 1, 0], [0, 1, 0, 1]], bool)
+    assert np.argmax(peaked) == 0 and np.argmax(smoothed_scores(peaked, pairs, 0.5)) == 1
 
 
 def test_detect_ranks_by_the_smoothed_scores(real, tiny_models):
